@@ -1,0 +1,7 @@
+"""morphsym: discrete morphological symmetries of robots, from URDF to G-equivariant networks.
+
+Layers (each imports only those before it): ``groups`` -> ``reps`` -> ``nn`` / ``robots`` ->
+``observables`` -> ``experiments`` -> ``cli``.
+"""
+
+__version__ = "0.1.0"

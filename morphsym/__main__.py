@@ -1,0 +1,3 @@
+from morphsym.cli.main import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Command-line interface. Each module in this package defines ``register(cli)`` (see ``main.CLI``)."""

@@ -1,0 +1,83 @@
+"""`morphsym` entry point: discovers every module of ``morphsym.cli`` that defines ``register(cli)``.
+
+A command module adds its subcommands through :class:`CLI`::
+
+    def register(cli):
+        p = cli.command("identify", help="...")               # morphsym identify ...
+        q = cli.subcommand("bench", "layers", help="...")     # morphsym bench layers ...
+        p.set_defaults(func=run)                               # run(args) -> int exit code
+
+Handlers import heavy modules (torch, pinocchio) lazily so that ``morphsym --help`` stays fast.
+Errors derived from ``ValueError``/``FileNotFoundError`` raised by a handler are printed as one line
+(``morphsym: error: ...``) with exit code 2, not as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+GROUP_HELP = {
+    "bench": "benchmarks that print measured figures and ratios",
+    "experiment": "reproduce the paper's experiments",
+}
+
+
+class CLI:
+    def __init__(self, parser: argparse.ArgumentParser):
+        self.parser = parser
+        self._sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def command(self, name: str, help: str, **kw) -> argparse.ArgumentParser:
+        return self._sub.add_parser(name, help=help, description=help, **kw)
+
+    def subcommand(self, group: str, name: str, help: str, **kw) -> argparse.ArgumentParser:
+        if group not in self._groups:
+            gp = self._sub.add_parser(group, help=GROUP_HELP.get(group, group), description=GROUP_HELP.get(group))
+            self._groups[group] = gp.add_subparsers(dest=f"{group}_command", metavar="NAME")
+            gp.set_defaults(func=lambda args, gp=gp: (gp.print_help(), 2)[1])
+        return self._groups[group].add_parser(name, help=help, description=help, **kw)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from morphsym import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="morphsym",
+        description="Find the discrete morphological symmetries of robots and exploit them in learning.",
+    )
+    parser.add_argument("--version", action="version", version=f"morphsym {__version__}")
+    cli = CLI(parser)
+    import morphsym.cli as pkg
+
+    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+        if info.name == "main":
+            continue
+        mod = importlib.import_module(f"morphsym.cli.{info.name}")
+        if hasattr(mod, "register"):
+            mod.register(cli)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        rc = args.func(args)
+    except (ValueError, FileNotFoundError, KeyError, NotADirectoryError, IsADirectoryError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"morphsym: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

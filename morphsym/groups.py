@@ -1,0 +1,462 @@
+"""Finite groups from generators, with a Cayley table.
+
+A :class:`FiniteGroup` of order N stores its elements as indices ``0..N-1`` (0 is the identity), the
+Cayley table ``table[a, b] = index(a * b)``, inverses, names, and for each element a word in the
+generators (``element = parent[element] * generator[last_gen[element]]``), which representations use
+to extend generator images to the whole group.
+
+Groups are built by closure from generators given as signed permutations ``(perm, signs)`` with
+``(g x)[i] = signs[i] * x[perm[i]]`` or as orthogonal matrices, or by the named constructors
+:func:`cyclic`, :func:`dihedral`, :func:`klein4` and :func:`direct_product`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "GroupError",
+    "GroupElement",
+    "FiniteGroup",
+    "cyclic",
+    "dihedral",
+    "klein4",
+    "direct_product",
+    "from_generators",
+]
+
+DEFAULT_MAX_ORDER = 4096
+
+
+class GroupError(ValueError):
+    """Raised when generators do not define a finite group (or a table is not a group)."""
+
+
+@dataclass(frozen=True)
+class GroupElement:
+    """An element of a :class:`FiniteGroup`: a handle (group, index) supporting ``*`` and ``inverse()``."""
+
+    group: FiniteGroup
+    index: int
+
+    @property
+    def name(self) -> str:
+        return self.group.names[self.index]
+
+    def __mul__(self, other: GroupElement) -> GroupElement:
+        if not isinstance(other, GroupElement) or other.group is not self.group:
+            raise GroupError("can only multiply elements of the same group")
+        return self.group.elements[int(self.group.table[self.index, other.index])]
+
+    def inverse(self) -> GroupElement:
+        return self.group.elements[int(self.group.inverse_index[self.index])]
+
+    def __pow__(self, k: int) -> GroupElement:
+        out = self.group.identity
+        base = self if k >= 0 else self.inverse()
+        for _ in range(abs(int(k))):
+            out = out * base
+        return out
+
+    @property
+    def order(self) -> int:
+        return self.group.element_order(self.index)
+
+    def __int__(self) -> int:
+        return self.index
+
+    def __index__(self) -> int:
+        return self.index
+
+    def __repr__(self) -> str:
+        return f"<{self.name} in {self.group.name}>"
+
+    def __hash__(self) -> int:
+        return hash((id(self.group), self.index))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, GroupElement) and other.group is self.group and other.index == self.index
+
+
+class FiniteGroup:
+    """A finite group given by its Cayley table.
+
+    Parameters
+    ----------
+    table: (N, N) int array, ``table[a, b]`` the index of ``a * b``; index 0 must be the identity.
+    names: element names (``names[0]`` is the identity's).
+    generators: indices of a generating set.
+    name: the group's name ("C2", "K4", ...); guessed from the structure when omitted.
+    """
+
+    def __init__(self, table, names: Sequence[str] | None = None, generators: Sequence[int] = (),
+                 name: str | None = None, realization: np.ndarray | None = None):
+        table = np.asarray(table, dtype=np.int64)
+        n = table.shape[0]
+        if table.ndim != 2 or table.shape != (n, n) or n == 0:
+            raise GroupError(f"Cayley table must be square and non-empty, got shape {table.shape}")
+        if table.min() < 0 or table.max() >= n:
+            raise GroupError("Cayley table entries must be element indices 0..N-1")
+        ident = np.arange(n)
+        if not (np.array_equal(table[0], ident) and np.array_equal(table[:, 0], ident)):
+            raise GroupError("element 0 must be the identity of the Cayley table")
+        for a in range(n):
+            if len(np.unique(table[a])) != n or len(np.unique(table[:, a])) != n:
+                raise GroupError(f"Cayley table is not a Latin square (row/column {a})")
+        # associativity: table[table[a, b], c] == table[a, table[b, c]] for all a, b, c
+        lhs = table[table[:, :, None], np.arange(n)[None, None, :]]
+        rhs = table[np.arange(n)[:, None, None], table[None, :, :]]
+        if not np.array_equal(lhs, rhs):
+            a, b, c = np.argwhere(lhs != rhs)[0]
+            raise GroupError(f"Cayley table is not associative: ({a}*{b})*{c} != {a}*({b}*{c})")
+        self.table = table
+        self.inverse_index = np.argmax(table == 0, axis=1)
+        self.names = list(names) if names is not None else ["e"] + [f"g{i}" for i in range(1, n)]
+        if len(self.names) != n:
+            raise GroupError(f"got {len(self.names)} names for a group of order {n}")
+        self.generator_indices = [int(g) for g in generators]
+        if not self.generator_indices and n > 1:
+            self.generator_indices = _greedy_generators(table)
+        self._build_words()
+        self.elements = [GroupElement(self, i) for i in range(n)]
+        #: optional faithful realization: (N, d, d) matrices the group was built from
+        self.realization = realization
+        self.name = name or _guess_name(self)
+
+    # ----------------------------------------------------------------- basic API
+    def __len__(self) -> int:
+        return self.table.shape[0]
+
+    @property
+    def order(self) -> int:
+        return len(self)
+
+    @property
+    def identity(self) -> GroupElement:
+        return self.elements[0]
+
+    @property
+    def generators(self) -> list[GroupElement]:
+        return [self.elements[i] for i in self.generator_indices]
+
+    def __iter__(self):
+        return iter(self.elements)
+
+    def __repr__(self) -> str:
+        return f"FiniteGroup({self.name}, order={len(self)})"
+
+    def element(self, key) -> GroupElement:
+        """The element given by a :class:`GroupElement`, an index or a name."""
+        if isinstance(key, GroupElement):
+            if key.group is not self:
+                raise GroupError(f"element {key.name!r} belongs to another group")
+            return key
+        if isinstance(key, str):
+            try:
+                return self.elements[self.names.index(key)]
+            except ValueError:
+                raise GroupError(f"no element named {key!r} in {self.name}; names: {self.names}") from None
+        if isinstance(key, (int, np.integer)):
+            if not 0 <= int(key) < len(self):
+                raise GroupError(f"element index {key} out of range for a group of order {len(self)}")
+            return self.elements[int(key)]
+        raise GroupError(f"cannot interpret {key!r} as an element of {self.name}")
+
+    def index(self, key) -> int:
+        return self.element(key).index
+
+    def mul(self, a, b) -> int:
+        return int(self.table[self.index(a), self.index(b)])
+
+    def inv(self, a) -> int:
+        return int(self.inverse_index[self.index(a)])
+
+    def element_order(self, a) -> int:
+        a = self.index(a)
+        k, x = 1, a
+        while x != 0:
+            x = int(self.table[x, a])
+            k += 1
+        return k
+
+    @property
+    def is_abelian(self) -> bool:
+        return bool(np.array_equal(self.table, self.table.T))
+
+    def conjugacy_classes(self) -> list[list[int]]:
+        """Conjugacy classes as lists of element indices (the identity's class first)."""
+        seen = np.zeros(len(self), bool)
+        classes = []
+        for a in range(len(self)):
+            if seen[a]:
+                continue
+            cls = sorted({int(self.table[self.table[h, a], self.inverse_index[h]]) for h in range(len(self))})
+            seen[cls] = True
+            classes.append(cls)
+        return classes
+
+    # -------------------------------------------------------------- words
+    def _build_words(self) -> None:
+        """BFS from the identity: element = parent * generator (right multiplication)."""
+        n = len(self)
+        parent = np.full(n, -1, dtype=np.int64)
+        last_gen = np.full(n, -1, dtype=np.int64)
+        depth = np.full(n, -1, dtype=np.int64)
+        depth[0] = 0
+        order = [0]
+        frontier = [0]
+        while frontier:
+            nxt = []
+            for a in frontier:
+                for k, g in enumerate(self.generator_indices):
+                    b = int(self.table[a, g])
+                    if depth[b] < 0:
+                        depth[b], parent[b], last_gen[b] = depth[a] + 1, a, k
+                        nxt.append(b)
+                        order.append(b)
+            frontier = nxt
+        if len(order) != n:
+            missing = [self.names[i] if hasattr(self, "names") else i for i in range(n) if depth[i] < 0]
+            raise GroupError(f"generators do not generate the group; unreachable: {missing[:5]}")
+        self.word_parent, self.word_last_gen, self.word_depth = parent, last_gen, depth
+        self.bfs_order = np.asarray(order, dtype=np.int64)
+
+    def word(self, a) -> list[int]:
+        """Generator positions k such that element = gen[k0] * gen[k1] * ..."""
+        a = self.index(a)
+        out = []
+        while a != 0:
+            out.append(int(self.word_last_gen[a]))
+            a = int(self.word_parent[a])
+        return out[::-1]
+
+    # -------------------------------------------------------------- subgroups
+    def subgroup(self, generators, name: str | None = None) -> tuple[FiniteGroup, np.ndarray]:
+        """The subgroup generated by ``generators`` (elements, indices or names).
+
+        Returns ``(H, embedding)`` where ``embedding[h]`` is the index in this group of H's element h.
+        """
+        gens = [self.index(g) for g in generators]
+        members = [0]
+        seen = {0}
+        frontier = [0]
+        while frontier:
+            nxt = []
+            for a in frontier:
+                for g in gens:
+                    b = int(self.table[a, g])
+                    if b not in seen:
+                        seen.add(b)
+                        members.append(b)
+                        nxt.append(b)
+            frontier = nxt
+        members = np.asarray(members, dtype=np.int64)
+        pos = {int(m): i for i, m in enumerate(members)}
+        sub_table = np.array([[pos[int(self.table[a, b])] for b in members] for a in members], dtype=np.int64)
+        real = self.realization[members] if self.realization is not None else None
+        h = FiniteGroup(sub_table, [self.names[m] for m in members], [pos[g] for g in dict.fromkeys(gens)],
+                        name=name, realization=real)
+        return h, members
+
+    def is_isomorphic_to(self, other: FiniteGroup) -> bool:
+        """A cheap structural test (order, abelian, element-order histogram); exact for order < 16."""
+        if len(self) != len(other) or self.is_abelian != other.is_abelian:
+            return False
+        return sorted(self.element_order(i) for i in range(len(self))) == sorted(
+            other.element_order(i) for i in range(len(other)))
+
+
+def _greedy_generators(table: np.ndarray) -> list[int]:
+    n = table.shape[0]
+    gens: list[int] = []
+    span = {0}
+    for a in range(1, n):
+        if a in span:
+            continue
+        gens.append(a)
+        span = {0}
+        frontier = [0]
+        while frontier:
+            nxt = []
+            for x in frontier:
+                for g in gens:
+                    y = int(table[x, g])
+                    if y not in span:
+                        span.add(y)
+                        nxt.append(y)
+            frontier = nxt
+        if len(span) == n:
+            break
+    return gens
+
+
+def _guess_name(G: FiniteGroup) -> str:
+    n = len(G)
+    orders = [G.element_order(i) for i in range(n)]
+    if n == 1:
+        return "C1"
+    if max(orders) == n:
+        return f"C{n}"
+    if G.is_abelian and all(o <= 2 for o in orders):
+        k = int(round(np.log2(n)))
+        return "K4" if n == 4 else "x".join(["C2"] * k)
+    if not G.is_abelian and n % 2 == 0 and max(orders) == n // 2:
+        half = n // 2
+        if sum(1 for o in orders if o == 2) >= half:  # D_k has k reflections (+1 rotation if k even)
+            return f"D{half}"
+    return f"G{n}"
+
+
+# ------------------------------------------------------------------ closure from generators
+def _as_action(gen, dim_hint: int | None):
+    """Normalize a generator to (kind, key, matrix)."""
+    if isinstance(gen, tuple) and len(gen) == 2:
+        perm = np.asarray(gen[0])
+        signs = np.asarray(gen[1])
+        if perm.ndim != 1 or signs.shape != perm.shape:
+            raise GroupError(f"signed permutation needs 1-D perm and signs of equal length, got "
+                             f"{perm.shape} and {signs.shape}")
+        d = perm.shape[0]
+        if not np.issubdtype(perm.dtype, np.integer):
+            if not np.allclose(perm, np.round(perm)):
+                raise GroupError("permutation entries must be integers")
+            perm = np.round(perm).astype(np.int64)
+        if sorted(perm.tolist()) != list(range(d)):
+            raise GroupError(f"not invertible: {perm.tolist()} is not a permutation of 0..{d - 1}")
+        if not np.all(np.isin(signs, (-1, 1))):
+            raise GroupError(f"signs must be +1 or -1, got {np.unique(signs).tolist()}")
+        m = np.zeros((d, d))
+        m[np.arange(d), perm] = signs
+        return m
+    m = np.asarray(gen, dtype=np.float64)
+    if m.ndim != 2 or m.shape[0] != m.shape[1]:
+        raise GroupError(f"a matrix generator must be square, got shape {m.shape}")
+    if abs(np.linalg.det(m)) < 1e-9:
+        raise GroupError("not invertible: generator matrix is singular")
+    if not np.allclose(m @ m.T, np.eye(m.shape[0]), atol=1e-6):
+        raise GroupError("matrix generators must be orthogonal (M M^T = I) to generate a finite group")
+    return m
+
+
+def from_generators(generators: Sequence, names: Sequence[str] | None = None, *,
+                    max_order: int = DEFAULT_MAX_ORDER, name: str | None = None,
+                    atol: float = 1e-6) -> FiniteGroup:
+    """The finite group generated by signed permutations ``(perm, signs)`` or orthogonal matrices.
+
+    Element names are words in the generator names (``"e"``, ``"g_s"``, ``"g_s*g_t"``).
+    Raises :class:`GroupError` when a generator is not invertible, generators have different
+    dimensions, or the closure exceeds ``max_order`` elements.
+    """
+    if len(generators) == 0:
+        raise GroupError("need at least one generator")
+    mats = [_as_action(g, None) for g in generators]
+    dims = {m.shape[0] for m in mats}
+    if len(dims) != 1:
+        raise GroupError(f"generators act on spaces of different dimension: {sorted(dims)}")
+    d = dims.pop()
+    gen_names = list(names) if names is not None else [f"g{i + 1}" for i in range(len(mats))]
+    if len(gen_names) != len(mats):
+        raise GroupError(f"got {len(gen_names)} names for {len(mats)} generators")
+    if len(set(gen_names)) != len(gen_names) or "e" in gen_names:
+        raise GroupError(f"generator names must be distinct and not 'e': {gen_names}")
+    scale = 1.0 / atol
+
+    def key(m):
+        return np.round(m * scale).astype(np.int64).tobytes()
+
+    elems = [np.eye(d)]
+    elem_names = ["e"]
+    index = {key(elems[0]): 0}
+    frontier = [0]
+    while frontier:
+        nxt = []
+        for a in frontier:
+            for k, g in enumerate(mats):
+                m = elems[a] @ g
+                kk = key(m)
+                if kk not in index:
+                    if len(elems) >= max_order:
+                        raise GroupError(f"generators do not close into a group of at most {max_order} "
+                                         "elements (is an angle irrational, or a matrix not exactly orthogonal?)")
+                    index[kk] = len(elems)
+                    elems.append(m)
+                    elem_names.append(gen_names[k] if a == 0 else f"{elem_names[a]}*{gen_names[k]}")
+                    nxt.append(index[kk])
+        frontier = nxt
+    n = len(elems)
+    stack = np.stack(elems)
+    table = np.empty((n, n), dtype=np.int64)
+    for a in range(n):
+        prods = np.einsum("ij,njk->nik", stack[a], stack)
+        for b in range(n):
+            kk = key(prods[b])
+            if kk not in index:
+                raise GroupError("generators are inconsistent: a product fell outside the closure "
+                                 "(matrices are not exactly orthogonal within tolerance)")
+            table[a, b] = index[kk]
+    gen_idx = [index[key(m)] for m in mats]
+    # keep only distinct, non-identity generators
+    seen, gens = set(), []
+    for gi in gen_idx:
+        if gi != 0 and gi not in seen:
+            seen.add(gi)
+            gens.append(gi)
+    return FiniteGroup(table, elem_names, gens, name=name, realization=stack)
+
+
+# ------------------------------------------------------------------ named groups
+def cyclic(n: int) -> FiniteGroup:
+    """The cyclic group C_n = <r | r^n = e>; element k is r^k."""
+    if int(n) < 1:
+        raise GroupError(f"cyclic group order must be >= 1, got {n}")
+    n = int(n)
+    table = (np.arange(n)[:, None] + np.arange(n)[None, :]) % n
+    names = ["e", "r"] + [f"r^{k}" for k in range(2, n)]
+    return FiniteGroup(table, names[:n], [1] if n > 1 else [], name=f"C{n}")
+
+
+def dihedral(n: int) -> FiniteGroup:
+    """The dihedral group D_n of order 2n: rotations r^k (k < n) then reflections s r^k.
+
+    Element index k is r^k and n + k is s r^k, with s r s = r^-1. D_2 is isomorphic to K4.
+    """
+    n = int(n)
+    if n < 1:
+        raise GroupError(f"dihedral group needs n >= 1, got {n}")
+
+    def mul(a, b):
+        fa, ka = divmod(a, n)
+        fb, kb = divmod(b, n)
+        # (s^fa r^ka)(s^fb r^kb) = s^(fa+fb) r^((-1)^fb ka + kb)
+        k = ((-ka if fb else ka) + kb) % n
+        return ((fa + fb) % 2) * n + k
+
+    N = 2 * n
+    table = np.array([[mul(a, b) for b in range(N)] for a in range(N)], dtype=np.int64)
+    rn = ["e", "r"] + [f"r^{k}" for k in range(2, n)]
+    sn = ["s"] + [f"s*{x}" for x in rn[1:]]
+    gens = [1, n] if n > 1 else [n]
+    return FiniteGroup(table, rn[:n] + sn[:n], gens, name=f"D{n}")
+
+
+def klein4() -> FiniteGroup:
+    """The Klein four-group K4 = C2 x C2 = {e, a, b, ab}."""
+    table = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+    return FiniteGroup(table, ["e", "a", "b", "ab"], [1, 2], name="K4")
+
+
+def direct_product(G: FiniteGroup, H: FiniteGroup) -> FiniteGroup:
+    """G x H; element (g, h) has index g * |H| + h and name ``"(g,h)"``."""
+    ng, nh = len(G), len(H)
+    gi, hi = np.divmod(np.arange(ng * nh), nh)
+    table = G.table[gi[:, None], gi[None, :]] * nh + H.table[hi[:, None], hi[None, :]]
+    names = [f"({G.names[a]},{H.names[b]})" for a, b in zip(gi, hi)]
+    names[0] = "e"
+    gens = [g * nh for g in G.generator_indices] + list(H.generator_indices)
+    name = "K4" if (G.name == "C2" and H.name == "C2") else f"{G.name}x{H.name}"
+    if name.replace("K4", "C2xC2").replace("x", "").replace("C2", "") == "" and name != "K4":
+        name = name.replace("K4", "C2xC2")
+    return FiniteGroup(table, names, gens, name=name)

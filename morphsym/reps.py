@@ -1,0 +1,421 @@
+"""Representations of finite groups: signed permutations first, dense orthogonal matrices as fallback.
+
+A signed-permutation representation stores, for every group element g, an index array ``perm[g]`` and a
+sign array ``signs[g]`` meaning ``(rho(g) x)[i] = signs[g, i] * x[perm[g, i]]``; its matrix has
+``M[i, perm[i]] = signs[i]``.  Composition: ``perm[g h] = perm[h][perm[g]]``,
+``signs[g h] = signs[g] * signs[h][perm[g]]``.  Other representations keep an ``(N, d, d)`` array.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .groups import FiniteGroup, GroupError
+
+__all__ = [
+    "RepError",
+    "Rep",
+    "regular",
+    "trivial",
+    "signed_perm",
+    "permutation",
+    "dense",
+    "direct_sum",
+    "copies",
+    "tensor",
+    "hom_dim",
+    "fixed_point_count",
+    "coordinate_orbits",
+    "invariant_basis",
+]
+
+
+class RepError(ValueError):
+    """Raised for an invalid representation (not a homomorphism, wrong shapes, mismatched groups)."""
+
+
+class Rep:
+    """A representation of a :class:`~morphsym.groups.FiniteGroup` on R^dim.
+
+    Build with :func:`signed_perm`, :func:`dense`, :func:`regular`, :func:`trivial`, :func:`direct_sum`,
+    or directly from full arrays ``Rep(G, perms=..., signs=...)`` / ``Rep(G, matrices=...)``.
+    Construction checks the homomorphism property rho(a b) = rho(a) rho(b) for all pairs.
+    """
+
+    def __init__(self, group: FiniteGroup, *, perms=None, signs=None, matrices=None, name: str | None = None,
+                 check: bool = True, atol: float = 1e-6):
+        if not isinstance(group, FiniteGroup):
+            raise RepError(f"expected a FiniteGroup, got {type(group).__name__}")
+        self.group = group
+        self.name = name
+        n = len(group)
+        if perms is not None:
+            perms = np.asarray(perms)
+            if perms.ndim != 2 or perms.shape[0] != n:
+                raise RepError(f"perms must have shape (|G|={n}, dim), got {perms.shape}")
+            d = perms.shape[1]
+            signs = np.ones((n, d), np.int8) if signs is None else np.asarray(signs)
+            if signs.shape != perms.shape:
+                raise RepError(f"signs shape {signs.shape} differs from perms shape {perms.shape}")
+            if not np.all(np.isin(signs, (-1, 1))):
+                raise RepError("signs must be +1 or -1")
+            srt = np.sort(perms, axis=1)
+            if d and not np.array_equal(srt, np.broadcast_to(np.arange(d), perms.shape)):
+                bad = int(np.argmax(np.any(srt != np.arange(d), axis=1)))
+                raise RepError(f"perms[{group.names[bad]}] is not a permutation of 0..{d - 1}")
+            self.perms = perms.astype(np.int64)
+            self.signs = signs.astype(np.int8)
+            self._matrices = None
+            self.dim = d
+        elif matrices is not None:
+            mats = np.asarray(matrices, dtype=np.float64)
+            if mats.ndim != 3 or mats.shape[0] != n or mats.shape[1] != mats.shape[2]:
+                raise RepError(f"matrices must have shape (|G|={n}, d, d), got {mats.shape}")
+            self.perms, self.signs = _as_signed_perms(mats, atol)
+            self._matrices = None if self.perms is not None else mats
+            self.dim = mats.shape[1]
+        else:
+            raise RepError("give either perms (and signs) or matrices")
+        if check:
+            self._check(atol)
+
+    # ---------------------------------------------------------------- checks
+    def _check(self, atol: float) -> None:
+        G = self.group
+        n = len(G)
+        if self.is_signed_perm:
+            if not (np.array_equal(self.perms[0], np.arange(self.dim)) and np.all(self.signs[0] == 1)):
+                raise RepError("rho(e) is not the identity")
+            P, S = self.perms, self.signs.astype(np.int64)
+            # composed[a, b, i] = P[b, P[a, i]]
+            comp = P[np.arange(n)[None, :, None], P[:, None, :]]
+            comp_s = S[:, None, :] * S[np.arange(n)[None, :, None], P[:, None, :]]
+            bad = np.any(comp != P[G.table], axis=2) | np.any(comp_s != S[G.table], axis=2)
+        else:
+            M = self._matrices
+            if not np.allclose(M[0], np.eye(self.dim), atol=atol):
+                raise RepError("rho(e) is not the identity")
+            prod = np.einsum("aij,bjk->abik", M, M)
+            bad = ~np.all(np.isclose(prod, M[G.table], atol=atol), axis=(2, 3))
+        if bad.any():
+            a, b = np.argwhere(bad)[0]
+            raise RepError(f"not a homomorphism: rho({G.names[a]}) rho({G.names[b]}) != "
+                           f"rho({G.names[G.table[a, b]]})")
+
+    # ---------------------------------------------------------------- properties
+    @property
+    def is_signed_perm(self) -> bool:
+        return self.perms is not None
+
+    @property
+    def is_permutation(self) -> bool:
+        """True for an unsigned permutation representation (all signs +1)."""
+        return self.perms is not None and bool(np.all(self.signs == 1))
+
+    def __repr__(self) -> str:
+        kind = "perm" if self.is_permutation else ("signed-perm" if self.is_signed_perm else "dense")
+        label = f" {self.name!r}" if self.name else ""
+        return f"Rep{label}({self.group.name}, dim={self.dim}, {kind})"
+
+    def _idx(self, g) -> int:
+        return self.group.index(g)
+
+    def matrix(self, g) -> np.ndarray:
+        """rho(g) as a dense (dim, dim) NumPy array."""
+        a = self._idx(g)
+        if self._matrices is not None:
+            return self._matrices[a].copy()
+        m = np.zeros((self.dim, self.dim))
+        m[np.arange(self.dim), self.perms[a]] = self.signs[a]
+        return m
+
+    def matrices(self) -> np.ndarray:
+        """All rho(g) stacked, shape (|G|, dim, dim)."""
+        if self._matrices is not None:
+            return self._matrices.copy()
+        return np.stack([self.matrix(a) for a in range(len(self.group))]) if self.dim else np.zeros(
+            (len(self.group), 0, 0))
+
+    def character(self, g) -> float:
+        """chi(g) = trace rho(g) (signed for signed permutations)."""
+        a = self._idx(g)
+        if self.is_signed_perm:
+            fixed = self.perms[a] == np.arange(self.dim)
+            return float(self.signs[a][fixed].sum())
+        return float(np.trace(self._matrices[a]))
+
+    def characters(self) -> np.ndarray:
+        return np.array([self.character(a) for a in range(len(self.group))])
+
+    def fixed_points(self, g) -> int:
+        """Number of diagonal entries of rho(g) equal to +1 (the paper's chi^1, supp. eq. 13)."""
+        a = self._idx(g)
+        if self.is_signed_perm:
+            return int(np.sum((self.perms[a] == np.arange(self.dim)) & (self.signs[a] == 1)))
+        return int(np.sum(np.isclose(np.diag(self._matrices[a]), 1.0)))
+
+    # ---------------------------------------------------------------- combinators
+    def __add__(self, other: Rep) -> Rep:
+        return direct_sum(self, other)
+
+    def __mul__(self, k: int) -> Rep:
+        return copies(self, k)
+
+    __rmul__ = __mul__
+
+    def restrict(self, subgroup: FiniteGroup, embedding) -> Rep:
+        """The restriction to a subgroup H, given ``embedding[h]`` = index in this group of h."""
+        emb = np.asarray(embedding, dtype=np.int64)
+        if emb.shape != (len(subgroup),):
+            raise RepError(f"embedding must list {len(subgroup)} parent indices, got shape {emb.shape}")
+        if self.is_signed_perm:
+            return Rep(subgroup, perms=self.perms[emb], signs=self.signs[emb], name=self.name)
+        return Rep(subgroup, matrices=self._matrices[emb], name=self.name)
+
+    def apply(self, g, x: np.ndarray) -> np.ndarray:
+        """rho(g) x along the last axis of a NumPy array."""
+        a = self._idx(g)
+        x = np.asarray(x)
+        if x.shape[-1] != self.dim:
+            raise RepError(f"last dimension {x.shape[-1]} does not match the rep's dim {self.dim}")
+        if self.is_signed_perm:
+            return x[..., self.perms[a]] * self.signs[a]
+        return x @ self._matrices[a].T
+
+
+def _as_signed_perms(mats: np.ndarray, atol: float):
+    """(perms, signs) if every matrix is a signed permutation, else (None, None)."""
+    n, d, _ = mats.shape
+    if d == 0:
+        return np.zeros((n, 0), np.int64), np.zeros((n, 0), np.int8)
+    rounded = np.round(mats)
+    if not np.allclose(mats, rounded, atol=atol):
+        return None, None
+    nz = rounded != 0
+    if not (np.all(nz.sum(axis=2) == 1) and np.all(nz.sum(axis=1) == 1)):
+        return None, None
+    if not np.all(np.isin(rounded[nz], (-1.0, 1.0))):
+        return None, None
+    perms = np.argmax(nz, axis=2)
+    signs = np.take_along_axis(rounded, perms[..., None], axis=2)[..., 0].astype(np.int8)
+    return perms.astype(np.int64), signs
+
+
+def _extend_from_generators(G: FiniteGroup, images: Mapping, compose, identity):
+    """Images of all elements from images of a generating set, by BFS over words."""
+    if not isinstance(images, Mapping) or not images:
+        raise RepError("give the generator images as a non-empty dict {generator: image}")
+    gens = []
+    for key, img in images.items():
+        try:
+            gens.append((G.index(key), img))
+        except GroupError as exc:
+            raise RepError(str(exc)) from None
+    out = {0: identity}
+    frontier = [0]
+    while frontier:
+        nxt = []
+        for a in frontier:
+            for gi, img in gens:
+                b = int(G.table[a, gi])
+                if b not in out:
+                    out[b] = compose(out[a], img)
+                    nxt.append(b)
+        frontier = nxt
+    if len(out) != len(G):
+        missing = [G.names[i] for i in range(len(G)) if i not in out]
+        raise RepError(f"images were given for elements that do not generate {G.name}; unreached: {missing}")
+    return [out[i] for i in range(len(G))]
+
+
+def signed_perm(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
+    """A signed-permutation rep from generator images ``{g: (perm, signs)}`` (or ``{g: perm}``).
+
+    ``(rho(g) x)[i] = signs[i] * x[perm[i]]``; extended to all of G by products and checked.
+    """
+    norm = {}
+    dims = set()
+    for key, img in images.items():
+        if isinstance(img, tuple) and len(img) == 2:
+            p, s = np.asarray(img[0]), np.asarray(img[1])
+        else:
+            p = np.asarray(img)
+            s = np.ones_like(p)
+        if p.ndim != 1 or s.shape != p.shape:
+            raise RepError(f"image of {key!r}: perm and signs must be 1-D of equal length")
+        if sorted(p.tolist()) != list(range(len(p))):
+            raise RepError(f"image of {key!r}: {p.tolist()} is not a permutation of 0..{len(p) - 1}")
+        if not np.all(np.isin(s, (-1, 1))):
+            raise RepError(f"image of {key!r}: signs must be +1 or -1")
+        norm[key] = (p.astype(np.int64), s.astype(np.int64))
+        dims.add(len(p))
+    if len(dims) != 1:
+        raise RepError(f"generator images have different dimensions: {sorted(dims)}")
+    d = dims.pop()
+
+    def compose(gh_a, gh_b):
+        (pa, sa), (pb, sb) = gh_a, gh_b
+        return pb[pa], sa * sb[pa]
+
+    allimg = _extend_from_generators(G, norm, compose, (np.arange(d), np.ones(d, np.int64)))
+    return Rep(G, perms=np.stack([p for p, _ in allimg]), signs=np.stack([s for _, s in allimg]), name=name)
+
+
+def permutation(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
+    """An (unsigned) permutation rep from generator images ``{g: perm}``."""
+    return signed_perm(G, {k: np.asarray(v) for k, v in images.items()}, name=name)
+
+
+def dense(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
+    """A rep from generator matrices ``{g: matrix}``; stored as signed permutations when they are."""
+    mats = {}
+    dims = set()
+    for key, m in images.items():
+        m = np.asarray(m, dtype=np.float64)
+        if m.ndim != 2 or m.shape[0] != m.shape[1]:
+            raise RepError(f"image of {key!r} must be a square matrix, got shape {m.shape}")
+        mats[key] = m
+        dims.add(m.shape[0])
+    if len(dims) != 1:
+        raise RepError(f"generator images have different dimensions: {sorted(dims)}")
+    d = dims.pop()
+    allm = _extend_from_generators(G, mats, lambda a, b: a @ b, np.eye(d))
+    return Rep(G, matrices=np.stack(allm), name=name)
+
+
+def regular(G: FiniteGroup) -> Rep:
+    """The regular rep: rho(g) e_h = e_{g h}, i.e. (rho(g) x)[i] = x[g^-1 i]."""
+    perms = G.table[G.inverse_index]  # perms[g, i] = table[g^-1, i]
+    return Rep(G, perms=perms, name="regular", check=False)
+
+
+def trivial(G: FiniteGroup, dim: int = 1) -> Rep:
+    """The trivial rep on R^dim."""
+    n = len(G)
+    return Rep(G, perms=np.tile(np.arange(dim), (n, 1)), signs=np.ones((n, dim), np.int8), name="trivial",
+               check=False)
+
+
+def _same_group(reps) -> FiniteGroup:
+    if not reps:
+        raise RepError("need at least one representation")
+    G = reps[0].group
+    for r in reps[1:]:
+        if r.group is not G:
+            raise RepError(f"representations of different groups: {G.name} and {r.group.name} "
+                           "(build them from the same FiniteGroup object)")
+    return G
+
+
+def direct_sum(*reps: Rep, name: str | None = None) -> Rep:
+    """rho_1 (+) rho_2 (+) ...: block-diagonal, coordinates concatenated in order."""
+    G = _same_group(list(reps))
+    if all(r.is_signed_perm for r in reps):
+        offsets = np.cumsum([0] + [r.dim for r in reps])
+        perms = np.concatenate([r.perms + o for r, o in zip(reps, offsets)], axis=1)
+        signs = np.concatenate([r.signs for r in reps], axis=1)
+        return Rep(G, perms=perms, signs=signs, name=name, check=False)
+    n = len(G)
+    d = sum(r.dim for r in reps)
+    m = np.zeros((n, d, d))
+    o = 0
+    for r in reps:
+        m[:, o:o + r.dim, o:o + r.dim] = r.matrices()
+        o += r.dim
+    return Rep(G, matrices=m, name=name, check=False)
+
+
+def copies(rep: Rep, k: int) -> Rep:
+    """k copies rho (+) ... (+) rho."""
+    if int(k) < 1:
+        raise RepError(f"number of copies must be >= 1, got {k}")
+    return direct_sum(*([rep] * int(k)), name=f"{rep.name}*{k}" if rep.name else None)
+
+
+def tensor(a: Rep, b: Rep, name: str | None = None) -> Rep:
+    """rho_a (x) rho_b, coordinate (i, j) at index i * b.dim + j."""
+    G = _same_group([a, b])
+    if a.is_signed_perm and b.is_signed_perm:
+        perms = a.perms[:, :, None] * b.dim + b.perms[:, None, :]
+        signs = a.signs[:, :, None].astype(np.int64) * b.signs[:, None, :]
+        n = len(G)
+        return Rep(G, perms=perms.reshape(n, -1), signs=signs.reshape(n, -1), name=name, check=False)
+    ma, mb = a.matrices(), b.matrices()
+    return Rep(G, matrices=np.einsum("gij,gkl->gikjl", ma, mb).reshape(len(G), a.dim * b.dim, -1),
+               name=name, check=False)
+
+
+def hom_dim(in_rep: Rep, out_rep: Rep) -> int:
+    """dim Hom_G(in, out) = (1/|G|) sum_g chi_in(g^-1) chi_out(g): the number of free parameters."""
+    G = _same_group([in_rep, out_rep])
+    ci, co = in_rep.characters(), out_rep.characters()
+    val = float(np.dot(ci[G.inverse_index], co)) / len(G)
+    r = int(round(val))
+    if abs(val - r) > 1e-6:
+        raise RepError(f"character inner product {val} is not an integer; is a rep not orthogonal?")
+    return r
+
+
+def fixed_point_count(in_rep: Rep, out_rep: Rep) -> float:
+    """The paper's supp. eq. 13: (1/|G|) sum_g chi1_in(g^-1) chi1_out(g), chi1 = #diagonal entries = +1.
+
+    Exact for unsigned permutation reps only; with signs it miscounts (see :func:`hom_dim`).
+    """
+    G = _same_group([in_rep, out_rep])
+    fi = np.array([in_rep.fixed_points(int(G.inverse_index[g])) for g in range(len(G))])
+    fo = np.array([out_rep.fixed_points(g) for g in range(len(G))])
+    return float(np.dot(fi, fo)) / len(G)
+
+
+def coordinate_orbits(rep: Rep) -> tuple[np.ndarray, np.ndarray]:
+    """Orbits of coordinates under a signed-permutation rep.
+
+    Returns ``(rep_index, sign)``: for each coordinate i, the smallest index r in its orbit and the sign s
+    with invariant vectors satisfying x[i] = s * x[r]; s = 0 where the orbit is forced to zero (some g maps
+    a coordinate to its own negative). Vectorized over coordinates, one pass per group element.
+    """
+    if not rep.is_signed_perm:
+        raise RepError("coordinate orbits need a signed-permutation rep")
+    return orbit_representatives(rep.perms, rep.signs)
+
+
+def orbit_representatives(targets: np.ndarray, signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Core of the linear-time basis: per entry, the minimum target over g and its sign (0 on conflict).
+
+    ``targets[g, x]`` is the entry that x is tied to by g (x = signs[g, x] * w[targets[g, x]]).
+    """
+    best = targets[0].copy()
+    best_sign = signs[0].astype(np.int8).copy()
+    conflict = np.zeros(best.shape, bool)
+    for g in range(1, targets.shape[0]):
+        t = targets[g]
+        s = signs[g]
+        lower = t < best
+        same = t == best
+        conflict |= same & (s != best_sign)
+        conflict[lower] = False
+        best[lower] = t[lower]
+        best_sign[lower] = s[lower]
+    # an orbit is zero iff its representative conflicts (conflicts are orbit-wide)
+    zero = conflict | conflict[best]
+    best_sign[zero] = 0
+    return best, best_sign
+
+
+def invariant_basis(rep: Rep, atol: float = 1e-8) -> np.ndarray:
+    """An orthonormal basis (dim, k) of the invariant subspace {x : rho(g) x = x for all g}."""
+    if rep.is_signed_perm:
+        best, sign = coordinate_orbits(rep)
+        reps_ = np.flatnonzero((best == np.arange(rep.dim)) & (sign != 0))
+        B = np.zeros((rep.dim, len(reps_)))
+        col = {int(r): k for k, r in enumerate(reps_)}
+        for i in range(rep.dim):
+            if sign[i] != 0:
+                B[i, col[int(best[i])]] = sign[i]
+        return B / np.linalg.norm(B, axis=0, keepdims=True) if B.shape[1] else B
+    P = rep.matrices().mean(axis=0)  # projector onto the invariant subspace
+    u, s, _ = np.linalg.svd(P)
+    return u[:, s > 0.5]
+
