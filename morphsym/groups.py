@@ -456,7 +456,7 @@ def direct_product(G: FiniteGroup, H: FiniteGroup) -> FiniteGroup:
     names = [f"({G.names[a]},{H.names[b]})" for a, b in zip(gi, hi)]
     names[0] = "e"
     gens = [g * nh for g in G.generator_indices] + list(H.generator_indices)
-    name = "K4" if (G.name == "C2" and H.name == "C2") else f"{G.name}x{H.name}"
-    if name.replace("K4", "C2xC2").replace("x", "").replace("C2", "") == "" and name != "K4":
-        name = name.replace("K4", "C2xC2")
-    return FiniteGroup(table, names, gens, name=name)
+    P = FiniteGroup(table, names, gens)
+    if P.name.startswith("G"):  # no structural name found: use the product's
+        P.name = f"{G.name}x{H.name}"
+    return P
