@@ -1,0 +1,154 @@
+"""Orbit render: the configurations drawn are g.q (eq. 6), the PNG is written, the Cayley diagram is a group's."""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+from morphsym.groups import cyclic, dihedral, from_generators, klein4  # noqa: E402
+from morphsym.reps import Rep, signed_perm  # noqa: E402
+from morphsym.robots.symmetry import RobotSymmetry  # noqa: E402
+from morphsym.viz.cayley import cayley_edges, cayley_layout, draw_cayley  # noqa: E402
+from morphsym.viz.geometry import decimate, load_geometry, visual_model_from_urdf  # noqa: E402
+from morphsym.viz.orbit import OrbitError, orbit_configurations, sample_configuration, symmetry_elements_geometry  # noqa: E402
+from morphsym.viz.render import render_orbit  # noqa: E402
+from morphsym.viz.show import ConfigError, resolve_configuration  # noqa: E402
+
+
+def _erd_solo() -> Path:
+    share = Path(pin.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots"
+    path = share / "solo_description" / "robots" / "solo12.urdf"
+    if not path.exists():
+        pytest.skip("example-robot-data's Solo12 is not installed")
+    return path
+
+
+@pytest.fixture(scope="module")
+def solo():
+    """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
+    urdf = _erd_solo()
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    G = from_generators([np.diag([1.0, -1, 1]), np.diag([-1.0, 1, 1])], names=["g_s", "g_t"], name="K4")
+    rep_e3 = Rep(G, matrices=G.realization)
+    rep_q = signed_perm(G, {"g_s": (np.array([3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8]), np.array([-1, 1, 1] * 4)),
+                            "g_t": (np.array([6, 7, 8, 9, 10, 11, 0, 1, 2, 3, 4, 5]), np.array([1, -1, -1] * 4))})
+    names = [model.names[j] for j in range(2, model.njoints)]
+    sym = RobotSymmetry("solo", G, names, rep_q, rep_q, rep_e3, np.zeros(12))
+    return SimpleNamespace(name="solo", model=model, urdf_path=urdf, symmetry=sym, floating_base=True)
+
+
+def _joint_positions(model, q):
+    data = model.createData()
+    pin.forwardKinematics(model, data, q)
+    return np.array([data.oMi[j].translation for j in range(2, model.njoints)])
+
+
+def test_orbit_configurations_are_g_dot_q(solo):
+    model, sym = solo.model, solo.symmetry
+    q, v = sample_configuration(model, 7, np.random.default_rng(3))
+    configs = orbit_configurations(model, sym, q, v)
+    assert [c.element.index for c in configs] == list(range(len(sym.group)))
+    RB = pin.Quaternion(q[3:7]).toRotationMatrix()
+    P0 = _joint_positions(model, configs[0].q)
+    for c in configs:
+        R = sym.rep_E3.matrix(c.element)
+        np.testing.assert_allclose(c.q[7:], sym.act_q(c.element, q[7:]), atol=1e-12)
+        np.testing.assert_allclose(c.v[6:], sym.act_v(c.element, v[6:]), atol=1e-12)
+        np.testing.assert_allclose(c.q[:3], R @ q[:3], atol=1e-12)
+        RB_g = pin.Quaternion(c.q[3:7]).toRotationMatrix()
+        np.testing.assert_allclose(RB_g, R @ RB @ R.T, atol=1e-9)  # eq. 6: a proper base rotation
+        assert np.linalg.det(RB_g) == pytest.approx(1.0)
+        # geometry: copy g is the mirror/rotated image R x of copy e with symmetric limbs swapped
+        perm = sym.rep_Q.perms[c.element.index]
+        np.testing.assert_allclose(_joint_positions(model, c.q), (P0 @ R.T)[perm], atol=1e-9)
+
+
+def test_render_draws_the_orbit_and_momenta(solo, tmp_path):
+    model, sym = solo.model, solo.symmetry
+    q, v = sample_configuration(model, 7, np.random.default_rng(0))
+    geometry = load_geometry(model, visual_model_from_urdf(model, solo.urdf_path))
+    assert geometry.has_meshes and len(geometry.parts) >= 13
+    out = tmp_path / "orbit.png"
+    pic = render_orbit(model, sym, q, v, geometry=geometry, path=out)
+    expected = orbit_configurations(model, sym, q, v)
+    assert len(pic.configurations) == 4
+    for drawn, ref in zip(pic.configurations, expected):
+        np.testing.assert_array_equal(drawn.q, ref.q)
+    width, height = struct.unpack(">II", out.read_bytes()[16:24])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and width >= 800 and height >= 250
+    assert 20_000 < out.stat().st_size < 400_000
+    # the arrows g.h = (R l, det(R) R k) match Pinocchio's momentum of g.q, g.v (Solo's URDF is symmetric)
+    data = model.createData()
+    for c, lin, ang in zip(pic.configurations, pic.linear_momentum, pic.angular_momentum):
+        pin.computeCentroidalMomentum(model, data, c.q, c.v)
+        np.testing.assert_allclose(data.hg.linear, lin, atol=1e-3 * (1 + np.abs(lin).max()))
+        np.testing.assert_allclose(data.hg.angular, ang, atol=1e-3 * (1 + np.abs(ang).max()))
+
+
+def test_skeleton_render_without_meshes(solo, tmp_path):
+    q, v = sample_configuration(solo.model, 7, np.random.default_rng(1))
+    out = tmp_path / "skel.png"
+    render_orbit(solo.model, solo.symmetry, q, v, geometry=None, path=out)
+    assert 10_000 < out.stat().st_size < 400_000
+
+
+def test_bad_configurations_raise(solo, tmp_path):
+    with pytest.raises(OrbitError, match="nq"):
+        orbit_configurations(solo.model, solo.symmetry, np.zeros(5))
+    q = pin.neutral(solo.model)
+    q[3:7] = [0, 0, 0, 2.0]
+    with pytest.raises(OrbitError, match="quaternion"):
+        orbit_configurations(solo.model, solo.symmetry, q)
+    with pytest.raises(ConfigError, match="random"):
+        resolve_configuration(solo, str(tmp_path / "missing.json"))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"q": [0.0] * 4}))
+    with pytest.raises(ConfigError, match="4 entries"):
+        resolve_configuration(solo, str(bad))
+    joints = tmp_path / "joints.json"
+    joints.write_text(json.dumps({"q": list(np.linspace(-0.5, 0.5, 12))}))
+    qf, vf = resolve_configuration(solo, str(joints))
+    np.testing.assert_allclose(qf[7:], np.linspace(-0.5, 0.5, 12))
+    assert qf.shape == (19,) and vf.shape == (18,)
+
+
+def test_symmetry_elements_geometry():
+    kind, n = symmetry_elements_geometry(np.diag([1.0, -1, 1]))
+    assert kind == "plane" and abs(abs(n[1]) - 1) < 1e-9
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    kind, a = symmetry_elements_geometry(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]))
+    assert kind == "axis" and abs(abs(a[2]) - 1) < 1e-9
+    assert symmetry_elements_geometry(np.eye(3))[0] == "identity"
+    assert symmetry_elements_geometry(-np.eye(3))[0] == "point"
+
+
+@pytest.mark.parametrize("G", [klein4(), cyclic(3), dihedral(4)], ids=lambda G: G.name)
+def test_cayley_edges_follow_the_table(G, tmp_path):
+    edges = cayley_edges(G)
+    for a, b, k in edges:
+        assert b == G.table[a, G.generator_indices[k]]
+    # every element has one outgoing edge per generator (involution edges count for both ends)
+    for k, s in enumerate(G.generator_indices):
+        ends = [x for a, b, kk in edges if kk == k for x in ((a, b) if G.element_order(s) == 2 else (a,))]
+        assert sorted(ends) == list(range(len(G)))
+    pos = cayley_layout(G)
+    assert pos.shape == (len(G), 2) and len(np.unique(np.round(pos, 6), axis=0)) == len(G)
+    out = tmp_path / "cayley.png"
+    draw_cayley(G, out)
+    assert 5_000 < out.stat().st_size < 400_000
+
+
+def test_decimate_bounds_faces():
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=4)
+    v, f = decimate(mesh.vertices, mesh.faces, max_faces=500)
+    assert 50 < len(f) <= 500 and f.max() < len(v)
+    assert np.ptp(v, axis=0).min() > 1.8  # still a unit sphere's extent
