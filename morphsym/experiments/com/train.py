@@ -1,0 +1,148 @@
+"""One CoM regression run: split, standardize (equivariantly), train with early stopping, evaluate on the orbit.
+
+Models: ``mlp``; ``mlp-aug`` (the same MLP, each mini-batch sample transformed by a fresh random g, inputs
+and targets alike); ``emlp`` (hidden layers of hc // |G| regular-rep copies, so the same hc neurons).
+Metrics on the full group orbit of the test set: ``test_mse`` (standardized targets, mean over the 6
+coordinates), ``lin_cos`` / ``ang_cos`` (mean cosine similarity of predicted vs true l and k),
+``lin_norm_err`` / ``ang_norm_err`` (mean | |pred| - |true| | / mean |true|), ``equivariance_error``
+(relative, :func:`~morphsym.experiments.common.equivariance_error`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .. import common
+from .dataset import DEFAULT_CACHE, ComDataset, DatasetSpec, load_dataset, split_indices
+
+__all__ = ["RunConfig", "MODELS", "RESULT_COLUMNS", "DEFAULT_LR", "run_one", "build_com_model", "run_id"]
+
+MODELS = ("mlp", "mlp-aug", "emlp")
+RESULT_COLUMNS = ["model", "group", "hidden", "fraction", "n_train", "seed", "test_mse", "lin_cos", "ang_cos",
+                  "equivariance_error", "epochs", "seconds"]
+DEFAULT_LR = {"solo": 2.4e-3, "atlas": 1.5e-3}  # paper supp. table 2
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run depends on. ``seed`` seeds the training subset, init and shuffling; ``data_seed``
+    the dataset and its 70/15/15 split (shared by all runs of a sweep)."""
+
+    robot: str = "solo"
+    group: str = "K4"
+    model: str = "emlp"
+    hidden: int = 128
+    fraction: float = 1.0
+    seed: int = 0
+    samples: int = 100_000
+    data_seed: int = 0
+    symmetrize: str = "model"
+    lr: float | None = None
+    batch_size: int = 256
+    max_epochs: int = 600
+    patience: int = 50
+    num_layers: int = 2
+    activation: str = "elu"
+    device: str = "auto"
+    cache_dir: str | None = str(DEFAULT_CACHE)
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise ValueError(f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
+        if not 0.0 < float(self.fraction) <= 1.0:
+            raise ValueError(f"training fraction must be in (0, 1], got {self.fraction}")
+        if int(self.hidden) < 1:
+            raise ValueError(f"hidden width must be >= 1, got {self.hidden}")
+
+    @property
+    def learning_rate(self) -> float:
+        return float(self.lr) if self.lr is not None else DEFAULT_LR.get(self.robot, 1e-3)
+
+    @property
+    def dataset_spec(self) -> DatasetSpec:
+        return DatasetSpec(self.robot, self.group, int(self.samples), int(self.data_seed), self.symmetrize)
+
+
+def run_id(cfg: RunConfig) -> str:
+    """File-name-safe identifier of a run within a sweep."""
+    return f"{cfg.robot}-{cfg.group}-{cfg.model}-h{cfg.hidden}-f{cfg.fraction:g}-s{cfg.seed}"
+
+
+def build_com_model(name: str, in_rep, out_rep, hidden: int, num_layers: int = 2, activation: str = "elu"):
+    """``mlp`` / ``mlp-aug`` -> :class:`morphsym.nn.MLP` (hidden neurons), ``emlp`` -> :class:`morphsym.nn.EMLP`
+    (hidden // |G| regular copies), through :func:`morphsym.nn.build_model`."""
+    from ...nn.models import build_model
+
+    base = "mlp" if name in ("mlp", "mlp-aug") else name
+    return build_model(base, in_rep, out_rep, int(hidden), int(num_layers), activation)
+
+
+def _cos_and_norm_error(pred: np.ndarray, true: np.ndarray) -> tuple[float, float]:
+    num = np.sum(pred * true, axis=1)
+    den = np.linalg.norm(pred, axis=1) * np.linalg.norm(true, axis=1)
+    cos = float(np.mean(num / np.maximum(den, 1e-300)))
+    norm_err = float(np.mean(np.abs(np.linalg.norm(pred, axis=1) - np.linalg.norm(true, axis=1)))
+                     / max(np.mean(np.linalg.norm(true, axis=1)), 1e-300))
+    return cos, norm_err
+
+
+def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Path | None = None,
+            progress: bool = False) -> dict:
+    """Train and evaluate one configuration; returns the results row (and writes ``out_dir/<run_id>.json``)."""
+    t0 = time.perf_counter()
+    ds = dataset if dataset is not None else load_dataset(cfg.dataset_spec, cfg.cache_dir, progress=progress)
+    device = common.choose_device(cfg.device)
+    gen = common.seed_everything(cfg.seed)
+    tr, va, te = split_indices(len(ds), cfg.data_seed)
+    n_train = max(1, int(round(cfg.fraction * len(tr))))
+    tr = tr[np.random.default_rng([int(cfg.seed), 11]).permutation(len(tr))[:n_train]]
+    in_rep, out_rep = ds.in_rep, ds.out_rep
+    sx = common.EquivariantStandardizer(in_rep).fit(ds.x[tr])
+    sy = common.EquivariantStandardizer(out_rep).fit(ds.y[tr])
+
+    def tensors(idx):
+        return (torch.as_tensor(sx.transform(ds.x[idx]), dtype=torch.float32, device=device),
+                torch.as_tensor(sy.transform(ds.y[idx]), dtype=torch.float32, device=device))
+
+    xtr, ytr = tensors(tr)
+    xva, yva = tensors(va)
+    xte, yte = tensors(te)
+    model = build_com_model(cfg.model, in_rep, out_rep, cfg.hidden, cfg.num_layers, cfg.activation).to(device)
+    augment = common.RandomGroupAugment(in_rep, out_rep) if cfg.model == "mlp-aug" else None
+    tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.max_epochs,
+                              patience=cfg.patience, progress=progress)
+    result = common.train(model, (xtr, ytr), (xva, yva), torch.nn.functional.mse_loss, tcfg, generator=gen,
+                          augment=augment)
+    # evaluation on the full group orbit of the test set
+    x_orb = common.orbit(in_rep, xte).reshape(-1, xte.shape[1])
+    y_orb = common.orbit(out_rep, yte).reshape(-1, yte.shape[1])
+    model.eval()
+    pred = common.predict(model, x_orb)
+    test_mse = float(torch.mean((pred - y_orb) ** 2))
+    pred_h = sy.inverse_transform(pred.double().cpu().numpy())
+    true_h = sy.inverse_transform(y_orb.double().cpu().numpy())
+    lin_cos, lin_norm_err = _cos_and_norm_error(pred_h[:, :3], true_h[:, :3])
+    ang_cos, ang_norm_err = _cos_and_norm_error(pred_h[:, 3:], true_h[:, 3:])
+    eq_err = common.equivariance_error(model, xte, in_rep, out_rep)
+    row = {"model": cfg.model, "group": in_rep.group.name, "hidden": int(cfg.hidden), "fraction": float(cfg.fraction),
+           "n_train": int(n_train), "seed": int(cfg.seed), "test_mse": test_mse, "lin_cos": lin_cos,
+           "ang_cos": ang_cos, "equivariance_error": eq_err, "epochs": int(result.epochs),
+           "seconds": time.perf_counter() - t0, "robot": cfg.robot, "lin_norm_err": lin_norm_err,
+           "ang_norm_err": ang_norm_err, "val_mse": float(result.best_val_loss), "best_epoch": int(result.best_epoch),
+           "params": common.parameter_count(model), "max_epochs": int(cfg.max_epochs),
+           "stopped_early": bool(result.stopped_early), "train_seconds": float(result.seconds),
+           "symmetrize": cfg.symmetrize, "samples": int(cfg.samples)}
+    if out_dir is not None:
+        common.write_run_json(Path(out_dir) / f"{run_id(cfg)}.json", row, result.history, asdict(cfg),
+                              standardizer={"x": sx.to_dict(), "y": sy.to_dict()}, dataset=ds.meta)
+    return row
+
+
+def with_overrides(cfg: RunConfig, **kw) -> RunConfig:
+    """A copy of ``cfg`` with some fields replaced (validated again)."""
+    return replace(cfg, **kw)

@@ -1,0 +1,118 @@
+"""CoM experiment on a hand-made K4 'robot' (exactly equivariant analytic momentum): pipeline tests."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from morphsym.experiments.com import dataset as cds
+from morphsym.experiments.com.robot import MomentumRobot, UnknownGroupError, select_group
+from morphsym.experiments.com.sweep import run_sweep, sweep_configs
+from morphsym.experiments.com.train import RESULT_COLUMNS, RunConfig, run_one
+from morphsym.groups import klein4
+from morphsym.reps import signed_perm
+from morphsym.robots.symmetry import RobotSymmetry
+
+
+class _ToyQuadruped:
+    """4 one-DoF legs (FL, FR, HL, HR); h(x) = orbit average of a random smooth map, so exactly equivariant."""
+
+    def __init__(self):
+        G = klein4()
+        # a: sagittal (swap left/right, flip sign), b: transversal (swap front/hind)
+        a = ([1, 0, 3, 2], [-1, -1, -1, -1])
+        b = ([2, 3, 0, 1], [1, 1, 1, 1])
+        rq = signed_perm(G, {"a": a, "b": b})
+        rv = signed_perm(G, {"a": a, "b": b})
+        re3 = signed_perm(G, {"a": ([0, 1, 2], [1, -1, 1]), "b": ([0, 1, 2], [-1, 1, 1])})
+        self.symmetry = RobotSymmetry("toy", G, ["FL", "FR", "HL", "HR"], rq, rv, re3, np.zeros(4))
+        rng = np.random.default_rng(0)
+        self.W1 = rng.normal(size=(8, 16))
+        self.W2 = rng.normal(size=(16, 6))
+
+    def random_q_js(self, n, rng):
+        return rng.uniform(-1.5, 1.5, size=(n, 4))
+
+    def random_v_js(self, n, rng):
+        return rng.uniform(-3, 3, size=(n, 4))
+
+    def _f(self, x):
+        return np.tanh(x @ self.W1) @ self.W2 * np.linalg.norm(x[:, 4:], axis=1, keepdims=True)
+
+    def centroidal_momentum(self, q, v):
+        sym = self.symmetry
+        out_rep = cds.output_rep(sym)
+        x = np.concatenate([q, v], axis=1)
+        xr = cds.input_rep(sym)
+        return sum(out_rep.apply(int(sym.group.inverse_index[g]), self._f(xr.apply(g, x)))
+                   for g in range(4)) / 4
+
+
+def _toy(group="K4"):
+    r = _ToyQuadruped()
+    return MomentumRobot("toy", select_group(r.symmetry, group), r.symmetry, r, "analytic")
+
+
+def test_dataset_targets_are_equivariant_and_cached(tmp_path):
+    robot = _toy()
+    spec = cds.DatasetSpec("toy", "K4", 300, seed=1, symmetrize="none")
+    ds = cds.load_dataset(spec, tmp_path, progress=False, robot=robot)
+    assert (tmp_path / f"{spec.key}.npz").exists()
+    for g in range(4):
+        gx = ds.in_rep.apply(g, ds.x)
+        h_gx = robot.centroidal_momentum(gx[:, :4], gx[:, 4:])
+        np.testing.assert_allclose(h_gx, ds.out_rep.apply(g, ds.y), atol=1e-12)
+    again = cds.load_dataset(spec, tmp_path, progress=False)  # from the cache, without the robot
+    np.testing.assert_array_equal(again.x, ds.x)
+    assert again.in_rep.group.name == "K4" and np.array_equal(again.out_rep.matrices(), ds.out_rep.matrices())
+    # orbit averaging leaves an already equivariant target unchanged
+    orb = cds.generate_dataset(cds.DatasetSpec("toy", "K4", 300, seed=1, symmetrize="orbit"), robot, False)
+    np.testing.assert_allclose(orb.y, ds.y, atol=1e-12)
+    assert spec.key != cds.DatasetSpec("toy", "K4", 300, seed=2, symmetrize="none").key
+    with pytest.raises(ValueError):
+        cds.DatasetSpec("toy", "K4", 300, symmetrize="sometimes")
+
+
+def test_select_group_prefers_sagittal_subgroup():
+    sym = _toy().full_symmetry
+    c2 = select_group(sym, "C2")
+    assert len(c2.group) == 2 and np.allclose(c2.rep_E3.matrix(1), np.diag([1.0, -1.0, 1.0]))
+    assert select_group(sym, "K4") is sym
+    with pytest.raises(UnknownGroupError):
+        select_group(sym, "C3")
+
+
+def test_run_one_emlp_is_equivariant_and_mlp_is_not(tmp_path):
+    robot = _toy()
+    spec = cds.DatasetSpec("toy", "K4", 600, seed=0, symmetrize="none")
+    cds.load_dataset(spec, tmp_path, progress=False, robot=robot)
+    base = RunConfig(robot="toy", group="K4", samples=600, symmetrize="none", hidden=16, max_epochs=4,
+                     patience=3, cache_dir=str(tmp_path), fraction=0.5)
+    rows = {m: run_one(RunConfig(**{**base.__dict__, "model": m}), out_dir=tmp_path / "runs")
+            for m in ("mlp", "mlp-aug", "emlp")}
+    assert rows["emlp"]["equivariance_error"] < 1e-5
+    assert rows["mlp"]["equivariance_error"] > 1e-3
+    assert rows["emlp"]["params"] < rows["mlp"]["params"]
+    for r in rows.values():
+        assert set(RESULT_COLUMNS) <= set(r) and np.isfinite(r["test_mse"]) and -1 <= r["lin_cos"] <= 1
+        assert r["n_train"] == round(0.5 * 420) and r["epochs"] <= 4
+    assert len(list((tmp_path / "runs").glob("*.json"))) == 3
+
+
+def test_sweep_writes_csv_and_png_and_resumes(tmp_path):
+    robot = _toy("C2")
+    spec = cds.DatasetSpec("toy", "C2", 400, seed=0, symmetrize="none")
+    cds.load_dataset(spec, tmp_path / "cache", progress=False, robot=robot)
+    base = RunConfig(robot="toy", group="C2", samples=400, symmetrize="none", max_epochs=2, patience=2,
+                     cache_dir=str(tmp_path / "cache"))
+    cfgs = sweep_configs(base, ["mlp", "emlp"], [8], [0.25, 1.0], [0, 1])
+    rows = run_sweep(cfgs, tmp_path / "out", jobs=1, progress=False)
+    assert len(rows) == 8
+    with open(tmp_path / "out" / "results.csv") as fh:
+        reader = csv.DictReader(fh)
+        assert reader.fieldnames[:len(RESULT_COLUMNS)] == RESULT_COLUMNS
+        got = list(reader)
+    assert len(got) == 8 and {r["group"] for r in got} == {"C2"}
+    assert (tmp_path / "out" / "sample_efficiency.png").stat().st_size > 1000
+    again = run_sweep(cfgs, tmp_path / "out", jobs=1, progress=False, plot=False)  # all runs resumed
+    assert [r["test_mse"] for r in again] == [r["test_mse"] for r in rows]
