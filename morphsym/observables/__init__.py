@@ -1,0 +1,51 @@
+"""Observables: how a robot's DMS group acts on every measurement, observation specs, batched augmentation.
+
+>>> spec = observation(robot, ["q_js", "v_js", "base_ang_vel", "feet_pos"])
+>>> x_aug, g = augment_random(x, spec)            # x: (batch, spec.dim) or (batch, time, spec.dim)
+"""
+
+from .augment import CPU_CHUNK_ROWS, augment, augment_labels, augment_random, random_elements
+from .data import AugmentedDataset, augment_collate, augment_pair
+from .fields import (
+    ObservableError,
+    contact_state_index,
+    contact_state_rep,
+    cos_sin_rep,
+    euler_rep,
+    height_map_rep,
+    limb_stack_rep,
+    momentum_rep,
+    pseudovector_rep,
+    quaternion_rep,
+    rotation_rep,
+    vector_rep,
+)
+from .spec import FIELD_NAMES, Field, ObservationSpec, field_rep, observation
+
+__all__ = [
+    "CPU_CHUNK_ROWS",
+    "FIELD_NAMES",
+    "AugmentedDataset",
+    "Field",
+    "ObservableError",
+    "ObservationSpec",
+    "augment",
+    "augment_collate",
+    "augment_labels",
+    "augment_pair",
+    "augment_random",
+    "contact_state_index",
+    "contact_state_rep",
+    "cos_sin_rep",
+    "euler_rep",
+    "field_rep",
+    "height_map_rep",
+    "limb_stack_rep",
+    "momentum_rep",
+    "observation",
+    "pseudovector_rep",
+    "quaternion_rep",
+    "random_elements",
+    "rotation_rep",
+    "vector_rep",
+]

@@ -1,0 +1,301 @@
+"""Batched data augmentation: x -> rho(g) (x - x0) + x0 with a (possibly different) g per sample.
+
+For a signed-permutation rep this is one gather with per-sample index rows ``perm[g_n]`` and one multiply by
+``signs[g_n]`` (plus a per-element bias ``x0 - rho(g) x0`` for affine fields); dense reps fall back to one
+stacked matrix product. On CPU the rows are processed in cache-sized chunks (each chunk one gather + one
+multiply), which keeps the per-sample index rows in cache. Works on torch tensors (any device, any float
+dtype) and NumPy arrays (including memory-mapped arrays from disk, written chunk by chunk into ``out``).
+
+Shapes: ``x`` is ``(..., dim)``; ``g`` is one element (name, index or GroupElement) or an integer array of
+element indices whose shape is a prefix of ``x.shape[:-1]`` (e.g. ``(batch,)`` for ``(batch, time, dim)``:
+one g per batch row, shared over time).
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from ..groups import GroupElement, GroupError
+from ..reps import Rep
+from .fields import ObservableError
+from .spec import ObservationSpec
+
+__all__ = ["augment", "augment_random", "augment_labels", "random_elements", "CPU_CHUNK_ROWS"]
+
+#: rows per chunk on CPU (index rows of CHUNK x dim int64 stay in cache)
+CPU_CHUNK_ROWS = 16384
+
+_TABLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class _Tables:
+    """Per-rep NumPy tables (perms, signs, bias, dense matrices) and their torch copies per device/dtype."""
+
+    def __init__(self, rep: Rep, offset: np.ndarray | None):
+        self.rep = rep
+        self.dim = rep.dim
+        self.order = len(rep.group)
+        self.is_perm = rep.is_signed_perm
+        self.unsigned = rep.is_permutation
+        if self.is_perm:
+            self.perms = rep.perms
+            self.signs = rep.signs.astype(np.float64)
+        else:
+            self.mats = rep.matrices()
+        self.bias = None
+        if offset is not None and np.any(offset != 0):
+            rho_x0 = np.stack([rep.apply(a, offset) for a in range(self.order)])
+            self.bias = offset[None, :] - rho_x0  # rho(x - x0) + x0 = rho x + (x0 - rho x0)
+        self._torch: dict = {}
+
+    def torch_tables(self, device, dtype):
+        key = (str(device), dtype)
+        if key not in self._torch:
+            import torch
+
+            t = {}
+            if self.is_perm:
+                t["perms"] = torch.as_tensor(self.perms, dtype=torch.int64, device=device)
+                t["signs"] = torch.as_tensor(self.signs, dtype=dtype, device=device)
+            else:
+                # stacked[j, a * dim + i] = M_a[i, j]  so that  x @ stacked = [M_0 x, M_1 x, ...]
+                st = np.transpose(self.mats, (2, 0, 1)).reshape(self.dim, self.order * self.dim)
+                t["stacked"] = torch.as_tensor(st, dtype=dtype, device=device)
+            if self.bias is not None:
+                t["bias"] = torch.as_tensor(self.bias, dtype=dtype, device=device)
+            self._torch[key] = t
+        return self._torch[key]
+
+
+def _resolve(rep_or_spec) -> tuple[Rep, np.ndarray | None]:
+    if isinstance(rep_or_spec, ObservationSpec):
+        return rep_or_spec.rep, (rep_or_spec.offset if rep_or_spec.is_affine else None)
+    if isinstance(rep_or_spec, Rep):
+        return rep_or_spec, None
+    raise ObservableError(f"expected a Rep or an ObservationSpec, got {type(rep_or_spec).__name__}")
+
+
+def _tables(rep_or_spec) -> _Tables:
+    rep, offset = _resolve(rep_or_spec)
+    per_rep = _TABLE_CACHE.setdefault(rep, {})
+    key = None if offset is None else offset.tobytes()
+    if key not in per_rep:
+        per_rep[key] = _Tables(rep, offset)
+    return per_rep[key]
+
+
+def _is_torch(x) -> bool:
+    return type(x).__module__.startswith("torch") and hasattr(x, "device")
+
+
+def _element_indices(g, group, lead_shape: tuple, torch_device=None):
+    """g as an integer index array (NumPy or torch) broadcastable over ``lead_shape`` (a prefix of it)."""
+    if isinstance(g, (GroupElement, str, int, np.integer)):
+        try:
+            return group.index(g), True
+        except GroupError as exc:
+            other = f" of {g.group.name}" if isinstance(g, GroupElement) else ""
+            raise ObservableError(f"element {getattr(g, 'name', g)!r}{other} is not an element of this "
+                                  f"representation's group {group.name} (another group?): {exc}") from None
+    if _is_torch(g):
+        import torch
+
+        if g.dtype.is_floating_point or g.dtype == torch.bool:
+            raise ObservableError(f"group element indices must be integers, got dtype {g.dtype}")
+        arr = g.to(device=torch_device, dtype=torch.int64) if torch_device is not None else g.long().cpu().numpy()
+    else:
+        arr = np.asarray(g)
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise ObservableError(f"group element indices must be integers, got dtype {arr.dtype}")
+        arr = arr.astype(np.int64)
+        if torch_device is not None:
+            import torch
+
+            arr = torch.as_tensor(arr, device=torch_device)
+    shape = tuple(arr.shape)
+    if shape != lead_shape[:len(shape)]:
+        raise ObservableError(f"element indices have shape {shape}, which is not a prefix of the data's leading "
+                              f"shape {lead_shape}")
+    if arr.numel() if _is_torch(arr) else arr.size:
+        lo, hi = int(arr.min()), int(arr.max())
+        if lo < 0 or hi >= len(group):
+            raise ObservableError(f"element index out of range [0, {len(group)}): got {lo if lo < 0 else hi}")
+    return arr, False
+
+
+def augment(x, rep_or_spec, g, out=None):
+    """rho(g) (x - x0) + x0 along the last axis of ``x`` (torch tensor or NumPy array).
+
+    ``g``: one element, or integer indices of shape a prefix of ``x.shape[:-1]`` (one element per sample).
+    ``out``: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path.
+    """
+    tab = _tables(rep_or_spec)
+    shape = tuple(x.shape)
+    if not shape or shape[-1] != tab.dim:
+        raise ObservableError(f"data has last dimension {shape[-1] if shape else None}, the representation has "
+                              f"dim {tab.dim}")
+    if _is_torch(x):
+        if out is not None:
+            raise ObservableError("'out' is only supported for NumPy arrays")
+        return _augment_torch(x, tab, g)
+    return _augment_numpy(np.asarray(x) if not isinstance(x, np.ndarray) else x, tab, g, out)
+
+
+def _augment_torch(x, tab: _Tables, g):
+    import torch
+
+    if not x.dtype.is_floating_point:
+        x = x.to(torch.get_default_dtype())
+    t = tab.torch_tables(x.device, x.dtype)
+    idx, single = _element_indices(g, tab.rep.group, tuple(x.shape[:-1]), torch_device=x.device)
+    if single:
+        idx = torch.full((), idx, dtype=torch.int64, device=x.device)
+    # one element per flattened row
+    lead = tuple(x.shape[:-1])
+    rows_g = idx.reshape(idx.shape + (1,) * (len(lead) - idx.dim())).expand(lead).reshape(-1)
+    x2 = x.reshape(-1, tab.dim)
+    if not tab.is_perm:
+        y = _dense_rows(x2, rows_g, t, tab)
+        return y.reshape(x.shape)
+    chunked = x.device.type == "cpu" and not (torch.is_grad_enabled() and x.requires_grad)
+    if not chunked:
+        y = torch.gather(x2, 1, t["perms"][rows_g])
+        if not tab.unsigned:
+            y = y * t["signs"][rows_g]
+        if "bias" in t:
+            y = y + t["bias"][rows_g]
+        return y.reshape(x.shape)
+    y = torch.empty_like(x2)
+    n = x2.shape[0]
+    for s in range(0, n, CPU_CHUNK_ROWS):
+        gc = rows_g[s:s + CPU_CHUNK_ROWS]
+        yc = y[s:s + CPU_CHUNK_ROWS]
+        torch.gather(x2[s:s + CPU_CHUNK_ROWS], 1, t["perms"][gc], out=yc)
+        if not tab.unsigned:
+            yc.mul_(t["signs"][gc])
+        if "bias" in t:
+            yc.add_(t["bias"][gc])
+    return y.reshape(x.shape)
+
+
+def _dense_rows(x2, rows_g, t, tab: _Tables):
+    """Dense fallback: one stacked product x @ [M_0^T | M_1^T | ...], then each row's block."""
+    import torch
+
+    n = x2.shape[0]
+    y = torch.empty_like(x2)
+    step = CPU_CHUNK_ROWS if x2.device.type == "cpu" else max(n, 1)
+    for s in range(0, n, step):
+        blocks = (x2[s:s + step] @ t["stacked"]).reshape(-1, tab.order, tab.dim)
+        gc = rows_g[s:s + step]
+        y[s:s + step] = torch.take_along_dim(blocks, gc[:, None, None], dim=1)[:, 0]
+    if "bias" in t:
+        y = y + t["bias"][rows_g]
+    return y
+
+
+def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
+    if not np.issubdtype(x.dtype, np.floating):
+        x = x.astype(np.float64)
+    idx, single = _element_indices(g, tab.rep.group, tuple(x.shape[:-1]))
+    if out is None:
+        out = np.empty(x.shape, dtype=x.dtype)
+    elif tuple(out.shape) != tuple(x.shape):
+        raise ObservableError(f"'out' has shape {tuple(out.shape)}, data has shape {tuple(x.shape)}")
+    lead = x.shape[:-1]
+    if single:
+        idx = np.asarray(idx)
+    # chunk over the first axis so that memory-mapped inputs/outputs are streamed
+    n0 = lead[0] if lead else 1
+    step = max(1, CPU_CHUNK_ROWS // max(1, int(np.prod(lead[1:], dtype=np.int64)) if lead else 1))
+    for s in range(0, n0, step):
+        xs = x[s:s + step] if lead else x
+        gs = idx if (single or idx.ndim == 0) else idx[s:s + step]
+        gfull = np.broadcast_to(gs.reshape(gs.shape + (1,) * (xs.ndim - 1 - gs.ndim)), xs.shape[:-1])
+        if tab.is_perm:
+            ys = np.take_along_axis(xs, tab.perms[gfull], axis=-1)
+            if not tab.unsigned:
+                ys = ys * tab.signs[gfull].astype(x.dtype)
+        else:
+            ys = np.einsum("...ij,...j->...i", tab.mats[gfull].astype(x.dtype), xs)
+        if tab.bias is not None:
+            ys = ys + tab.bias[gfull].astype(x.dtype)
+        if lead:
+            out[s:s + step] = ys
+        else:
+            out[...] = ys
+    return out
+
+
+def random_elements(group, n, generator=None, device=None):
+    """``n`` independent uniformly random element indices (torch if a torch generator/device is given)."""
+    if isinstance(generator, (np.random.Generator, int, np.integer)) or (generator is None and device is None):
+        rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
+        return rng.integers(0, len(group), size=n, dtype=np.int64)
+    import torch
+
+    gen_dev = generator.device if generator is not None else "cpu"
+    idx = torch.randint(0, len(group), (n,) if np.ndim(n) == 0 else tuple(n), generator=generator,
+                        device=gen_dev)
+    return idx.to(device) if device is not None else idx
+
+
+def augment_random(x, rep_or_spec, generator=None):
+    """Augment each sample (first axis) with an independent uniformly random g; returns ``(x_aug, g_indices)``.
+
+    ``generator``: a ``torch.Generator`` for tensors, a ``np.random.Generator`` or seed for arrays.
+    A 1-D ``x`` is one sample. For ``(batch, time, dim)`` one g per batch row is shared over time.
+    """
+    rep, _ = _resolve(rep_or_spec)
+    if x.ndim == 0:
+        raise ObservableError("data must have at least one axis (..., dim)")
+    n = x.shape[0] if x.ndim >= 2 else ()
+    if _is_torch(x):
+        if isinstance(generator, (np.random.Generator, int)):
+            raise ObservableError("use a torch.Generator to augment torch tensors")
+        g = random_elements(rep.group, n, generator, device=x.device)
+    else:
+        if generator is not None and not isinstance(generator, (np.random.Generator, int, np.integer)):
+            raise ObservableError("use a np.random.Generator (or an int seed) to augment NumPy arrays")
+        g = random_elements(rep.group, n, generator)
+    return augment(x, rep_or_spec, g), g
+
+
+def augment_labels(labels, rep: Rep, g):
+    """Class-index targets of a permutation rep on one-hot classes: label s -> s' with e_s' = rho(g) e_s.
+
+    For the 16 Mini-Cheetah contact states this maps y to g.y of the paper's supp. table 3.
+    """
+    if not isinstance(rep, Rep) or not rep.is_permutation:
+        raise ObservableError("label augmentation needs an unsigned permutation rep on the classes")
+    # (rho(g) e_s)[i] = e_s[perm[i]] -> i = perm^-1[s]
+    inv = np.argsort(rep.perms, axis=1)
+    if _is_torch(labels):
+        import torch
+
+        if labels.dtype.is_floating_point:
+            raise ObservableError(f"labels must be integer class indices, got dtype {labels.dtype}")
+        if labels.numel():
+            _check_labels(int(labels.min()), int(labels.max()), rep)
+        inv_t = torch.as_tensor(inv, device=labels.device)
+        gi, single = _element_indices(g, rep.group, tuple(labels.shape), torch_device=labels.device)
+        if single:
+            return inv_t[gi][labels]
+        gi = gi.reshape(gi.shape + (1,) * (labels.dim() - gi.dim())).expand(labels.shape)
+        return inv_t[gi, labels]
+    lab = np.asarray(labels)
+    if not np.issubdtype(lab.dtype, np.integer):
+        raise ObservableError(f"labels must be integer class indices, got dtype {lab.dtype}")
+    if lab.size:
+        _check_labels(int(lab.min()), int(lab.max()), rep)
+    gi, single = _element_indices(g, rep.group, tuple(lab.shape))
+    if single:
+        return inv[gi][lab]
+    return inv[np.broadcast_to(gi.reshape(gi.shape + (1,) * (lab.ndim - gi.ndim)), lab.shape), lab]
+
+
+def _check_labels(lo: int, hi: int, rep: Rep) -> None:
+    if lo < 0 or hi >= rep.dim:
+        raise ObservableError(f"class label out of range [0, {rep.dim}): got {lo if lo < 0 else hi}")

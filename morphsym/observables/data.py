@@ -1,0 +1,107 @@
+"""Consistent input/target augmentation for ``torch.utils.data``: the same g transforms x and y.
+
+* :class:`AugmentedDataset` wraps a dataset of ``(x, y)`` pairs and returns ``(rho_x(g) x, rho_y(g) y)`` with a
+  fresh uniformly random g per item (a ``(time, dim)`` window shares one g over time).
+* :func:`augment_collate` builds a ``collate_fn`` that stacks a batch and augments it in one batched call per
+  tensor (one g per batch row, the same for x and y) - the fast path.
+
+A target rep may be ``None`` (invariant target, left unchanged) or ``"label"`` paired with a permutation rep
+via ``y_rep=("label", rep)`` for integer class targets (e.g. the 16 contact states).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .augment import augment, augment_labels, random_elements
+from .fields import ObservableError
+
+__all__ = ["AugmentedDataset", "augment_collate", "augment_pair"]
+
+
+def _group_of(rep_or_spec):
+    return rep_or_spec.group if hasattr(rep_or_spec, "group") else rep_or_spec.rep.group
+
+
+def _apply_target(y, y_rep, g):
+    if y_rep is None:
+        return y
+    if isinstance(y_rep, tuple) and len(y_rep) == 2 and y_rep[0] == "label":
+        return augment_labels(y, y_rep[1], g)
+    return augment(y, y_rep, g)
+
+
+def _target_group(y_rep):
+    if y_rep is None:
+        return None
+    if isinstance(y_rep, tuple) and len(y_rep) == 2 and y_rep[0] == "label":
+        return y_rep[1].group
+    return _group_of(y_rep)
+
+
+def _check_groups(x_rep, y_rep):
+    gy = _target_group(y_rep)
+    if gy is not None and gy is not _group_of(x_rep):
+        raise ObservableError(f"input and target reps belong to different groups ({_group_of(x_rep).name} and "
+                              f"{gy.name}); build both from the same robot")
+
+
+def augment_pair(x, y, x_rep, y_rep, g):
+    """(rho_x(g) (x - x0) + x0, rho_y(g) y) with the same element(s) g for input and target."""
+    _check_groups(x_rep, y_rep)
+    return augment(x, x_rep, g), _apply_target(y, y_rep, g)
+
+
+class AugmentedDataset:
+    """A ``torch.utils.data.Dataset`` of ``(rho_x(g) x, rho_y(g) y)`` with an independent random g per item.
+
+    ``generator``: a ``np.random.Generator`` or seed (per-item draws are cheap and picklable for workers).
+    Set ``return_g=True`` to also return the element index.
+    """
+
+    def __init__(self, dataset, x_rep, y_rep=None, generator=None, return_g: bool = False):
+        _check_groups(x_rep, y_rep)
+        self.dataset = dataset
+        self.x_rep = x_rep
+        self.y_rep = y_rep
+        self.group = _group_of(x_rep)
+        self.rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
+        self.return_g = return_g
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i):
+        item = self.dataset[i]
+        if not (isinstance(item, (tuple, list)) and len(item) == 2):
+            raise ObservableError(f"AugmentedDataset expects (x, y) items, got {type(item).__name__}")
+        x, y = item
+        g = int(self.rng.integers(0, len(self.group)))
+        xa, ya = augment(x, self.x_rep, g), _apply_target(y, self.y_rep, g)
+        return (xa, ya, g) if self.return_g else (xa, ya)
+
+
+def augment_collate(x_rep, y_rep=None, generator=None, return_g: bool = False, base_collate=None):
+    """A ``collate_fn``: stack the batch, then augment x and y with one shared random g per batch row.
+
+    ``generator``: a ``torch.Generator`` (CPU). ``base_collate`` defaults to ``default_collate``.
+    """
+    _check_groups(x_rep, y_rep)
+    group = _group_of(x_rep)
+
+    def collate(batch):
+        from torch.utils.data import default_collate
+
+        xb, yb = (base_collate or default_collate)(batch)[:2]
+        g = random_elements(group, xb.shape[0], generator=generator, device=xb.device) if generator is not None \
+            else random_elements(group, xb.shape[0], generator=_torch_default_generator(), device=xb.device)
+        xa, ya = augment(xb, x_rep, g), _apply_target(yb, y_rep, g)
+        return (xa, ya, g) if return_g else (xa, ya)
+
+    return collate
+
+
+def _torch_default_generator():
+    import torch
+
+    return torch.default_generator
