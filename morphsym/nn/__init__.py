@@ -1,0 +1,26 @@
+"""G-equivariant layers and models: orbit-basis linear maps, 1D convolutions, EMLP, and a model registry."""
+
+from .basis import BasisError, dense_hom_basis, orbit_basis
+from .conv import EquivariantConv1d
+from .init import GAMMA, InitError, equivariant_std, gamma
+from .linear import EquivariantLinear, EquivariantShapeError
+from .models import EMLP, MLP, MODEL_REGISTRY, ModelError, build_model, register_model
+
+__all__ = [
+    "EquivariantLinear",
+    "EquivariantConv1d",
+    "EMLP",
+    "MLP",
+    "build_model",
+    "register_model",
+    "MODEL_REGISTRY",
+    "BasisError",
+    "EquivariantShapeError",
+    "ModelError",
+    "InitError",
+    "GAMMA",
+    "gamma",
+    "equivariant_std",
+    "orbit_basis",
+    "dense_hom_basis",
+]

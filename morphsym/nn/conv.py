@@ -1,0 +1,47 @@
+"""G-equivariant 1D convolution: every kernel tap W[:, :, t] satisfies W_t rho_in(g) = rho_out(g) W_t.
+
+The group acts on channels only (time is untouched), so y = conv1d(x, W) + b is equivariant exactly when
+each tap is an equivariant linear map: one copy of the orbit coefficients per tap, shape (k, r).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from ..reps import Rep
+from .linear import EquivariantShapeError, _EquivariantMap, check_positive_int
+
+__all__ = ["EquivariantConv1d"]
+
+
+class EquivariantConv1d(_EquivariantMap):
+    """Conv1d on inputs (batch, in_rep.dim, time) with channel constraint W_t rho_in(g) = rho_out(g) W_t.
+
+    ``coefficients`` has shape (kernel_size, r) with r = dim Hom_G(in, out) = ``num_params``; the bias lies
+    in the invariant subspace of out_rep. ``lambda_B`` sums over all taps, so the init rule matches
+    Kaiming's fan_in = n * kernel_size for an unconstrained layer.
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, kernel_size: int, stride: int = 1, padding: int = 0,
+                 bias: bool = True):
+        kernel_size = check_positive_int("kernel_size", kernel_size)
+        self.stride = check_positive_int("stride", stride)
+        if isinstance(padding, bool) or not isinstance(padding, int) or padding < 0:
+            raise EquivariantShapeError(f"padding must be an integer >= 0, got {padding!r}")
+        self.padding = padding
+        self.kernel_size = kernel_size
+        super().__init__(in_rep, out_rep, bias=bias, taps=kernel_size)
+        self.in_channels, self.out_channels = self.in_features, self.out_features
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() not in (2, 3) or x.shape[-2] != self.in_features:
+            raise EquivariantShapeError(
+                f"EquivariantConv1d expects inputs (batch, in_rep.dim = {self.in_features}, time), "
+                f"got shape {tuple(x.shape)}")
+        w, b = self.expanded()
+        return F.conv1d(x, w, b, stride=self.stride, padding=self.padding)
+
+    def extra_repr(self) -> str:
+        return (super().extra_repr() + f", kernel_size={self.kernel_size}, stride={self.stride}, "
+                f"padding={self.padding}")

@@ -1,0 +1,231 @@
+"""G-equivariant linear layer: W rho_in(g) = rho_out(g) W for all g, parameterized by orbit coefficients.
+
+``EquivariantLinear(in_rep, out_rep)`` is a drop-in for ``torch.nn.Linear(in_rep.dim, out_rep.dim)`` on the
+last dimension. Its weight is W = sum_k c_k B_k with B the +-1 orbit basis of :mod:`morphsym.nn.basis`,
+expanded by one gather from ``ext = [c, -c, 0]`` through a single int32 index buffer (4 bytes per weight
+entry); the bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Reps that are not signed
+permutations use a dense orthonormal basis with a size guard.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..reps import Rep, hom_dim
+from . import init as _init
+from .basis import (
+    BasisError,
+    check_same_group,
+    coordinate_orbit_basis,
+    dense_hom_basis,
+    dense_invariant_basis,
+    orbit_basis,
+)
+
+__all__ = ["EquivariantLinear", "EquivariantShapeError", "signed_gather"]
+
+
+class EquivariantShapeError(ValueError):
+    """Raised when an input's shape does not match the layer's representation dimensions."""
+
+
+class _SignedGather(torch.autograd.Function):
+    """out[e] = ext[index[e]] with ext = [c, -c, 0] along dim 0; backward is one index_add."""
+
+    @staticmethod
+    def forward(ctx, coeffs: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        r = coeffs.shape[0]
+        ctx.save_for_backward(index)
+        ctx.num = r
+        ext = torch.cat([coeffs, -coeffs, coeffs.new_zeros((1,) + tuple(coeffs.shape[1:]))])
+        return ext.index_select(0, index)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (index,) = ctx.saved_tensors
+        r = ctx.num
+        g_ext = grad.new_zeros((2 * r + 1,) + tuple(grad.shape[1:])).index_add(0, index, grad)
+        return g_ext[:r] - g_ext[r:2 * r], None
+
+
+def signed_gather(coeffs: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``cat([c, -c, 0])[index]`` along dim 0, with a single index_add backward."""
+    return _SignedGather.apply(coeffs, index)
+
+
+class _EquivariantMap(nn.Module):
+    """Shared machinery of equivariant linear maps with ``taps`` coefficient copies (1 for Linear).
+
+    Subclasses give the weight layout: the expanded weight has shape (m, n) for taps=None, (m, n, k) else.
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True, taps: int | None = None):
+        super().__init__()
+        check_same_group(in_rep, out_rep)
+        self.in_rep, self.out_rep = in_rep, out_rep
+        self.in_features, self.out_features = in_rep.dim, out_rep.dim
+        self.taps = taps
+        k = 1 if taps is None else int(taps)
+        m, n = out_rep.dim, in_rep.dim
+        self._signed = bool(in_rep.is_signed_perm and out_rep.is_signed_perm)
+        if self._signed:
+            ob = orbit_basis(in_rep, out_rep)
+            r, lam = ob.num_params, ob.lambda_B
+            self.register_buffer("basis_index", torch.from_numpy(ob.index), persistent=False)
+            self.basis_matrix = None
+        else:
+            B = dense_hom_basis(in_rep, out_rep)
+            r, lam = B.shape[1], float(np.sum(B**2))
+            self.register_buffer("basis_matrix", torch.as_tensor(B, dtype=torch.get_default_dtype()),
+                                 persistent=False)
+            self.basis_index = None
+        self.num_params = int(r)
+        self.lambda_B = float(lam) * k
+        shape = (r,) if taps is None else (k, r)
+        self.coefficients = nn.Parameter(torch.empty(shape))
+        if bias:
+            if out_rep.is_signed_perm:
+                bb = coordinate_orbit_basis(out_rep)
+                rb = bb.num_params
+                self.register_buffer("bias_index", torch.from_numpy(bb.index), persistent=False)
+                self.bias_matrix = None
+            else:
+                Bb = dense_invariant_basis(out_rep)
+                rb = Bb.shape[1]
+                self.register_buffer("bias_matrix", torch.as_tensor(Bb, dtype=torch.get_default_dtype()),
+                                     persistent=False)
+                self.bias_index = None
+            self.bias_coefficients = nn.Parameter(torch.zeros(rb))
+        else:
+            self.register_parameter("bias_coefficients", None)
+            self.bias_index = self.bias_matrix = None
+        self.num_bias_params = 0 if self.bias_coefficients is None else int(self.bias_coefficients.numel())
+        self._cache = None
+        self._cache_key = None
+        self._shape = (m, n) if taps is None else (m, n, k)
+        self.reset_parameters()
+
+    # ------------------------------------------------------------------ init
+    def reset_parameters(self, mode: str = "fan_in", nonlinearity: str = "relu", std: float | None = None) -> None:
+        """Var(c) = m / (lambda_B gamma) ("fan_in") or n / (lambda_B gamma) ("fan_out"); or a constant ``std``.
+
+        gamma: relu 1/2, selu 1, linear 1, tanh 1/(5/3)^2 (see :mod:`morphsym.nn.init`). Bias starts at 0.
+        """
+        if std is None:
+            std = _init.equivariant_std(self.out_features, self.in_features, self.lambda_B, mode, nonlinearity)
+        _init.init_coefficients(self.coefficients, std)
+        if self.bias_coefficients is not None:
+            with torch.no_grad():
+                self.bias_coefficients.zero_()
+        self.clear_cache()
+
+    # ------------------------------------------------------------------ expansion
+    def _expand_weight(self) -> torch.Tensor:
+        c = self.coefficients
+        if self.taps is not None:
+            c = c.t()  # (r, k): one row per orbit
+        if self._signed:
+            w = signed_gather(c, self.basis_index)
+        else:
+            w = self.basis_matrix.to(c.dtype) @ c
+        return w.reshape(self._shape)
+
+    def _expand_bias(self) -> torch.Tensor | None:
+        cb = self.bias_coefficients
+        if cb is None:
+            return None
+        if self.bias_index is not None:
+            ext = torch.cat([cb, -cb, cb.new_zeros(1)])
+            return ext[self.bias_index.long()]
+        return self.bias_matrix.to(cb.dtype) @ cb
+
+    def _key(self):
+        key = []
+        for p in (self.coefficients, self.bias_coefficients):
+            if p is not None:
+                key.append((id(p), p._version, p.data_ptr(), p.device, p.dtype))
+        return tuple(key)
+
+    def expanded(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(weight, bias) expanded from the coefficients; cached in eval mode when no gradient is needed."""
+        needs_grad = torch.is_grad_enabled() and any(
+            p is not None and p.requires_grad for p in (self.coefficients, self.bias_coefficients))
+        if self.training or needs_grad:
+            return self._expand_weight(), self._expand_bias()
+        key = self._key()
+        if self._cache is None or self._cache_key != key:
+            with torch.no_grad():
+                self._cache = (self._expand_weight(), self._expand_bias())
+            self._cache_key = key
+        return self._cache
+
+    @property
+    def weight(self) -> torch.Tensor:
+        """The expanded equivariant weight (m, n) (or (m, n, k) for convolutions)."""
+        return self.expanded()[0]
+
+    @property
+    def bias(self) -> torch.Tensor | None:
+        """The expanded invariant bias (m,), or None."""
+        return self.expanded()[1]
+
+    def clear_cache(self) -> None:
+        """Drop the eval-mode cache (needed only after edits through ``.data``, which bypass versioning)."""
+        self._cache = None
+        self._cache_key = None
+
+    def train(self, mode: bool = True):
+        self.clear_cache()
+        return super().train(mode)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.clear_cache()
+        return super()._apply(fn, *args, **kwargs)
+
+    # ------------------------------------------------------------------ introspection
+    def stored_bytes(self) -> int:
+        """Bytes held by the layer's basis buffers (index or dense basis, weight and bias)."""
+        total = 0
+        for b in (self.basis_index, self.basis_matrix, self.bias_index, self.bias_matrix):
+            if b is not None:
+                total += b.numel() * b.element_size()
+        return total
+
+    @property
+    def hom_dim(self) -> int:
+        """dim Hom_G(in, out) from characters (equals num_params)."""
+        return hom_dim(self.in_rep, self.out_rep)
+
+    def extra_repr(self) -> str:
+        kind = "orbit" if self._signed else "dense"
+        return (f"{self.in_features} -> {self.out_features}, group={self.in_rep.group.name}, params={self.num_params}"
+                f", basis={kind}, bias={self.bias_coefficients is not None}")
+
+
+class EquivariantLinear(_EquivariantMap):
+    """y = W x + b with W rho_in(g) = rho_out(g) W and rho_out(g) b = b for every g in G.
+
+    Parameters: ``in_rep``, ``out_rep`` (reps of the same group) and ``bias``. Acts on the last dimension of
+    the input like ``nn.Linear``. ``num_params`` = dim Hom_G(in, out) = (1/|G|) sum_g chi_in(g^-1) chi_out(g).
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
+        super().__init__(in_rep, out_rep, bias=bias, taps=None)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 0 or x.shape[-1] != self.in_features:
+            raise EquivariantShapeError(
+                f"EquivariantLinear expects inputs with last dimension in_rep.dim = {self.in_features}, "
+                f"got shape {tuple(x.shape)}")
+        w, b = self.expanded()
+        return F.linear(x, w, b)
+
+
+def check_positive_int(name: str, value) -> int:
+    """``value`` as an int if it is a positive integer, else a :class:`BasisError` naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise BasisError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)

@@ -1,0 +1,182 @@
+"""Equivariant and plain multilayer perceptrons, and a registry to build them by name.
+
+``EMLP(in_rep, out_rep, hidden_copies, num_layers)``: in_rep -> [regular(G) * hidden_copies -> sigma] x
+num_layers -> out_rep, every map an :class:`EquivariantLinear`. Pointwise activations commute with the
+permutation matrices of the regular rep, so the whole network satisfies f(rho_in(g) x) = rho_out(g) f(x);
+with a trivial out_rep the output is invariant. ``MLP`` has the same layout with ``nn.Linear``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from ..reps import Rep, regular
+from . import init as _init
+from .basis import check_same_group
+from .linear import EquivariantLinear, check_positive_int
+
+__all__ = ["ModelError", "ACTIVATIONS", "EMLP", "MLP", "MODEL_REGISTRY", "build_model", "register_model",
+           "make_activation"]
+
+
+class ModelError(ValueError):
+    """Raised for an unknown model name, activation or basis, or inconsistent sizes."""
+
+
+ACTIVATIONS: dict[str, Callable[[], nn.Module]] = {
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+    "selu": nn.SELU,
+    "elu": nn.ELU,
+    "gelu": nn.GELU,
+    "silu": nn.SiLU,
+    "leaky_relu": nn.LeakyReLU,
+    "sigmoid": nn.Sigmoid,
+    "identity": nn.Identity,
+    "linear": nn.Identity,
+}
+
+BASES = ("orbit",)
+
+
+def make_activation(name: str) -> nn.Module:
+    """A pointwise activation module by name (see ``ACTIVATIONS``)."""
+    try:
+        return ACTIVATIONS[str(name).lower()]()
+    except KeyError:
+        raise ModelError(f"unknown activation {name!r}; known: {sorted(ACTIVATIONS)}") from None
+
+
+def _check_layers(num_layers) -> int:
+    if isinstance(num_layers, bool) or not isinstance(num_layers, int) or num_layers < 0:
+        raise ModelError(f"num_layers (number of hidden layers) must be an integer >= 0, got {num_layers!r}")
+    return num_layers
+
+
+class _Perceptron(nn.Module):
+    """Common layout: linear maps interleaved with one activation; init per supp. D.2."""
+
+    def _finish(self, linears: list[nn.Module], activation: str) -> None:
+        self.activation_name = str(activation).lower()
+        make_activation(self.activation_name)  # validate early
+        mods: list[nn.Module] = []
+        for k, lin in enumerate(linears):
+            mods.append(lin)
+            if k < len(linears) - 1:
+                mods.append(make_activation(self.activation_name))
+        self.net = nn.Sequential(*mods)
+        self.linears = linears
+        self.reset_parameters()
+
+    @property
+    def layers(self) -> list[nn.Module]:
+        """The linear maps in order (hidden layers then the output layer)."""
+        return list(self.linears)
+
+    def reset_parameters(self, mode: str = "fan_in", std: float | None = None) -> None:
+        """Var(c) = m / (lambda_B gamma) (fan_in) or n / (lambda_B gamma) (fan_out), or a constant ``std``.
+
+        gamma is that of the nonlinearity feeding the layer (1 for the first layer, which sees raw input).
+        """
+        for k, lin in enumerate(self.layers):
+            nonlin = "linear" if k == 0 else self.activation_name
+            nonlin = nonlin if nonlin in _init.GAMMA else "linear"
+            if isinstance(lin, EquivariantLinear):
+                lin.reset_parameters(mode=mode, nonlinearity=nonlin, std=std)
+            else:
+                s = std if std is not None else _init.equivariant_std(
+                    lin.out_features, lin.in_features, float(lin.out_features * lin.in_features), mode, nonlin)
+                _init.init_coefficients(lin.weight, s)
+                if lin.bias is not None:
+                    with torch.no_grad():
+                        lin.bias.zero_()
+
+    @property
+    def num_params(self) -> int:
+        """Number of trainable scalars."""
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+class EMLP(_Perceptron):
+    """G-equivariant MLP: in_rep -> (regular(G) * hidden_copies, pointwise sigma) x num_layers -> out_rep.
+
+    ``num_layers`` is the number of hidden layers (0 gives a single equivariant linear map). ``basis``:
+    only "orbit" for now.
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
+                 basis: str = "orbit"):
+        super().__init__()
+        check_same_group(in_rep, out_rep)
+        if basis not in BASES:
+            raise ModelError(f"basis={basis!r} is not available; supported: {list(BASES)}")
+        self.basis = basis
+        hidden_copies = check_positive_int("hidden_copies", hidden_copies)
+        num_layers = _check_layers(num_layers)
+        self.in_rep, self.out_rep, self.group = in_rep, out_rep, in_rep.group
+        self.hidden_copies, self.num_layers = hidden_copies, num_layers
+        hidden = regular(in_rep.group) * hidden_copies
+        self.hidden_rep = hidden
+        chain = [in_rep] + [hidden] * num_layers + [out_rep]
+        self._finish([EquivariantLinear(a, b) for a, b in zip(chain[:-1], chain[1:])], activation)
+
+
+class MLP(_Perceptron):
+    """Plain MLP: in_dim -> (hidden, sigma) x num_layers -> out_dim, initialized like EMLP (Kaiming normal)."""
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: int, num_layers: int, activation: str = "relu"):
+        super().__init__()
+        in_dim = check_positive_int("in_dim", in_dim)
+        out_dim = check_positive_int("out_dim", out_dim)
+        hidden = check_positive_int("hidden", hidden)
+        num_layers = _check_layers(num_layers)
+        self.in_dim, self.out_dim, self.hidden, self.num_layers = in_dim, out_dim, hidden, num_layers
+        dims = [in_dim] + [hidden] * num_layers + [out_dim]
+        self._finish([nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:])], activation)
+
+
+def _dim(rep) -> int:
+    return rep.dim if isinstance(rep, Rep) else int(rep)
+
+
+def _build_mlp(in_rep, out_rep, hidden, num_layers, activation="relu", **kwargs):
+    if kwargs:
+        raise ModelError(f"mlp takes no options {sorted(kwargs)}")
+    return MLP(_dim(in_rep), _dim(out_rep), hidden, num_layers, activation)
+
+
+def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
+    if kwargs:
+        raise ModelError(f"emlp takes no options {sorted(kwargs)}")
+    if not isinstance(in_rep, Rep) or not isinstance(out_rep, Rep):
+        raise ModelError("emlp needs in_rep and out_rep as morphsym Reps")
+    order = len(in_rep.group)
+    hidden = check_positive_int("hidden", hidden)
+    if hidden < order:
+        raise ModelError(f"emlp hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
+    return EMLP(in_rep, out_rep, hidden // order, num_layers, activation, basis=basis)
+
+
+MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp, "emlp": _build_emlp}
+
+
+def register_model(name: str, builder: Callable[..., nn.Module]) -> None:
+    """Add a builder ``builder(in_rep, out_rep, hidden, num_layers, activation, **kw)`` under ``name``."""
+    MODEL_REGISTRY[str(name).lower()] = builder
+
+
+def build_model(name: str, in_rep, out_rep, hidden: int, num_layers: int, activation: str = "relu",
+                **kwargs) -> nn.Module:
+    """Build a registered model: "mlp" (hidden neurons) or "emlp" (hidden // |G| regular copies)."""
+    try:
+        builder = MODEL_REGISTRY[str(name).lower()]
+    except KeyError:
+        raise ModelError(f"unknown model {name!r}; registered: {sorted(MODEL_REGISTRY)}") from None
+    return builder(in_rep, out_rep, hidden, num_layers, activation, **kwargs)
+

@@ -1,0 +1,223 @@
+"""EquivariantLinear: equivariance, parameter counts, storage, state_dict, eval cache, errors, gradients."""
+
+import numpy as np
+import pytest
+import torch
+from test_nn_helpers import (
+    act,
+    all_groups,
+    conjugate,
+    equivariance_errors,
+    random_signed_rep,
+    sign_characters,
+    sign_rep,
+)
+
+from morphsym import groups, reps
+from morphsym.nn import BasisError, EquivariantLinear, EquivariantShapeError
+from morphsym.nn.basis import DENSE_FALLBACK_MAX_ENTRIES, orbit_basis
+
+GROUPS = all_groups()
+
+
+@pytest.mark.parametrize("name", list(GROUPS))
+def test_regular_copies_equivariant_and_counted(name):
+    G = GROUPS[name]
+    torch.manual_seed(0)
+    R = reps.regular(G)
+    in_rep, out_rep = R * 3 + reps.trivial(G), R * 2
+    layer = EquivariantLinear(in_rep, out_rep)
+    with torch.no_grad():
+        layer.bias_coefficients.normal_()
+    x = torch.randn(7, in_rep.dim)
+    assert max(equivariance_errors(layer, in_rep, out_rep, x)) < 1e-5
+    assert layer.num_params == reps.hom_dim(in_rep, out_rep)
+    assert layer.num_params < in_rep.dim * out_rep.dim
+
+
+@pytest.mark.parametrize("name", list(GROUPS))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_signed_reps(name, seed):
+    G = GROUPS[name]
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    in_rep, out_rep = random_signed_rep(G, rng), random_signed_rep(G, rng)
+    layer = EquivariantLinear(in_rep, out_rep)
+    with torch.no_grad():
+        layer.coefficients.normal_()
+        layer.bias_coefficients.normal_()
+    x = torch.randn(5, in_rep.dim)
+    if layer.num_params:
+        assert max(equivariance_errors(layer, in_rep, out_rep, x)) < 1e-5
+    assert layer.num_params == reps.hom_dim(in_rep, out_rep)
+    # the bias is invariant
+    b = layer.bias
+    for g in range(len(G)):
+        assert torch.allclose(act(out_rep, g, b), b, atol=1e-6)
+
+
+def test_forced_zero_orbits():
+    G = groups.klein4()
+    chi = [c for c in sign_characters(G) if c.min() < 0][0]
+    rng = np.random.default_rng(3)
+    in_rep = conjugate(reps.trivial(G, 3) + sign_rep(G, chi) * 2, rng)
+    out_rep = reps.trivial(G, 2) + sign_rep(G, chi)
+    ob = orbit_basis(in_rep, out_rep)
+    # Hom(trivial, sign) and Hom(sign, trivial) entries are forced to zero: 2*2 + 1*3 zeros out of 15
+    assert ob.num_params == reps.hom_dim(in_rep, out_rep) == 2 * 3 + 1 * 2
+    assert ob.num_nonzero == ob.num_params
+    layer = EquivariantLinear(in_rep, out_rep)
+    with torch.no_grad():
+        layer.coefficients.normal_()
+    W = layer.weight.detach().numpy()
+    assert np.count_nonzero(W) == ob.num_nonzero
+    x = torch.randn(4, in_rep.dim)
+    assert max(equivariance_errors(layer, in_rep, out_rep, x)) < 1e-5
+    # no bias component on the sign coordinate
+    assert layer.num_bias_params == 2
+
+
+def test_fixed_point_formula_only_for_unsigned():
+    G = groups.klein4()
+    R = reps.regular(G)
+    for a, b in [(R * 2, R * 3), (R + reps.trivial(G), R), (reps.trivial(G, 2), R * 2)]:
+        assert EquivariantLinear(a, b).num_params == reps.fixed_point_count(a, b) == reps.hom_dim(a, b)
+    chi = [c for c in sign_characters(G) if c.min() < 0][0]
+    signed = sign_rep(G, chi) + R
+    layer = EquivariantLinear(signed, reps.trivial(G) + R)
+    assert layer.num_params == reps.hom_dim(signed, reps.trivial(G) + R)
+    assert reps.fixed_point_count(signed, reps.trivial(G) + R) != layer.num_params
+
+
+def test_storage_is_one_int32_per_entry():
+    G = groups.klein4()
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 16, R * 8)
+    assert layer.basis_index.dtype == torch.int32
+    assert layer.basis_index.numel() == 32 * 64
+    assert layer.stored_bytes() / (32 * 64) < 6
+    assert layer.lambda_B == 32 * 64  # free orbits: every entry is +-c_k
+    names = [n for n, _ in layer.named_buffers()]
+    assert "basis_index" in names and not any(t.dim() == 2 and t.is_floating_point() for t in layer.buffers())
+
+
+def test_state_dict_only_coefficients_and_load_in_both_modes():
+    G = groups.dihedral(4)
+    R = reps.regular(G)
+    a, b = EquivariantLinear(R * 2, R), EquivariantLinear(R * 2, R)
+    with torch.no_grad():
+        a.bias_coefficients.normal_()
+    sd = a.state_dict()
+    assert set(sd) == {"coefficients", "bias_coefficients"}
+    x = torch.randn(3, 16)
+    for mode in (True, False):
+        b.train(mode)
+        with torch.no_grad():
+            b(x)  # populate any cache
+        b.load_state_dict(sd)
+        with torch.no_grad():
+            assert torch.allclose(b(x), a(x))
+
+
+def test_eval_cache_invalidation():
+    G = groups.cyclic(3)
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 2, R * 2).eval()
+    other = EquivariantLinear(R * 2, R * 2)
+    x = torch.randn(4, 6)
+    with torch.no_grad():
+        y0 = layer(x)
+        assert layer.weight is layer.weight  # cached in eval
+        layer.load_state_dict(other.state_dict())  # load in eval mode: no stale weight
+        assert torch.allclose(layer(x), other(x))
+        assert not torch.allclose(layer(x), y0)
+    # an optimizer step in eval mode is seen by the next no-grad forward
+    opt = torch.optim.SGD(layer.parameters(), lr=0.1)
+    with torch.no_grad():
+        before = layer(x).clone()
+    layer(x).pow(2).sum().backward()
+    assert layer.coefficients.grad is not None and layer.coefficients.grad.abs().sum() > 0
+    opt.step()
+    with torch.no_grad():
+        after = layer(x)
+    assert not torch.allclose(before, after)
+    layer.train()
+    assert layer._cache is None
+    assert torch.allclose(layer(x).detach(), after)
+
+
+def test_eval_cache_tracks_edits_exactly():
+    G = groups.cyclic(3)
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 2, R * 2).eval()
+    x = torch.randn(4, 6)
+    with torch.no_grad():
+        y0 = layer(x)
+        layer.coefficients.mul_(2.0)
+        y1 = layer(x)
+    assert torch.allclose(y1, 2 * y0, atol=1e-5)  # bias is zero at init
+
+
+def test_dense_fallback_rotation_c3():
+    G = groups.cyclic(3)
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    rot = reps.dense(G, {G.generators[0]: np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])})
+    assert not rot.is_signed_perm
+    in_rep = rot + reps.regular(G)
+    out_rep = rot * 2
+    layer = EquivariantLinear(in_rep, out_rep)
+    assert layer.basis_matrix is not None and layer.basis_index is None
+    assert layer.num_params == reps.hom_dim(in_rep, out_rep)
+    with torch.no_grad():
+        layer.bias_coefficients.normal_()
+    x = torch.randn(5, in_rep.dim)
+    assert max(equivariance_errors(layer, in_rep, out_rep, x)) < 1e-5
+    assert layer.num_bias_params == 2  # the two z axes
+    big = rot * 30
+    with pytest.raises(BasisError, match=f"8100.*{DENSE_FALLBACK_MAX_ENTRIES}"):
+        EquivariantLinear(big, big)
+
+
+def test_bad_inputs():
+    R2, R3 = reps.regular(groups.cyclic(2)), reps.regular(groups.cyclic(2))
+    with pytest.raises(BasisError, match="different groups"):
+        EquivariantLinear(R2, R3)
+    with pytest.raises(BasisError, match="Rep"):
+        EquivariantLinear(4, R2)
+    layer = EquivariantLinear(R2 * 3, R2)
+    with pytest.raises(EquivariantShapeError, match="in_rep.dim = 6.*\\(2, 5\\)"):
+        layer(torch.randn(2, 5))
+    assert isinstance(EquivariantShapeError("x"), ValueError)
+
+
+def test_gradcheck_float64():
+    G = groups.klein4()
+    rng = np.random.default_rng(5)
+    in_rep, out_rep = random_signed_rep(G, rng), reps.regular(G) * 2
+    layer = EquivariantLinear(in_rep, out_rep).double()
+    x = torch.randn(3, in_rep.dim, dtype=torch.float64)
+
+    def f(c, b):
+        return torch.func.functional_call(layer, {"coefficients": c, "bias_coefficients": b}, (x,))
+
+    c = layer.coefficients.detach().clone().requires_grad_()
+    b = torch.randn(layer.num_bias_params, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(f, (c, b))
+
+
+def test_matches_dense_projection_gradient():
+    """The coefficient gradient equals sum over each orbit of +-dL/dW."""
+    G = groups.dihedral(4)
+    R = reps.regular(G)
+    layer = EquivariantLinear(R, R * 2)
+    x = torch.randn(6, 8)
+    w = layer.weight
+    w.retain_grad()
+    torch.nn.functional.linear(x, w).pow(2).sum().backward()
+    idx = layer.basis_index.long().numpy()
+    r = layer.num_params
+    gw = w.grad.numpy().ravel()
+    expect = np.zeros(r)
+    np.add.at(expect, idx[idx < r], gw[idx < r])
+    np.add.at(expect, idx[(idx >= r) & (idx < 2 * r)] - r, -gw[(idx >= r) & (idx < 2 * r)])
+    assert np.allclose(layer.coefficients.grad.numpy(), expect, atol=1e-5)
