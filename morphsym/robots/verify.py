@@ -1,0 +1,262 @@
+"""Verification of a symmetry on the dynamics, and symmetrization of a model.
+
+For an element g with Euclidean part R and joint action (perm, signs, q0), on random states (base pose and
+twist, joints within limits) the identities of a true DMS are
+
+* centroidal momentum: ``h(g.q, g.v) = [R l; det(R) R k]``;
+* full mass matrix: ``M(g.q) = T M(q) T^T`` with ``T = diag(R, det(R) R, rho_TqQ(g))`` (base block in the
+  base frame, whose pose maps to ``(R p, R R_B R^T)``).
+
+The residual of each is the max over samples of ``||lhs - rhs|| / ||rhs||`` (Frobenius for matrices).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["verify", "Verification", "SymmetryError", "dynamics_residuals", "expand_joint_action", "symmetrize"]
+
+
+class SymmetryError(ValueError):
+    """A symmetry (hand-written or loaded) that the robot's dynamics reject."""
+
+
+def expand_joint_action(robot, perm: np.ndarray, signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint-level (perm, signs) on nv_j coordinates -> the same action on the nq_j configuration coordinates.
+
+    A continuous joint's (cos, sin) pair maps to (cos, s * sin) of its image joint.
+    """
+    perm, signs = np.asarray(perm, dtype=np.int64), np.asarray(signs, dtype=np.int64)
+    if not robot.is_continuous.any():
+        return perm.copy(), signs.copy()
+    start = np.concatenate([[0], np.cumsum(robot.joint_nq)[:-1]])
+    qp, qs = [], []
+    for i in range(robot.nv_j):
+        k = perm[i]
+        if robot.is_continuous[i] != robot.is_continuous[k]:
+            raise ValueError(f"{robot.name}: joint {robot.joint_names[i]} is continuous but its image "
+                             f"{robot.joint_names[k]} is not (or vice versa)")
+        if robot.is_continuous[i]:
+            qp += [start[k], start[k] + 1]
+            qs += [1, signs[i]]
+        else:
+            qp.append(start[k])
+            qs.append(signs[i])
+    return np.array(qp, dtype=np.int64), np.array(qs, dtype=np.int64)
+
+
+@dataclass
+class _Samples:
+    q: np.ndarray  # (n, nq) full configurations
+    v: np.ndarray  # (n, nv)
+
+
+def _sample_states(robot, n: int, seed) -> _Samples:
+    rng = np.random.default_rng(seed)
+    q_js = robot.random_q_js(n, rng)
+    v_js = robot.random_v_js(n, rng)
+    if not robot.floating_base:
+        return _Samples(q_js, v_js)
+    quat = rng.normal(size=(n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    base_q = np.concatenate([rng.uniform(-1, 1, (n, 3)), quat], axis=1)
+    base_v = rng.uniform(-1, 1, (n, 6))
+    return _Samples(robot.full_q(q_js, base_q), robot.full_v(v_js, base_v))
+
+
+def _act_state(robot, R, perm_q, signs_q, perm_v, signs_v, q0, q, v):
+    """g.q and g.v for full Pinocchio states (base pose -> (R p, R R_B R^T), twist -> (R v, det R R w))."""
+    import pinocchio as pin
+
+    dR = np.linalg.det(R)
+    q_js, v_js = q[robot.base_nq:], v[robot.base_nv:]
+    gq_js = signs_q * (q_js - q0)[perm_q] + q0
+    gv_js = signs_v * v_js[perm_v]
+    if not robot.floating_base:
+        return gq_js, gv_js
+    Rb = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+    quat = pin.Quaternion(R @ Rb @ R.T).coeffs()  # x, y, z, w
+    gq = np.concatenate([R @ q[:3], quat, gq_js])
+    gv = np.concatenate([R @ v[:3], dR * (R @ v[3:6]), gv_js])
+    return gq, gv
+
+
+def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, samples=None) -> dict:
+    """Relative residuals of one element on ``n`` random states: ``centroidal_momentum``, ``mass_matrix``, and
+    ``joint_rows`` (per joint: max relative error of its row of the mass matrix)."""
+    import pinocchio as pin
+
+    R = np.asarray(R, dtype=np.float64)
+    perm, signs = np.asarray(perm, dtype=np.int64), np.asarray(signs, dtype=np.int64)
+    if perm.shape != (robot.nv_j,) or signs.shape != (robot.nv_j,):
+        raise ValueError(f"{robot.name}: a joint action needs {robot.nv_j} entries, got perm {perm.shape} and "
+                         f"signs {signs.shape}")
+    q0 = robot.neutral_q() if q0 is None else np.asarray(q0, dtype=np.float64)
+    perm_q, signs_q = expand_joint_action(robot, perm, signs)
+    S = samples if samples is not None else _sample_states(robot, n, seed)
+    m, d = robot.model, robot.data
+    dR = np.linalg.det(R)
+    nb = robot.base_nv
+    T = np.zeros((m.nv, m.nv))
+    if robot.floating_base:
+        T[:3, :3], T[3:6, 3:6] = R, dR * R
+    T[nb + np.arange(robot.nv_j), nb + perm] = signs
+    T6 = np.zeros((6, 6))
+    T6[:3, :3], T6[3:, 3:] = R, dR * R
+    res_h, res_m = 0.0, 0.0
+    rows = np.zeros(robot.nv_j)
+    for q, v in zip(S.q, S.v):
+        gq, gv = _act_state(robot, R, perm_q, signs_q, perm, signs, q0, q, v)
+        h = pin.computeCentroidalMomentum(m, d, q, v)
+        h = np.concatenate([h.linear, h.angular])
+        gh = pin.computeCentroidalMomentum(m, d, gq, gv)
+        gh = np.concatenate([gh.linear, gh.angular])
+        res_h = max(res_h, np.linalg.norm(gh - T6 @ h) / max(np.linalg.norm(h), 1e-12))
+        M = robot.mass_matrix(q)
+        TMT = T @ M @ T.T
+        E = robot.mass_matrix(gq) - TMT
+        res_m = max(res_m, np.linalg.norm(E) / max(np.linalg.norm(M), 1e-12))
+        rn = np.linalg.norm(TMT[nb:], axis=1)
+        rows = np.maximum(rows, np.linalg.norm(E[nb:], axis=1) / np.maximum(rn, 1e-12))
+    return {"centroidal_momentum": float(res_h), "mass_matrix": float(res_m), "joint_rows": rows}
+
+
+@dataclass
+class Verification:
+    """Per-element residuals of a symmetry on the robot's dynamics (``residuals[key][element]``)."""
+
+    robot_name: str
+    element_names: list[str]
+    residuals: dict[str, list[float]]
+    failing_joints: dict[str, list[str]] = field(default_factory=dict)
+    threshold: float = 0.1
+
+    @property
+    def max_residuals(self) -> dict[str, float]:
+        return {k: float(max(v)) if v else 0.0 for k, v in self.residuals.items()}
+
+    @property
+    def failed(self) -> list[str]:
+        return [g for a, g in enumerate(self.element_names)
+                if max(v[a] for v in self.residuals.values()) > self.threshold]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def raise_if_failed(self, context: str = "") -> None:
+        if self.ok:
+            return
+        parts = []
+        for g in self.failed:
+            a = self.element_names.index(g)
+            r = ", ".join(f"{k} {v[a]:.2e}" for k, v in self.residuals.items())
+            joints = self.failing_joints.get(g, [])
+            jtxt = f"; failing joints: {', '.join(joints)}" if joints else ""
+            parts.append(f"element {g!r} is not a symmetry of {self.robot_name} ({r} > threshold "
+                         f"{self.threshold:g}){jtxt}")
+        raise SymmetryError((context + ": " if context else "") + "; ".join(parts))
+
+
+def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None) -> Verification:
+    """Residuals of every element of ``symmetry`` on ``n`` random states (see the module docstring).
+
+    Joints whose mass-matrix row residual exceeds the threshold are listed per failing element.
+    """
+    from .identify import DEFAULT_THRESHOLD
+
+    threshold = DEFAULT_THRESHOLD if threshold is None else float(threshold)
+    if symmetry.joint_names != robot.joint_names:
+        raise SymmetryError(f"the symmetry's joints do not match {robot.name}'s joints "
+                            f"({len(symmetry.joint_names)} vs {len(robot.joint_names)} names, or different order)")
+    if symmetry.nq != robot.nq_j or symmetry.nv != robot.nv_j:
+        raise SymmetryError(f"dimension mismatch: symmetry acts on nq={symmetry.nq}, nv={symmetry.nv}; "
+                            f"{robot.name} has nq_j={robot.nq_j}, nv_j={robot.nv_j}")
+    S = _sample_states(robot, n, seed)
+    G = symmetry.group
+    res = {"centroidal_momentum": [], "mass_matrix": []}
+    failing = {}
+    for g in G:
+        R = symmetry.base_matrix(g)
+        r = dynamics_residuals(robot, R, symmetry.rep_TqQ.perms[g.index], symmetry.rep_TqQ.signs[g.index],
+                               symmetry.q0, samples=S)
+        res["centroidal_momentum"].append(r["centroidal_momentum"])
+        res["mass_matrix"].append(r["mass_matrix"])
+        bad = np.flatnonzero(r["joint_rows"] > threshold)
+        if bad.size:
+            failing[g.name] = [robot.joint_names[k] for k in bad]
+    return Verification(robot.name, list(G.names), res, failing, threshold)
+
+
+# ------------------------------------------------------------------ symmetrize
+def symmetrize(robot, symmetry):
+    """A new Robot whose model is exactly G-symmetric: world-frame joint origins/axes and body masses, CoMs and
+    inertias at q0 replaced by their orbit averages ``x_i <- (1/|G|) sum_g R_g x_{pi_g(i)}``."""
+    import pinocchio as pin
+
+    from .identify import reference_geometry
+    from .robot import Robot
+
+    G = symmetry.group
+    m = robot.model.copy() if hasattr(robot.model, "copy") else pin.Model(robot.model)
+    d0 = robot.model.createData()
+    q = robot.full_q(symmetry.q0)
+    pin.forwardKinematics(robot.model, d0, q)
+    geo = reference_geometry(robot, symmetry.q0)
+    nG = len(G)
+    Rs = [symmetry.base_matrix(g) for g in G]
+    P = symmetry.rep_TqQ.perms
+    Sg = symmetry.rep_TqQ.signs.astype(float)
+    nj = robot.nv_j
+    pos, axis, com, inertia, mass = (np.zeros((nj, 3)), np.zeros((nj, 3)), np.zeros((nj, 3)),
+                                     np.zeros((nj, 3, 3)), np.zeros(nj))
+    for a, R in enumerate(Rs):
+        k = P[a]
+        c = Sg[a] * np.where(geo.prismatic, 1.0, np.linalg.det(R))
+        pos += geo.pos[k] @ R.T
+        axis += c[:, None] * (geo.axis[k] @ R.T)
+        com += geo.com[k] @ R.T
+        inertia += np.einsum("ab,kbc,dc->kad", R, geo.inertia[k], R)
+        mass += geo.mass[k]
+    pos, com, inertia, mass = pos / nG, com / nG, inertia / nG, mass / nG
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    # new world frames of the movable joints: rotate each frame so that its axis becomes the averaged axis
+    new_oMi = {0: pin.SE3.Identity()}
+    if robot.floating_base:
+        new_oMi[1] = pin.SE3.Identity()
+        bI = sum(R @ geo.base_inertia @ R.T for R in Rs) / nG
+        bc = sum(R @ geo.base_com for R in Rs) / nG
+        m.inertias[1] = pin.Inertia(geo.base_mass, bc, 0.5 * (bI + bI.T))
+    for k, j in enumerate(robot.joint_ids):
+        old = d0.oMi[j]
+        Rfix = _rotation_between(geo.axis[k], axis[k])
+        new_oMi[j] = pin.SE3(Rfix @ old.rotation, pos[k])
+    for k, j in enumerate(robot.joint_ids):
+        parent = int(robot.model.parents[j])
+        XJ = robot.model.jointPlacements[j].inverse() * d0.liMi[j]  # the joint's own motion at q0
+        m.jointPlacements[j] = new_oMi[parent].inverse() * new_oMi[j] * XJ.inverse()
+        Rw = new_oMi[j].rotation
+        Iloc = Rw.T @ inertia[k] @ Rw
+        m.inertias[j] = pin.Inertia(float(mass[k]), Rw.T @ (com[k] - pos[k]), 0.5 * (Iloc + Iloc.T))
+    out = Robot(robot.name, m, robot.urdf_path, robot.floating_base)
+    out.symmetrized = True
+    v = verify(out, symmetry, n=8)
+    from dataclasses import replace
+
+    out.__dict__["symmetry"] = replace(symmetry, residuals=v.residuals)
+    return out
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a to unit vector b (Rodrigues)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if np.linalg.norm(v) < 1e-15:
+        if c > 0:
+            return np.eye(3)
+        raise ValueError("cannot symmetrize: an averaged joint axis flipped (inconsistent signs)")
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
