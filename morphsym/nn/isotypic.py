@@ -1,0 +1,418 @@
+"""Equivariant layers computed block-diagonally in the isotypic basis (Schur's lemma).
+
+With orthogonal changes of basis Q_in, Q_out adapted to the isotypic decompositions
+(:func:`morphsym.irreps.isotypic_decomposition`), every equivariant W reads
+
+    Q_out^T W Q_in = (+)_psi  sum_t E_t (x) A_{psi,t},   A_{psi,t} of shape (k_out,psi, k_in,psi),
+
+one block per irrep psi (E_t: a basis of End_G(psi), T_psi = 1, 2 or 4 terms). The parameters are the
+blocks A (their count is dim Hom_G = sum_psi T_psi k_in k_out) and the bias lives on the trivial block.
+
+Cost model, for rho = regular(G) * k of width n = k |G| (the hidden layers of an EMLP):
+dense W costs n^2 multiply-adds per sample; the blocks cost sum_psi d_psi T_psi (m_psi k)^2 with
+m_psi = d_psi / T_psi, i.e. n^2 / |G| for abelian groups with real 1-d irreps (C2, K4, C2^3). The change of
+basis before and after each block product, needed because pointwise activations act in the permutation
+basis, is one (|G| x |G|) matmul on a (|G|, batch * k) view: 2 |G| n per sample each way.
+Hidden activations are kept internally in a (|G|, batch, k) layout (element-major) so that every step is
+a contiguous matmul / bmm; the layout is converted back to (batch, n) only at the network's edges.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..irreps import isotypic_decomposition
+from ..reps import Rep, hom_dim, regular
+from . import init as _init
+from .basis import check_same_group
+from .linear import EquivariantLinear, EquivariantShapeError, check_positive_int
+from .models import EMLP, ModelError, make_activation
+
+__all__ = ["IsotypicLinear", "IsotypicEMLP", "NotEquivariantError", "choose_basis", "make_emlp",
+           "ISOTYPIC_MIN_WIDTH"]
+
+
+class NotEquivariantError(ValueError):
+    """Raised when a dense weight loaded into an isotypic layer is not equivariant."""
+
+
+class _Layout(nn.Module):
+    """The change of basis of one rep and its internal tensor layout.
+
+    ``copies`` layout (rep = copies(sigma, k), sigma of dim p): internal tensors are (p, batch, k), and
+    Q_sigma (p, p) maps them to the isotypic basis with one matmul. ``dense`` layout: internal tensors are
+    (batch, n) and Q is the full (n, n) matrix. ``slabs``: (irrep index, d, m, row offset, K) per irrep present,
+    where m is its multiplicity in sigma (dense: m = K) and K its multiplicity in the rep.
+    """
+
+    def __init__(self, rep: Rep):
+        super().__init__()
+        dec = isotypic_decomposition(rep)
+        self.rep, self.dim = rep, rep.dim
+        self.copies = dec.local is not None
+        loc = dec.local if self.copies else dec
+        self.k = dec.n_copies
+        self.p = dec.period
+        self.register_buffer("Q", torch.as_tensor(loc.local_Q, dtype=torch.get_default_dtype()), persistent=False)
+        self.slabs = [(ir.index, ir.dim, int(m), int(o), int(K)) for (ir, m, o), K in
+                      zip(loc.components(), [K for K in dec.multiplicities if K])]
+        self.decomposition = dec
+
+    @property
+    def uniform(self) -> bool:
+        """True when every irrep present is 1-d, occurs once in sigma: the isotypic state is one (p, B, k) tensor."""
+        return self.copies and all(d == 1 and m == 1 for _, d, m, _, _ in self.slabs)
+
+    def to_internal(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.copies:
+            return x
+        return x.reshape(x.shape[0], self.k, self.p).permute(2, 0, 1).contiguous()
+
+    def to_api(self, h: torch.Tensor) -> torch.Tensor:
+        if not self.copies:
+            return h
+        return h.permute(1, 2, 0).reshape(h.shape[1], self.dim)
+
+    def to_iso_stacked(self, h: torch.Tensor) -> torch.Tensor:
+        """(p, B, k) permutation basis -> (p, B, k) isotypic basis (rows = slabs), one small matmul."""
+        p, B, k = h.shape
+        return (self.Q.t() @ h.reshape(p, B * k)).view(p, B, k)
+
+    def from_iso_stacked(self, z: torch.Tensor) -> torch.Tensor:
+        p, B, k = z.shape
+        return (self.Q @ z.reshape(p, B * k)).view(p, B, k)
+
+    def to_iso(self, h: torch.Tensor) -> list[torch.Tensor]:
+        """Internal tensor -> one (d, batch, K) tensor per irrep present (coordinate j, batch, copy c)."""
+        parts = []
+        if self.copies:
+            z = self.to_iso_stacked(h)
+            B = h.shape[1]
+            for _, d, m, o, K in self.slabs:
+                s = z[o:o + d * m].view(d, m, B, self.k)
+                parts.append(s.permute(0, 2, 1, 3).reshape(d, B, K) if m > 1 else s.view(d, B, K))
+        else:
+            z = h @ self.Q
+            for _, d, _, o, K in self.slabs:
+                parts.append(z[:, o:o + d * K].view(h.shape[0], d, K).transpose(0, 1))
+        return parts
+
+    def from_iso(self, parts: list[torch.Tensor]) -> torch.Tensor:
+        if self.copies:
+            B = parts[0].shape[1]
+            rows = []
+            for (_, d, m, _, _), y in zip(self.slabs, parts):
+                rows.append(y.reshape(d, B, m, self.k).permute(0, 2, 1, 3).reshape(d * m, B, self.k)
+                            if m > 1 else y)
+            return self.from_iso_stacked(torch.cat(rows, 0) if len(rows) > 1 else rows[0])
+        B = parts[0].shape[1]
+        z = torch.cat([y.transpose(0, 1).reshape(B, -1) for y in parts], 1)
+        return z @ self.Q.t()
+
+
+def _is_regular_copies(layout: _Layout) -> bool:
+    G = layout.rep.group
+    if layout.p != len(G) or not layout.rep.is_signed_perm:
+        return False
+    reg = regular(G)
+    return bool(np.array_equal(layout.rep.perms[:, :layout.p], reg.perms)
+                and np.all(layout.rep.signs[:, :layout.p] == 1))
+
+
+class IsotypicLinear(nn.Module):
+    """y = W x + b with W rho_in(g) = rho_out(g) W, computed as per-irrep block products.
+
+    Same function class and parameter count as :class:`~morphsym.nn.EquivariantLinear` (dim Hom_G(in, out)
+    weights plus the invariant bias); acts on the last dimension like ``nn.Linear``. Parameters: ``blocks``
+    (one stacked (|G|, k_out, k_in) tensor in the uniform case, else ``block_<i>`` of shape (T, k_out, k_in)
+    for irrep i) and ``bias`` (k_out of the trivial irrep).
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
+        super().__init__()
+        check_same_group(in_rep, out_rep)
+        self.in_rep, self.out_rep = in_rep, out_rep
+        self.in_features, self.out_features = in_rep.dim, out_rep.dim
+        self.lin, self.lout = _Layout(in_rep), _Layout(out_rep)
+        irreps = self.lin.decomposition.irreps
+        self.irreps = irreps
+        sin = {s[0]: s for s in self.lin.slabs}
+        self.uniform = (self.lin.uniform and self.lout.uniform
+                        and [s[0] for s in self.lin.slabs] == [s[0] for s in self.lout.slabs])
+        # (irrep index, position in in-slabs or -1, d, T, K_in, K_out) per out slab
+        self._maps = []
+        for i, d, _, _, Kout in self.lout.slabs:
+            pos_in = [s[0] for s in self.lin.slabs].index(i) if i in sin else -1
+            Kin = sin[i][4] if i in sin else 0
+            self._maps.append((i, pos_in, d, irreps[i].type_index, Kin, Kout))
+        if self.uniform:
+            kin, kout = self.lin.k, self.lout.k
+            self.blocks = nn.Parameter(torch.empty(len(self._maps), kout, kin))
+        else:
+            for i, pos_in, _, T, Kin, Kout in self._maps:
+                if pos_in >= 0:
+                    self.register_parameter(f"block_{i}", nn.Parameter(torch.empty(T, Kout, Kin)))
+                    if T > 1:
+                        E = torch.as_tensor(irreps[i].endomorphisms, dtype=torch.get_default_dtype())
+                        self.register_buffer(f"endo_{i}", E, persistent=False)
+        triv = [K for i, _, _, _, _, K in self._maps if irreps[i].is_trivial]
+        self.bias = nn.Parameter(torch.zeros(triv[0])) if bias and triv else None
+        self.num_params = sum(T * Kin * Kout for _, pin, _, T, Kin, Kout in self._maps if pin >= 0)
+        self.num_bias_params = 0 if self.bias is None else int(self.bias.numel())
+        self._regular_in_out = _is_regular_copies(self.lin) and _is_regular_copies(self.lout)
+        self.reset_parameters()
+
+    # ------------------------------------------------------------------ parameters
+    def _block(self, i: int) -> torch.Tensor:
+        return getattr(self, f"block_{i}")
+
+    @property
+    def hom_dim(self) -> int:
+        return hom_dim(self.in_rep, self.out_rep)
+
+    def reset_parameters(self, mode: str = "fan_in", nonlinearity: str = "relu", std: float | None = None) -> None:
+        """The orbit layer's rule (supp. D.2, :meth:`EquivariantLinear.reset_parameters`), bias 0.
+
+        Between copies of the regular rep every entry orbit has |G| elements, the orbit rule is an isotropic
+        Gaussian on Hom_G and equals N(0, 1 / (gamma T k)) per block entry (k = k_in for fan_in, k_out for
+        fan_out); otherwise an orbit-basis weight is sampled and projected onto the blocks.
+        """
+        if self._regular_in_out and std is None:
+            g = _init.gamma(nonlinearity)
+            if mode not in _init.MODES:
+                raise _init.InitError(f"unknown init mode {mode!r}; use one of {_init.MODES}")
+            with torch.no_grad():
+                for j, (i, pos_in, _, T, Kin, Kout) in enumerate(self._maps):
+                    if pos_in < 0:
+                        continue
+                    s = 1.0 / math.sqrt(g * T * (Kin if mode == "fan_in" else Kout))
+                    (self.blocks[j] if self.uniform else self._block(i)).normal_(0.0, s)
+        else:
+            ref = EquivariantLinear(self.in_rep, self.out_rep, bias=False)
+            ref.reset_parameters(mode=mode, nonlinearity=nonlinearity, std=std)
+            with torch.no_grad():
+                self.load_dense(ref.weight.detach().double())
+        if self.bias is not None:
+            with torch.no_grad():
+                self.bias.zero_()
+
+    # ------------------------------------------------------------------ forward
+    def forward_internal(self, h: torch.Tensor) -> torch.Tensor:
+        """Internal layout of in_rep -> internal layout of out_rep (see ``_Layout``)."""
+        if self.uniform:
+            z = self.lin.to_iso_stacked(h)
+            w = self.blocks.transpose(1, 2)
+            if self.bias is not None:
+                b = F.pad(self.bias.view(1, 1, -1), (0, 0, 0, 0, 0, w.shape[0] - 1))
+                y = torch.baddbmm(b, z, w)
+            else:
+                y = torch.bmm(z, w)
+            return self.lout.from_iso_stacked(y)
+        parts = self.lin.to_iso(h)
+        B = parts[0].shape[1] if parts else h.shape[1 if self.lin.copies else 0]
+        outs = []
+        for i, pos_in, d, T, _, Kout in self._maps:
+            if pos_in < 0:
+                y = parts[0].new_zeros(d, B, Kout) if parts else h.new_zeros(d, B, Kout)
+            else:
+                x, A = parts[pos_in], self._block(i)
+                if T == 1:
+                    y = x @ A[0].t()
+                else:
+                    u = (x @ A.permute(2, 0, 1).reshape(A.shape[2], T * Kout)).view(d, B, T, Kout)
+                    y = torch.einsum("tij,jbtk->ibk", getattr(self, f"endo_{i}"), u)
+            if self.bias is not None and self.irreps[i].is_trivial:
+                y = y + self.bias
+            outs.append(y)
+        return self.lout.from_iso(outs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 0 or x.shape[-1] != self.in_features:
+            raise EquivariantShapeError(f"IsotypicLinear expects inputs with last dimension in_rep.dim = "
+                                        f"{self.in_features}, got shape {tuple(x.shape)}")
+        lead = x.shape[:-1]
+        h = self.lin.to_internal(x.reshape(-1, self.in_features))
+        return self.lout.to_api(self.forward_internal(h)).reshape(*lead, self.out_features)
+
+    # ------------------------------------------------------------------ dense <-> blocks
+    def _block_list(self):
+        """(irrep index, A (T, K_out, K_in)) for every parameter block."""
+        if self.uniform:
+            return [(m[0], self.blocks[j:j + 1]) for j, m in enumerate(self._maps)]
+        return [(i, self._block(i)) for i, pin, *_ in self._maps if pin >= 0]
+
+    def _cols(self, layout: _Layout, i: int) -> np.ndarray:
+        dec = layout.decomposition
+        d, K, o = dec.irreps[i].dim, int(dec.multiplicities[i]), int(dec.offsets[i])
+        return np.arange(o, o + d * K)
+
+    def dense_weight(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(W (m, n), b (m,)) in the permutation bases, float64: W = Q_out (+)_psi sum_t E_t (x) A_t Q_in^T."""
+        Qi = torch.as_tensor(self.lin.decomposition.Q)
+        Qo = torch.as_tensor(self.lout.decomposition.Q)
+        W = torch.zeros(self.out_features, self.in_features, dtype=torch.float64)
+        for i, A in self._block_list():
+            E = torch.as_tensor(self.irreps[i].endomorphisms)
+            M = sum(torch.kron(E[t], A[t].detach().double().cpu()) for t in range(A.shape[0]))
+            W += Qo[:, self._cols(self.lout, i)] @ M @ Qi[:, self._cols(self.lin, i)].t()
+        b = None
+        if self.bias is not None:
+            b = Qo[:, self._cols(self.lout, 0)] @ self.bias.detach().double().cpu()
+        return W, b
+
+    @torch.no_grad()
+    def load_dense(self, weight: torch.Tensor, bias: torch.Tensor | None = None, rtol: float = 1e-5) -> None:
+        """Set the blocks from a dense equivariant weight (m, n) (and invariant bias): A_t = <E_t, M>_F / d.
+
+        Raises :class:`NotEquivariantError` if ``weight`` (or ``bias``) is not equivariant within ``rtol``.
+        """
+        W = torch.as_tensor(weight).detach().double().cpu()
+        if W.shape != (self.out_features, self.in_features):
+            raise EquivariantShapeError(f"dense weight must have shape {(self.out_features, self.in_features)}, "
+                                        f"got {tuple(W.shape)}")
+        Qi = torch.as_tensor(self.lin.decomposition.Q)
+        Qo = torch.as_tensor(self.lout.decomposition.Q)
+        for i, A in self._block_list():
+            d = self.irreps[i].dim
+            E = torch.as_tensor(self.irreps[i].endomorphisms)
+            M = Qo[:, self._cols(self.lout, i)].t() @ W @ Qi[:, self._cols(self.lin, i)]
+            M = M.reshape(d, A.shape[1], d, A.shape[2])
+            A.copy_(torch.einsum("tij,iajb->tab", E, M) / d)
+        W_back, _ = self.dense_weight()
+        scale = max(float(W.norm()), 1e-12)
+        if float((W_back - W).norm()) > rtol * scale:
+            raise NotEquivariantError(f"dense weight is not G-equivariant: relative residual "
+                                      f"{float((W_back - W).norm()) / scale:.2e} after projection onto Hom_G")
+        if bias is not None:
+            if self.bias is None:
+                raise EquivariantShapeError("this IsotypicLinear has no bias (or out_rep has no invariant vectors)")
+            bvec = torch.as_tensor(bias).detach().double().cpu()
+            Qt = Qo[:, self._cols(self.lout, 0)]
+            coef = Qt.t() @ bvec
+            if float((Qt @ coef - bvec).norm()) > rtol * max(float(bvec.norm()), 1e-12):
+                raise NotEquivariantError("bias is not invariant under out_rep")
+            self.bias.copy_(coef.to(self.bias.dtype))
+
+    @classmethod
+    def from_linear(cls, layer: EquivariantLinear) -> IsotypicLinear:
+        """An IsotypicLinear computing exactly the same function as an orbit-basis EquivariantLinear."""
+        out = cls(layer.in_rep, layer.out_rep, bias=layer.bias is not None)
+        with torch.no_grad():
+            w, b = layer.expanded()
+            out.load_dense(w, b)
+        return out
+
+    def extra_repr(self) -> str:
+        return (f"{self.in_features} -> {self.out_features}, group={self.in_rep.group.name}, params={self.num_params}"
+                f", uniform={self.uniform}, bias={self.bias is not None}")
+
+
+class IsotypicEMLP(nn.Module):
+    """The EMLP of :class:`~morphsym.nn.EMLP` (in_rep -> (regular(G) * hidden_copies, sigma) x num_layers ->
+    out_rep) with every map an :class:`IsotypicLinear`; hidden activations stay in the internal
+    (|G|, batch, copies) layout, where the pointwise sigma is applied in the permutation basis.
+    """
+
+    def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu"):
+        super().__init__()
+        check_same_group(in_rep, out_rep)
+        hidden_copies = check_positive_int("hidden_copies", hidden_copies)
+        if isinstance(num_layers, bool) or not isinstance(num_layers, int) or num_layers < 0:
+            raise ModelError(f"num_layers (number of hidden layers) must be an integer >= 0, got {num_layers!r}")
+        self.in_rep, self.out_rep, self.group = in_rep, out_rep, in_rep.group
+        self.hidden_copies, self.num_layers = hidden_copies, num_layers
+        self.hidden_rep = regular(in_rep.group) * hidden_copies
+        self.activation_name = str(activation).lower()
+        self.act = make_activation(self.activation_name)
+        chain = [in_rep] + [self.hidden_rep] * num_layers + [out_rep]
+        self.linears = nn.ModuleList([IsotypicLinear(a, b) for a, b in zip(chain[:-1], chain[1:])])
+        self.reset_parameters()
+
+    @property
+    def layers(self) -> list[IsotypicLinear]:
+        return list(self.linears)
+
+    @property
+    def num_params(self) -> int:
+        return sum(p.numel() for p in self.parameters() if p.requires_grad)
+
+    def reset_parameters(self, mode: str = "fan_in", std: float | None = None) -> None:
+        """As :meth:`EMLP.reset_parameters`: gamma of the nonlinearity feeding each layer (1 for the first)."""
+        for k, lin in enumerate(self.linears):
+            nonlin = "linear" if k == 0 else self.activation_name
+            lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 0 or x.shape[-1] != self.in_rep.dim:
+            raise EquivariantShapeError(f"IsotypicEMLP expects inputs with last dimension in_rep.dim = "
+                                        f"{self.in_rep.dim}, got shape {tuple(x.shape)}")
+        lead = x.shape[:-1]
+        first, last = self.linears[0], self.linears[-1]
+        h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))
+        for k, lin in enumerate(self.linears):
+            h = lin.forward_internal(h)
+            if k < len(self.linears) - 1:
+                h = self.act(h)
+        return last.lout.to_api(h).reshape(*lead, self.out_rep.dim)
+
+    @classmethod
+    def from_emlp(cls, emlp: EMLP) -> IsotypicEMLP:
+        """An IsotypicEMLP computing exactly the same function as an orbit-basis EMLP."""
+        out = cls(emlp.in_rep, emlp.out_rep, emlp.hidden_copies, emlp.num_layers, emlp.activation_name)
+        with torch.no_grad():
+            for src, dst in zip(emlp.layers, out.linears):
+                w, b = src.expanded()
+                dst.load_dense(w, b)
+        return out
+
+
+#: hidden widths (|G| * hidden_copies) from which the isotypic EMLP is faster than the orbit one, per device
+#: type; measured with ``python -m morphsym.bench.isotypic --sweep`` (see docs/isotypic.md)
+ISOTYPIC_MIN_WIDTH: dict[str, int] = {"cpu": 256, "cuda": 1024}
+
+#: the block product must save at least this fraction of the dense multiply-adds to be worth the transforms
+_MAX_FLOP_RATIO = 0.5
+
+
+def _flop_ratio(group) -> float:
+    """Block multiply-adds / dense multiply-adds for regular(G) * k -> regular(G) * k: sum d^3 / T / |G|^2."""
+    from ..irreps import real_irreps
+
+    return sum(ir.dim ** 3 / ir.type_index for ir in real_irreps(group)) / len(group) ** 2
+
+
+def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, device=None) -> str:
+    """"isotypic" where the block-diagonal EMLP is measured to be faster than the orbit one, else "orbit".
+
+    Rule: the hidden width |G| * hidden_copies reaches ``ISOTYPIC_MIN_WIDTH[device type]`` and the block
+    product needs at most half the dense multiply-adds (sum_psi d^3 / T <= |G|^2 / 2).
+    """
+    if not isinstance(in_rep, Rep):
+        raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")
+    if out_rep is not None:
+        check_same_group(in_rep, out_rep)
+    hidden_copies = check_positive_int("hidden_copies", hidden_copies)
+    kind = torch.device(device).type if device is not None else "cpu"
+    width = len(in_rep.group) * hidden_copies
+    threshold = ISOTYPIC_MIN_WIDTH.get(kind, ISOTYPIC_MIN_WIDTH["cuda"])
+    if width >= threshold and _flop_ratio(in_rep.group) <= _MAX_FLOP_RATIO:
+        return "isotypic"
+    return "orbit"
+
+
+def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
+              basis: str = "auto", device=None) -> nn.Module:
+    """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto"
+    (:func:`choose_basis`); both compute the same function class with the same parameter count."""
+    if basis == "auto":
+        basis = choose_basis(in_rep, hidden_copies, out_rep, device=device)
+    if basis == "isotypic":
+        return IsotypicEMLP(in_rep, out_rep, hidden_copies, num_layers, activation)
+    if basis == "orbit":
+        return EMLP(in_rep, out_rep, hidden_copies, num_layers, activation)
+    raise ModelError(f"unknown basis {basis!r}; use 'orbit', 'isotypic' or 'auto'")
