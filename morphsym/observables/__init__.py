@@ -4,7 +4,7 @@
 >>> x_aug, g = augment_random(x, spec)            # x: (batch, spec.dim) or (batch, time, spec.dim)
 """
 
-from .augment import CPU_CHUNK_ROWS, augment, augment_labels, augment_random, random_elements
+from .augmentation import CPU_CHUNK_ROWS, augment, augment_labels, augment_random, random_elements
 from .data import AugmentedDataset, augment_collate, augment_pair
 from .fields import (
     ObservableError,

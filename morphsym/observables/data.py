@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .augment import augment, augment_labels, random_elements
+from .augmentation import augment, augment_labels, random_elements
 from .fields import ObservableError
 
 __all__ = ["AugmentedDataset", "augment_collate", "augment_pair"]

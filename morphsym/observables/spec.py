@@ -220,7 +220,7 @@ class ObservationSpec:
 
     def apply(self, g, x):
         """rho(g) (x - x0) + x0 for one element g (see :func:`morphsym.observables.augment`)."""
-        from .augment import augment
+        from .augmentation import augment
 
         return augment(x, self, g)
 

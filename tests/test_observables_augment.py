@@ -1,0 +1,185 @@
+"""Batched augmentation equals element-by-element rho(g) application; consistency of x and y; error cases."""
+
+import numpy as np
+import pytest
+import torch
+
+import morphsym.observables.augmentation as aug_mod
+from morphsym.groups import cyclic
+from morphsym.observables import (
+    AugmentedDataset,
+    ObservableError,
+    augment,
+    augment_collate,
+    augment_labels,
+    augment_pair,
+    augment_random,
+    contact_state_rep,
+    cos_sin_rep,
+    observation,
+)
+from morphsym.observables.examples import mini_cheetah_like_symmetry, solo_like_symmetry
+from morphsym.reps import signed_perm
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+def _reference(x, spec_or_rep, g_rows):
+    """rho(g_n) (x_n - x0) + x0 row by row with the dense matrices (NumPy, float64)."""
+    rep = getattr(spec_or_rep, "rep", spec_or_rep)
+    x0 = getattr(spec_or_rep, "offset", np.zeros(rep.dim))
+    x = np.asarray(x, dtype=np.float64)
+    return np.stack([rep.matrix(int(g)) @ (xi - x0) + x0 for xi, g in zip(x, g_rows)])
+
+
+def _specs():
+    q0 = np.linspace(-0.4, 0.4, 12)
+    solo = solo_like_symmetry(q0=q0)
+    G = cyclic(2)
+    angles = signed_perm(G, {G.elements[1]: (np.array([1, 0]), np.array([-1, -1]))})
+    dense_field = cos_sin_rep(angles, np.array([0.3, -0.2]))  # not a signed permutation
+    assert not dense_field.is_signed_perm
+    return {
+        "c2-contact": observation(mini_cheetah_like_symmetry(),
+                                  ["q_js", "v_js", "base_lin_acc", "base_ang_vel", "feet_pos", "feet_vel"]),
+        "k4-affine": observation(solo, ["q_js", "v_js", "base_quat", "com_momentum", "contact_state"]),
+        "c2-dense": observation(G, [("cs", dense_field), ("flip", angles, np.array([0.1, 0.2]))]),
+    }
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("name", ["c2-contact", "k4-affine", "c2-dense"])
+def test_batch_equals_elementwise(name, device, monkeypatch):
+    monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 7)  # exercise several chunks and a ragged last one
+    spec = _specs()[name]
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(50, spec.dim, generator=gen, dtype=torch.float64).to(device)
+    g = torch.randint(0, len(spec.group), (50,), generator=gen).to(device)
+    out = augment(x, spec, g)
+    assert out.device == x.device and out.dtype == x.dtype and out.shape == x.shape
+    assert np.allclose(out.cpu().numpy(), _reference(x.cpu(), spec, g.cpu()), atol=1e-12)
+    out_np = augment(x.cpu().numpy(), spec, g.cpu().numpy())
+    assert isinstance(out_np, np.ndarray) and np.allclose(out_np, out.cpu().numpy(), atol=1e-12)
+    # float32 path agrees too
+    out32 = augment(x.float(), spec, g)
+    assert out32.dtype == torch.float32 and torch.allclose(out32.double(), out, atol=1e-5)
+
+
+def test_time_series_shares_g_over_time_and_single_element():
+    spec = _specs()["k4-affine"]
+    x = torch.randn(6, 5, spec.dim, dtype=torch.float64)
+    g = torch.tensor([0, 1, 2, 3, 1, 2])
+    out = augment(x, spec, g)
+    for b in range(6):
+        assert np.allclose(out[b].numpy(), _reference(x[b], spec, [int(g[b])] * 5))
+    one = augment(x, spec, "ab")
+    assert np.allclose(one.reshape(-1, spec.dim).numpy(), _reference(x.reshape(-1, spec.dim), spec, [3] * 30))
+    vec = augment(x[0, 0], spec, 2)
+    assert vec.shape == (spec.dim,) and np.allclose(vec.numpy(), _reference(x[0, :1], spec, [2])[0])
+    # applying g then g^-1 is the identity (affine fields included)
+    G = spec.group
+    back = augment(augment(x, spec, g), spec, torch.as_tensor(G.inverse_index)[g])
+    assert torch.allclose(back, x, atol=1e-12)
+
+
+def test_augment_random_is_uniform_and_per_sample():
+    spec = _specs()["k4-affine"]
+    x = torch.randn(4000, 3, spec.dim)
+    xa, g = augment_random(x, spec, generator=torch.Generator().manual_seed(1))
+    assert g.shape == (4000,) and g.dtype == torch.int64
+    counts = torch.bincount(g, minlength=4).numpy()
+    assert counts.min() > 850, f"element counts {counts} are far from uniform"
+    assert torch.allclose(xa, augment(x, spec, g))
+    xn, gn = augment_random(x[:100].numpy(), spec, generator=np.random.default_rng(2))
+    assert gn.shape == (100,) and np.allclose(xn, augment(x[:100].numpy(), spec, gn))
+    # same seed, same draws
+    _, g2 = augment_random(x, spec, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(g, g2)
+
+
+def test_gradients_flow_through_augmentation():
+    spec = _specs()["c2-contact"]
+    x = torch.randn(8, spec.dim, requires_grad=True)
+    g = torch.randint(0, 2, (8,))
+    augment(x, spec, g).pow(2).sum().backward()
+    assert torch.allclose(x.grad, 2 * x.detach())  # signed permutations are orthogonal
+
+
+def test_numpy_memmap_streamed_into_out(tmp_path, monkeypatch):
+    monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 16)
+    spec = _specs()["k4-affine"]
+    src = np.lib.format.open_memmap(tmp_path / "x.npy", mode="w+", dtype=np.float32, shape=(100, spec.dim))
+    src[:] = np.random.default_rng(3).normal(size=src.shape)
+    src.flush()
+    x = np.load(tmp_path / "x.npy", mmap_mode="r")
+    dst = np.lib.format.open_memmap(tmp_path / "y.npy", mode="w+", dtype=np.float32, shape=x.shape)
+    g = np.random.default_rng(4).integers(0, 4, 100)
+    res = augment(x, spec, g, out=dst)
+    assert res is dst
+    dst.flush()
+    assert np.allclose(np.load(tmp_path / "y.npy"), _reference(x, spec, g), atol=1e-5)
+
+
+def test_labels_and_consistent_pairs():
+    sym = mini_cheetah_like_symmetry()
+    spec = observation(sym, ["q_js", "v_js", "base_lin_acc", "base_ang_vel", "feet_pos", "feet_vel"])
+    states = contact_state_rep(sym.rep_limbs)
+    y = torch.arange(16)
+    assert torch.equal(augment_labels(augment_labels(y, states, 1), states, 1), y)  # an involution
+    one_hot = torch.eye(16)[y]
+    assert torch.equal(torch.eye(16)[augment_labels(y, states, 1)], augment(one_hot, states, 1))
+    x = torch.randn(16, 54)
+    g = torch.randint(0, 2, (16,))
+    xa, ya = augment_pair(x, one_hot, spec, states, g)
+    assert torch.equal(ya, torch.eye(16)[augment_labels(y, states, g)])
+    assert torch.allclose(xa, augment(x, spec, g))
+    with pytest.raises(ObservableError, match="out of range"):
+        augment_labels(torch.tensor([16]), states, 0)
+    with pytest.raises(ObservableError, match="permutation"):
+        augment_labels(y, spec.rep, 0)
+
+
+def test_dataset_wrapper_and_collate_use_the_same_g():
+    sym = solo_like_symmetry(q0=np.linspace(0, 1, 12))
+    spec = observation(sym, ["q_js", "v_js"])
+    target = observation(sym, ["com_momentum"])
+    xs = torch.randn(32, spec.dim)
+    # targets: a copy of the base angular velocity-like block plus constants, keyed so g can be recovered
+    ys = torch.randn(32, 6)
+    data = list(zip(xs, ys))
+    ds = AugmentedDataset(data, spec, target, generator=5, return_g=True)
+    assert len(ds) == 32
+    for i in range(8):
+        xa, ya, g = ds[i]
+        assert torch.allclose(xa, augment(xs[i], spec, g)) and torch.allclose(ya, augment(ys[i], target, g))
+    collate = augment_collate(spec, target, generator=torch.Generator().manual_seed(6), return_g=True)
+    loader = torch.utils.data.DataLoader(data, batch_size=10, collate_fn=collate)
+    seen = set()
+    for b, (xb, yb, gb) in enumerate(loader):
+        sl = slice(10 * b, 10 * b + len(xb))
+        assert torch.allclose(xb, augment(xs[sl], spec, gb)) and torch.allclose(yb, augment(ys[sl], target, gb))
+        seen |= set(gb.tolist())
+    assert len(seen) > 1
+    with pytest.raises(ObservableError, match="different groups"):
+        AugmentedDataset(data, spec, observation(mini_cheetah_like_symmetry(), ["com_momentum"]))
+
+
+def test_augment_errors():
+    spec = _specs()["c2-contact"]
+    x = torch.randn(4, spec.dim)
+    with pytest.raises(ObservableError, match="last dimension 53"):
+        augment(torch.randn(4, 53), spec, 0)
+    with pytest.raises(ObservableError, match="out of range"):
+        augment(x, spec, torch.tensor([0, 1, 2, 0]))
+    with pytest.raises(ObservableError, match="prefix"):
+        augment(x, spec, torch.tensor([0, 1]))
+    with pytest.raises(ObservableError, match="integers"):
+        augment(x, spec, torch.tensor([0.0, 1.0, 0.0, 1.0]))
+    with pytest.raises(ObservableError, match="another group"):
+        augment(x, spec, solo_like_symmetry().group.element("b"))
+    with pytest.raises(ObservableError, match="no element named"):
+        augment(x, spec, "zz")
+    with pytest.raises(ObservableError, match="Rep or an ObservationSpec"):
+        augment(x, "spec", 0)
+    with pytest.raises(ObservableError, match="torch.Generator"):
+        augment_random(x, spec, generator=np.random.default_rng(0))
