@@ -29,8 +29,11 @@ from .symmetry import RobotSymmetry
 __all__ = ["identify", "Candidate", "NoSymmetryError", "DEFAULT_THRESHOLD", "reference_geometry", "match_joints",
            "element_name", "candidate_actions"]
 
-#: default acceptance threshold on the relative dynamics residual (max over samples of ||err|| / ||value||)
-DEFAULT_THRESHOLD = 0.1
+#: default acceptance threshold on the relative RMS dynamics residual (see :mod:`.verify`). Signs and permutations
+#: come from the exact kinematic-tree match; the residual only measures mass-distribution asymmetry, which for true
+#: symmetries of real URDFs reaches about 0.1 (HyQ: base CoM 21 mm off the sagittal, 56 mm off the transversal
+#: plane), while a wrong action gives about 1.
+DEFAULT_THRESHOLD = 0.2
 #: matching tolerances: positions/CoMs relative to the robot's size, axes as 1 - |cos|, masses/inertias relative
 MATCH_TOL = {"position": 0.03, "axis": 0.02, "com": 0.06, "mass": 0.25, "inertia": 0.6, "limits": 0.2,
              "base_com": 0.5}
@@ -327,7 +330,7 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     nv = robot.nv_j
     G = None
     gens: list[Candidate] = []
-    for c in proper:
+    for c in sorted(proper, key=lambda c: (np.linalg.det(c.R) > 0, c.residual)):  # reflections generate first
         M = _block(c.R, c.perm, c.signs)
         if G is not None and _closure_contains(G, M):
             continue
@@ -364,15 +367,12 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     limbs, rep_limbs = _limb_rep(robot, G, perms)
     sym = RobotSymmetry(robot_name=robot.name, group=G, joint_names=list(robot.joint_names), rep_Q=rep_Q,
                         rep_TqQ=rep_TqQ, rep_E3=rep_E3, q0=q0_vec, floating_base=robot.floating_base,
-                        limb_names=limbs, rep_limbs=rep_limbs, residuals=res)
-    sym.kinetic_only = [c.summary() for c in kinetic]
-    sym.candidates = [c.summary() for c in cands]
-    sym.threshold = float(threshold)
+                        limb_names=limbs, rep_limbs=rep_limbs, residuals=res,
+                        kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
+                        threshold=float(threshold))
     if subgroup:
         names = [s.strip() for s in subgroup.split(",")] if isinstance(subgroup, str) else list(subgroup)
-        extra = (sym.kinetic_only, sym.candidates, sym.threshold)
         sym = sym.subgroup([n for n in names if n])
-        sym.kinetic_only, sym.candidates, sym.threshold = extra
     return sym
 
 

@@ -29,6 +29,12 @@ class RobotSymmetry:
     limb_names: list[str] = field(default_factory=list)
     rep_limbs: Rep | None = None
     residuals: dict[str, list[float]] = field(default_factory=dict)
+    #: accepted actions that flip the vertical axis (kinetic-energy symmetries broken by gravity), not in G
+    kinetic_only: list[dict] = field(default_factory=list)
+    #: every candidate Euclidean action tried by identify(), best first, with its match result and residuals
+    candidates: list[dict] = field(default_factory=list)
+    #: the acceptance threshold used by identify() (None for a hand-written spec)
+    threshold: float | None = None
 
     def __post_init__(self):
         for r in (self.rep_Q, self.rep_TqQ, self.rep_E3) + ((self.rep_limbs,) if self.rep_limbs else ()):

@@ -7,7 +7,8 @@ twist, joints within limits) the identities of a true DMS are
 * full mass matrix: ``M(g.q) = T M(q) T^T`` with ``T = diag(R, det(R) R, rho_TqQ(g))`` (base block in the
   base frame, whose pose maps to ``(R p, R R_B R^T)``).
 
-The residual of each is the max over samples of ``||lhs - rhs|| / ||rhs||`` (Frobenius for matrices).
+The residual of each is relative and root-mean-square over the samples: ``sqrt(sum ||lhs - rhs||^2 /
+sum ||rhs||^2)`` (Frobenius norm for matrices), 0 for an exact symmetry, about 1 or more for a wrong one.
 """
 
 from __future__ import annotations
@@ -84,8 +85,8 @@ def _act_state(robot, R, perm_q, signs_q, perm_v, signs_v, q0, q, v):
 
 
 def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, samples=None) -> dict:
-    """Relative residuals of one element on ``n`` random states: ``centroidal_momentum``, ``mass_matrix``, and
-    ``joint_rows`` (per joint: max relative error of its row of the mass matrix)."""
+    """Relative RMS residuals of one element on ``n`` random states: ``centroidal_momentum``, ``mass_matrix``, and
+    ``joint_rows`` (per joint: relative error of its row of the mass matrix)."""
     import pinocchio as pin
 
     R = np.asarray(R, dtype=np.float64)
@@ -105,33 +106,39 @@ def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, s
     T[nb + np.arange(robot.nv_j), nb + perm] = signs
     T6 = np.zeros((6, 6))
     T6[:3, :3], T6[3:, 3:] = R, dR * R
-    res_h, res_m = 0.0, 0.0
-    rows = np.zeros(robot.nv_j)
+    err_h = ref_h = err_m = ref_m = 0.0
+    err_rows, ref_rows = np.zeros(robot.nv_j), np.zeros(robot.nv_j)
     for q, v in zip(S.q, S.v):
         gq, gv = _act_state(robot, R, perm_q, signs_q, perm, signs, q0, q, v)
         h = pin.computeCentroidalMomentum(m, d, q, v)
         h = np.concatenate([h.linear, h.angular])
         gh = pin.computeCentroidalMomentum(m, d, gq, gv)
         gh = np.concatenate([gh.linear, gh.angular])
-        res_h = max(res_h, np.linalg.norm(gh - T6 @ h) / max(np.linalg.norm(h), 1e-12))
+        err_h += np.sum((gh - T6 @ h) ** 2)
+        ref_h += np.sum(h ** 2)
         M = robot.mass_matrix(q)
         TMT = T @ M @ T.T
         E = robot.mass_matrix(gq) - TMT
-        res_m = max(res_m, np.linalg.norm(E) / max(np.linalg.norm(M), 1e-12))
-        rn = np.linalg.norm(TMT[nb:], axis=1)
-        rows = np.maximum(rows, np.linalg.norm(E[nb:], axis=1) / np.maximum(rn, 1e-12))
-    return {"centroidal_momentum": float(res_h), "mass_matrix": float(res_m), "joint_rows": rows}
+        err_m += np.sum(E ** 2)
+        ref_m += np.sum(M ** 2)
+        err_rows += np.sum(E[nb:] ** 2, axis=1)
+        ref_rows += np.sum(TMT[nb:] ** 2, axis=1)
+    return {"centroidal_momentum": float(np.sqrt(err_h / max(ref_h, 1e-300))),
+            "mass_matrix": float(np.sqrt(err_m / max(ref_m, 1e-300))),
+            "joint_rows": np.sqrt(err_rows / np.maximum(ref_rows, 1e-300))}
 
 
 @dataclass
 class Verification:
-    """Per-element residuals of a symmetry on the robot's dynamics (``residuals[key][element]``)."""
+    """Per-element residuals of a symmetry on the robot's dynamics (``residuals[key][element]``), and the joints
+    where an element's permutation/signs disagree with the kinematic tree (``mismatches[element]``)."""
 
     robot_name: str
     element_names: list[str]
     residuals: dict[str, list[float]]
     failing_joints: dict[str, list[str]] = field(default_factory=dict)
-    threshold: float = 0.1
+    mismatches: dict[str, list[str]] = field(default_factory=dict)
+    threshold: float = 0.2
 
     @property
     def max_residuals(self) -> dict[str, float]:
@@ -140,54 +147,83 @@ class Verification:
     @property
     def failed(self) -> list[str]:
         return [g for a, g in enumerate(self.element_names)
-                if max(v[a] for v in self.residuals.values()) > self.threshold]
+                if max(v[a] for v in self.residuals.values()) > self.threshold or self.mismatches.get(g)]
 
     @property
     def ok(self) -> bool:
         return not self.failed
 
     def raise_if_failed(self, context: str = "") -> None:
+        """Raise :class:`SymmetryError` naming each failing element and its failing joints."""
         if self.ok:
             return
         parts = []
         for g in self.failed:
             a = self.element_names.index(g)
             r = ", ".join(f"{k} {v[a]:.2e}" for k, v in self.residuals.items())
-            joints = self.failing_joints.get(g, [])
-            jtxt = f"; failing joints: {', '.join(joints)}" if joints else ""
-            parts.append(f"element {g!r} is not a symmetry of {self.robot_name} ({r} > threshold "
-                         f"{self.threshold:g}){jtxt}")
-        raise SymmetryError((context + ": " if context else "") + "; ".join(parts))
+            why = "; ".join(self.mismatches.get(g, [])) or \
+                f"failing joints: {', '.join(self.failing_joints.get(g, [])) or 'none singled out'}"
+            parts.append(f"element {g!r} is not a symmetry of {self.robot_name} (residuals {r}; threshold "
+                         f"{self.threshold:g}): {why}")
+        raise SymmetryError((context + ": " if context else "") + " | ".join(parts))
+
+
+def _mismatches(robot, geo, R, perm, signs, q0_ang) -> tuple[list[str], list[str]]:
+    """Joints whose (perm, sign) differ from the kinematic-tree match of R (empty lists when R matches nothing)."""
+    from .identify import match_joints
+
+    gp, gs, _ = match_joints(geo, R, q0_ang, check_limits=False)
+    if gp is None:
+        return [], []
+    names = robot.joint_names
+    joints, msgs = [], []
+    for i in range(len(names)):
+        if perm[i] != gp[i]:
+            joints.append(names[i])
+            msgs.append(f"joint {names[i]} takes {names[perm[i]]} but the kinematic tree maps {names[gp[i]]} onto it")
+        elif signs[i] != gs[i]:
+            joints.append(names[i])
+            msgs.append(f"joint {names[i]} has sign {int(signs[i]):+d} but the kinematic tree gives {int(gs[i]):+d}")
+    return joints, msgs
 
 
 def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None) -> Verification:
     """Residuals of every element of ``symmetry`` on ``n`` random states (see the module docstring).
 
-    Joints whose mass-matrix row residual exceeds the threshold are listed per failing element.
+    An element fails when a residual exceeds ``threshold`` or its joint permutation/signs disagree with the
+    kinematic-tree match of its base matrix; the failing joints are named (from that match, or else the joints
+    whose mass-matrix rows disagree most).
     """
-    from .identify import DEFAULT_THRESHOLD
+    from .identify import DEFAULT_THRESHOLD, _q0_angles, reference_geometry
 
     threshold = DEFAULT_THRESHOLD if threshold is None else float(threshold)
-    if symmetry.joint_names != robot.joint_names:
+    if list(symmetry.joint_names) != list(robot.joint_names):
         raise SymmetryError(f"the symmetry's joints do not match {robot.name}'s joints "
                             f"({len(symmetry.joint_names)} vs {len(robot.joint_names)} names, or different order)")
     if symmetry.nq != robot.nq_j or symmetry.nv != robot.nv_j:
         raise SymmetryError(f"dimension mismatch: symmetry acts on nq={symmetry.nq}, nv={symmetry.nv}; "
                             f"{robot.name} has nq_j={robot.nq_j}, nv_j={robot.nv_j}")
     S = _sample_states(robot, n, seed)
+    geo = reference_geometry(robot, symmetry.q0)
+    q0_ang = _q0_angles(robot, symmetry.q0)
     G = symmetry.group
     res = {"centroidal_momentum": [], "mass_matrix": []}
-    failing = {}
+    failing, mism = {}, {}
     for g in G:
         R = symmetry.base_matrix(g)
-        r = dynamics_residuals(robot, R, symmetry.rep_TqQ.perms[g.index], symmetry.rep_TqQ.signs[g.index],
-                               symmetry.q0, samples=S)
+        perm, signs = symmetry.rep_TqQ.perms[g.index], symmetry.rep_TqQ.signs[g.index]
+        r = dynamics_residuals(robot, R, perm, signs, symmetry.q0, samples=S)
         res["centroidal_momentum"].append(r["centroidal_momentum"])
         res["mass_matrix"].append(r["mass_matrix"])
-        bad = np.flatnonzero(r["joint_rows"] > threshold)
-        if bad.size:
-            failing[g.name] = [robot.joint_names[k] for k in bad]
-    return Verification(robot.name, list(G.names), res, failing, threshold)
+        joints, msgs = _mismatches(robot, geo, R, perm, signs, q0_ang)
+        if msgs:
+            mism[g.name] = msgs
+        if not joints:
+            order = np.argsort(-r["joint_rows"])
+            joints = [robot.joint_names[k] for k in order if r["joint_rows"][k] > 1.0][:6]
+        if joints:
+            failing[g.name] = joints
+    return Verification(robot.name, list(G.names), res, failing, mism, threshold)
 
 
 # ------------------------------------------------------------------ symmetrize
