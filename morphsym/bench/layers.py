@@ -1,0 +1,216 @@
+"""Benchmark of equivariant layers against torch.nn.Linear / nn.Conv1d of the same size, same run.
+
+For the layer sizes of the paper's supp. table 1 (the contact E-CNN: four Conv1d with kernel 3, three
+perceptrons) plus the 2048 x 2048 target row, and for C2 and K4 with in/out reps made of regular copies
+(``regular(G) * (d // |G|) + trivial * (d % |G|)``), it prints:
+
+- ``build_s``: seconds to construct the layer (orbit basis included);
+- ``stored_bytes`` (the layer's basis buffers) and ``bytes_per_entry``, versus the dense
+  ``rho_W`` (|G| (mn)^2 * 4 bytes) and dense ``B`` (mn * r * 4 bytes) of supp. table 1;
+- ``params`` (trainable weight coefficients, all taps) versus ``dense_params`` (in * out * taps);
+- ``train_ratio``: forward + backward time / nn module's, ``eval_ratio``: eval forward (no_grad) time /
+  nn module's; trials are interleaved and medians compared (batch 256 by default).
+
+    python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9]
+    morphsym bench layers [...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+
+__all__ = ["LAYERS", "QUICK_LAYERS", "LayerSpec", "rep_of_dim", "bench_layer", "run", "main", "add_arguments"]
+
+
+@dataclass(frozen=True)
+class LayerSpec:
+    kind: str  # "conv" or "linear"
+    n: int  # input dim
+    m: int  # output dim
+    kernel: int = 1
+    time: int = 1  # sequence length of conv inputs
+
+
+#: supp. table 1 (Conv1d kernel 3 on the 150-sample window, pooled to 75 before the 64 -> 128 conv) + target row
+LAYERS = (
+    LayerSpec("conv", 54, 64, 3, 150),
+    LayerSpec("conv", 64, 64, 3, 150),
+    LayerSpec("conv", 64, 128, 3, 75),
+    LayerSpec("conv", 128, 128, 3, 75),
+    LayerSpec("linear", 4736, 2048),
+    LayerSpec("linear", 2048, 512),
+    LayerSpec("linear", 512, 16),
+    LayerSpec("linear", 2048, 2048),
+)
+
+QUICK_LAYERS = (
+    LayerSpec("conv", 54, 64, 3, 32),
+    LayerSpec("linear", 512, 512),
+    LayerSpec("linear", 512, 16),
+)
+
+
+def make_group(name: str):
+    from ..groups import cyclic, dihedral, direct_product, klein4
+
+    key = name.upper()
+    if key == "K4":
+        return klein4()
+    if key in ("C2XC2XC2", "C2^3"):
+        return direct_product(klein4(), cyclic(2))
+    if len(key) > 1 and key[0] in "CD" and key[1:].isdigit():
+        return (cyclic if key[0] == "C" else dihedral)(int(key[1:]))
+    raise ValueError(f"unknown group {name!r}; use C2, K4, C2xC2xC2, C<n> or D<n>")
+
+
+def rep_of_dim(G, dim: int):
+    """regular(G) * (dim // |G|) (+) trivial * (dim % |G|): a rep of dimension ``dim``."""
+    from ..reps import direct_sum, regular, trivial
+
+    k, rest = divmod(int(dim), len(G))
+    parts = ([regular(G) * k] if k else []) + ([trivial(G, rest)] if rest else [])
+    return direct_sum(*parts) if len(parts) > 1 else parts[0]
+
+
+def _median_times(fns: dict, repeats: int) -> dict[str, float]:
+    for f in fns.values():  # warm-up
+        f()
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def bench_layer(G, spec: LayerSpec, batch: int = 256, repeats: int = 9, device: str = "cpu",
+                timing: bool = True) -> dict:
+    """Build one layer and measure it (see the module docstring for the fields)."""
+    import torch
+    from torch import nn
+
+    from ..nn import EquivariantConv1d, EquivariantLinear
+
+    in_rep, out_rep = rep_of_dim(G, spec.n), rep_of_dim(G, spec.m)
+    t0 = time.perf_counter()
+    if spec.kind == "conv":
+        layer = EquivariantConv1d(in_rep, out_rep, spec.kernel, padding=spec.kernel // 2)
+        ref = nn.Conv1d(spec.n, spec.m, spec.kernel, padding=spec.kernel // 2)
+    else:
+        layer = EquivariantLinear(in_rep, out_rep)
+        ref = nn.Linear(spec.n, spec.m)
+    build_s = time.perf_counter() - t0
+    mn = spec.m * spec.n
+    r = layer.num_params
+    taps = spec.kernel if spec.kind == "conv" else 1
+    row = {
+        "group": G.name, "kind": spec.kind, "n": spec.n, "m": spec.m, "kernel": taps,
+        "build_s": build_s,
+        "stored_bytes": layer.stored_bytes(), "bytes_per_entry": layer.stored_bytes() / mn,
+        "dense_rhoW_bytes": len(G) * mn * mn * 4, "dense_B_bytes": mn * r * 4,
+        "params": r * taps, "dense_params": mn * taps, "param_ratio": r / mn,
+    }
+    if not timing:
+        return row
+    layer, ref = layer.to(device), ref.to(device)
+    shape = (batch, spec.n, spec.time) if spec.kind == "conv" else (batch, spec.n)
+    x = torch.randn(shape, device=device)
+    sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
+
+    def train_step(mod):
+        def f():
+            mod.zero_grad(set_to_none=True)
+            mod(x).sum().backward()
+            sync()
+        return f
+
+    def eval_step(mod):
+        def f():
+            with torch.no_grad():
+                mod(x)
+            sync()
+        return f
+
+    layer.train(), ref.train()
+    tt = _median_times({"eq": train_step(layer), "ref": train_step(ref)}, repeats)
+    layer.eval(), ref.eval()
+    te = _median_times({"eq": eval_step(layer), "ref": eval_step(ref)}, repeats)
+    row.update({
+        "batch": batch, "time": spec.time if spec.kind == "conv" else None,
+        "train_s": tt["eq"], "train_ref_s": tt["ref"], "train_ratio": tt["eq"] / tt["ref"],
+        "eval_s": te["eq"], "eval_ref_s": te["ref"], "eval_ratio": te["eq"] / te["ref"],
+    })
+    return row
+
+
+def _fmt_bytes(b: float) -> str:
+    for unit, s in (("P", 1e15), ("T", 1e12), ("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if b >= s:
+            return f"{b / s:.2f}{unit}"
+    return f"{b:.0f}"
+
+
+def _print_table(rows: list[dict], out=sys.stdout) -> None:
+    head = (f"{'G':>3} {'layer':>6} {'n':>5} {'m':>5} {'build s':>8} {'stored':>8} {'B/entry':>7} "
+            f"{'dense rhoW':>10} {'dense B':>9} {'params':>9} {'in*out':>9} {'train x':>7} {'eval x':>6}")
+    print(head, file=out)
+    for r in rows:
+        tr = f"{r['train_ratio']:.2f}" if "train_ratio" in r else "-"
+        ev = f"{r['eval_ratio']:.2f}" if "eval_ratio" in r else "-"
+        print(f"{r['group']:>3} {r['kind']:>6} {r['n']:>5} {r['m']:>5} {r['build_s']:>8.3f} "
+              f"{_fmt_bytes(r['stored_bytes']):>8} {r['bytes_per_entry']:>7.2f} "
+              f"{_fmt_bytes(r['dense_rhoW_bytes']):>10} "
+              f"{_fmt_bytes(r['dense_B_bytes']):>9} {r['params']:>9} {r['dense_params']:>9} {tr:>7} {ev:>6}", file=out)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true", help="small layers, batch 64, few repeats (a fast smoke run)")
+    p.add_argument("--json", action="store_true", help="print one JSON object per layer and group")
+    p.add_argument("--groups", default="C2,K4", help="comma-separated groups (default C2,K4)")
+    p.add_argument("--batch", type=int, default=None, help="batch size (default 256; 64 with --quick)")
+    p.add_argument("--repeats", type=int, default=None, help="timed trials per module (default 9; 3 with --quick)")
+    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--no-timing", action="store_true", help="only build times, storage and parameter counts")
+
+
+def run(args) -> int:
+    import torch
+    from tqdm import tqdm
+
+    layers = QUICK_LAYERS if args.quick else LAYERS
+    batch = args.batch or (64 if args.quick else 256)
+    repeats = args.repeats or (3 if args.quick else 9)
+    if batch < 1 or repeats < 1:
+        raise ValueError(f"--batch and --repeats must be positive, got {batch} and {repeats}")
+    groups = [make_group(g.strip()) for g in args.groups.split(",") if g.strip()]
+    if not groups:
+        raise ValueError("--groups is empty")
+    jobs = [(G, spec) for G in groups for spec in layers]
+    rows = []
+    for G, spec in tqdm(jobs, desc="bench layers", disable=args.json or not sys.stderr.isatty(), file=sys.stderr):
+        row = bench_layer(G, spec, batch=batch, repeats=repeats, device=args.device, timing=not args.no_timing)
+        rows.append(row)
+        if args.json:
+            print(json.dumps(row), flush=True)
+    if not args.json:
+        print(f"equivariant layers vs torch.nn (same run), device {args.device}, batch {batch}, "
+              f"{torch.get_num_threads()} torch threads, median of {repeats} interleaved trials; "
+              f"ratios = equivariant / nn")
+        _print_table(rows)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="benchmarks/layers.py", description=__doc__.split("\n\n")[0])
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,37 @@
+"""The layer benchmark's bookkeeping (no timing assertions) and its CLI wiring."""
+
+import json
+
+import pytest
+
+from morphsym import groups
+from morphsym.bench.layers import LayerSpec, bench_layer, main, rep_of_dim
+from morphsym.cli.main import main as cli_main
+
+
+def test_rep_of_dim_and_row_fields():
+    G = groups.klein4()
+    rep = rep_of_dim(G, 54)
+    assert rep.dim == 54 and rep.group is G
+    row = bench_layer(G, LayerSpec("linear", 54, 16), timing=False)
+    assert row["stored_bytes"] / (54 * 16) == row["bytes_per_entry"] < 6
+    assert row["dense_rhoW_bytes"] == 4 * (54 * 16) ** 2 * 4
+    assert row["params"] == row["dense_B_bytes"] // (54 * 16 * 4)
+    assert row["params"] < row["dense_params"] == 54 * 16
+    conv = bench_layer(G, LayerSpec("conv", 8, 12, 3, 10), batch=2, repeats=1)
+    assert conv["params"] == 3 * 8 * 12 // 4 and conv["train_ratio"] > 0 and conv["eval_ratio"] > 0
+
+
+def test_script_json(capsys):
+    assert main(["--quick", "--json", "--groups", "C2", "--repeats", "1", "--batch", "4", "--no-timing"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 3 and {r["group"] for r in rows} == {"C2"}
+    assert all(r["bytes_per_entry"] < 6 for r in rows)
+
+
+def test_cli_bad_group_and_isotypic_flag(capsys):
+    assert cli_main(["bench", "layers", "--groups", "Q8", "--no-timing"]) == 2
+    assert "unknown group 'Q8'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli_main(["bench", "layers", "--help"])
+    assert "--isotypic" in capsys.readouterr().out
