@@ -116,3 +116,17 @@ def test_sweep_writes_csv_and_png_and_resumes(tmp_path):
     assert (tmp_path / "out" / "sample_efficiency.png").stat().st_size > 1000
     again = run_sweep(cfgs, tmp_path / "out", jobs=1, progress=False, plot=False)  # all runs resumed
     assert [r["test_mse"] for r in again] == [r["test_mse"] for r in rows]
+
+
+@pytest.mark.slow  # starting Ray takes ~15-35 s on the shared 2-core machine
+def test_sweep_on_a_local_ray_instance(tmp_path):
+    pytest.importorskip("ray")
+    robot = _toy()
+    spec = cds.DatasetSpec("toy", "K4", 300, seed=0, symmetrize="none")
+    cds.load_dataset(spec, tmp_path / "cache", progress=False, robot=robot)
+    base = RunConfig(robot="toy", group="K4", samples=300, symmetrize="none", hidden=8, max_epochs=1, patience=1,
+                     cache_dir=str(tmp_path / "cache"))
+    cfgs = sweep_configs(base, ["mlp", "emlp"], [8], [1.0], [0])
+    rows = run_sweep(cfgs, tmp_path / "ray", ray_address="local", progress=False, plot=False)
+    assert [r["model"] for r in rows] == ["mlp", "emlp"] and all(np.isfinite(r["test_mse"]) for r in rows)
+    assert (tmp_path / "ray" / "results.csv").exists()

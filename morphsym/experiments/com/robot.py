@@ -87,18 +87,26 @@ def select_group(sym: RobotSymmetry, group: str) -> RobotSymmetry:
 
 def load_momentum_robot(name: str, group: str | None = None, symmetrized: bool = True) -> MomentumRobot:
     """The robot ``name`` (bundled name or URDF path) with its symmetry restricted to ``group``."""
-    try:
-        from ...robots import load_robot
-    except ImportError as exc:  # the robots layer is not installed
-        raise ValueError(f"morphsym.robots.load_robot is unavailable ({exc})") from None
+    load_robot, symmetrize = _robots_api()
     robot = load_robot(name)
     full = robot.symmetry
     backend = "pinocchio"
     if symmetrized:
-        from ...robots import symmetrize
-
         robot = symmetrize(robot, full)
         full = robot.symmetry if getattr(robot, "symmetry", None) is not None else full
         backend = "pinocchio (symmetrized model)"
     sym = select_group(full, group or full.group.name)
     return MomentumRobot(name=str(name), symmetry=sym, full_symmetry=full, robot=robot, backend=backend)
+
+
+def _robots_api():
+    """(load_robot, symmetrize) from :mod:`morphsym.robots` (or its submodules if not re-exported)."""
+    try:
+        from ...robots import load_robot, symmetrize
+    except ImportError:
+        try:
+            from ...robots.robot import load_robot
+            from ...robots.verify import symmetrize
+        except ImportError as exc:
+            raise ValueError(f"morphsym.robots.load_robot/symmetrize are unavailable ({exc})") from None
+    return load_robot, symmetrize

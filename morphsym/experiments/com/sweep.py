@@ -41,18 +41,24 @@ def _run_in_worker(cfg_dict: dict, runs_dir: str) -> dict:
     return run_one(RunConfig(**cfg_dict), out_dir=runs_dir)
 
 
-def _done_row(path: Path) -> dict | None:
+def _done_row(path: Path, cfg: RunConfig) -> dict | None:
+    """The stored result of ``cfg`` if ``path`` holds a finished run with exactly this configuration."""
     try:
-        return json.loads(path.read_text())["result"]
-    except (OSError, ValueError, KeyError):
+        obj = json.loads(path.read_text())
+        return obj["result"] if obj["config"] == json.loads(json.dumps(asdict(cfg))) else None
+    except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
 def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_address: str | None = None,
-              progress: bool = True, plot: bool = True, title: str | None = None) -> list[dict]:
-    """Run (or resume) ``configs``; write results.csv and sample_efficiency.png under ``out``; return the rows."""
+              progress: bool = True, plot: bool = True, title: str | None = None,
+              runs_dir: str | Path | None = None) -> list[dict]:
+    """Run (or resume) ``configs``; write results.csv and sample_efficiency.png under ``out``; return the rows.
+
+    Run files go to ``runs_dir`` (default ``out/runs``); sweeps sharing it reuse each other's finished runs.
+    """
     out = Path(out)
-    runs_dir = out / "runs"
+    runs_dir = Path(runs_dir) if runs_dir is not None else out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     if int(jobs) < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
@@ -63,7 +69,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     rows: dict[str, dict] = {}
     todo = []
     for c in configs:
-        done = _done_row(runs_dir / f"{run_id(c)}.json")
+        done = _done_row(runs_dir / f"{run_id(c)}.json", c)
         if done is not None:
             rows[run_id(c)] = done
         else:
