@@ -1,0 +1,118 @@
+"""`morphsym experiment contact`: static-friction contact detection, CNN vs CNN-aug vs E-CNN (paper Fig. 3)."""
+
+from __future__ import annotations
+
+import argparse
+
+QUICK = {"epochs": 2, "max_train_windows": 900, "max_eval_windows": 900, "sim_duration": 12.0}
+
+
+def register(cli) -> None:
+    p = cli.subcommand("experiment", "contact",
+                       help="contact-state classification: CNN vs CNN-aug vs E-CNN (paper Fig. 3)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="DIR", help="folder of the 15 real .mat recordings (Lin et al. 2021)")
+    src.add_argument("--sim", action="store_true", help="use (generate or reuse) the simulated recordings")
+    p.add_argument("--data-dir", default=None,
+                   help="simulation cache folder (default ~/.cache/morphsym/contact_sim)")
+    p.add_argument("--sim-duration", type=float, default=None,
+                   help="seconds per simulated recording (default 20, --quick 12; >= 10 so that the 15%% "
+                        "validation part holds a window)")
+    p.add_argument("--sim-recordings", default=None,
+                   help="comma list of simulated recordings to use (default: all; see docs/experiment_contact.md)")
+    p.add_argument("--models", default="cnn,cnn-aug,ecnn", help="comma list of cnn, cnn-aug, ecnn")
+    p.add_argument("--seeds", type=int, default=3, help="number of seeds 0..N-1")
+    p.add_argument("--fractions", default="1.0", help="comma list of training fractions in (0, 1]")
+    p.add_argument("--out", default="runs/contact", help="output folder (results.csv, plots)")
+    p.add_argument("--epochs", type=int, default=None, help="max epochs (default 60, --quick 2)")
+    p.add_argument("--patience", type=int, default=10, help="early-stopping patience in epochs")
+    p.add_argument("--batch-size", type=int, default=30)
+    p.add_argument("--lr-cnn", type=float, default=1e-4, help="Adam lr of CNN and CNN-aug")
+    p.add_argument("--lr-ecnn", type=float, default=1e-5, help="Adam lr of E-CNN")
+    p.add_argument("--max-train-windows", type=int, default=None,
+                   help="use at most this many training windows (strided subsample)")
+    p.add_argument("--max-eval-windows", type=int, default=None,
+                   help="score at most this many validation / test windows (strided subsample)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda, mps")
+    p.add_argument("--quick", action="store_true",
+                   help=f"small run: {QUICK['epochs']} epochs, <= {QUICK['max_train_windows']} training windows")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ValueError(f"{what} must be a comma list of numbers, got {text!r}") from None
+    if not vals:
+        raise ValueError(f"{what} is empty")
+    return vals
+
+
+def run(args) -> int:
+    from morphsym.experiments.contact.loader import load_paper_splits, make_splits
+    from morphsym.experiments.contact.sim import DEFAULT_SIM_RECORDINGS, generate_sim_dataset, load_sim_dataset
+    from morphsym.experiments.contact.symmetry import contact_symmetry
+    from morphsym.experiments.contact.train import PAPER_LR, ContactRunConfig, run_experiment
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    quick = QUICK if args.quick else {}
+    if args.sim:
+        duration = args.sim_duration if args.sim_duration is not None else quick.get("sim_duration")
+        configs = DEFAULT_SIM_RECORDINGS
+        if args.sim_recordings:
+            known = {c.name: c for c in DEFAULT_SIM_RECORDINGS}
+            wanted = [n.strip() for n in args.sim_recordings.split(",") if n.strip()]
+            unknown = [n for n in wanted if n not in known]
+            if unknown:
+                raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
+            configs = tuple(known[n] for n in wanted)
+        folder = generate_sim_dataset(args.data_dir, configs=configs, duration=duration,
+                                      progress=not args.no_progress)
+        recs, train_names, test_names = load_sim_dataset(folder)
+        splits = make_splits(recs, train_names, test_names)
+        print(f"simulated data: {folder} ({len(recs)} recordings)")
+    else:
+        splits = load_paper_splits(args.data)
+    sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
+    lr = dict(PAPER_LR, **{"cnn": args.lr_cnn, "cnn-aug": args.lr_cnn, "ecnn": args.lr_ecnn})
+    cfg = ContactRunConfig(
+        models=[m.strip() for m in args.models.split(",") if m.strip()], seeds=list(range(args.seeds)),
+        fractions=_floats(args.fractions, "--fractions"),
+        epochs=args.epochs if args.epochs is not None else quick.get("epochs", 60), batch_size=args.batch_size,
+        lr=lr, patience=args.patience,
+        max_train_windows=args.max_train_windows or quick.get("max_train_windows"),
+        max_eval_windows=args.max_eval_windows or quick.get("max_eval_windows"), device=args.device,
+        progress=not args.no_progress)
+    print(f"windows: train {len(splits.train)}, val {len(splits.val)}, test {len(splits.test)}; "
+          f"symmetry {sym.group.name} ({sym.source})")
+    rows = run_experiment(splits, sym, cfg, args.out, plots=not args.no_plots)
+    _print_table(rows)
+    print(f"wrote {args.out}/results.csv")
+    return 0
+
+
+def _sim_symmetry(folder):
+    from morphsym.experiments.contact.sim import sim_symmetry
+
+    return sim_symmetry(folder)
+
+
+def _print_table(rows) -> None:
+    import numpy as np
+
+    keys = ("acc", "f1_lf", "f1_rf", "f1_lh", "f1_rh", "mean_f1", "balanced_acc", "gap_front", "gap_hind",
+            "epoch_s")
+    print("model     fraction  " + "  ".join(f"{k:>12}" for k in keys))
+    for m in dict.fromkeys(r["model"] for r in rows):
+        for f in sorted({r["fraction"] for r in rows if r["model"] == m}):
+            sel = [r for r in rows if r["model"] == m and r["fraction"] == f]
+            cells = []
+            for k in keys:
+                v = np.array([r[k] for r in sel], dtype=float)
+                cells.append(f"{v.mean():6.3f}+-{v.std():.3f}" if k != "epoch_s" else f"{v.mean():12.1f}")
+            print(f"{m:<9} {f:8g}  " + "  ".join(f"{c:>12}" for c in cells))

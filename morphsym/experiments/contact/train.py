@@ -1,0 +1,177 @@
+"""Train and evaluate CNN / CNN-aug / E-CNN contact classifiers; one row of metrics per (model, seed, fraction).
+
+Training: Adam, cross-entropy on the 16 states, batch 30, lr 1e-4 (CNN, CNN-aug) and 1e-5 (E-CNN), up to 60
+epochs; the weights of the epoch with the lowest validation loss are kept (model selection on validation) and
+scored on the test recordings. CNN-aug draws a uniformly random g per sample and trains on
+(rho_x(g) x, g.y). Windows are normalised batch by batch from strided views (see :mod:`.loader`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..common import RandomGroupAugment, choose_device, seed_everything
+from .loader import ContactSplits, WindowDataset
+from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
+from .models import MODEL_NAMES, build_model
+from .symmetry import ContactSymmetry
+
+__all__ = ["ContactRunConfig", "RESULT_COLUMNS", "train_one", "run_experiment", "evaluate_windows"]
+
+RESULT_COLUMNS = ("model", "seed", "fraction") + METRIC_COLUMNS + (
+    "val_acc", "val_loss", "best_epoch", "epochs_run", "epoch_s", "train_windows", "test_windows", "params")
+PAPER_LR = {"cnn": 1e-4, "cnn-aug": 1e-4, "ecnn": 1e-5}
+
+
+@dataclass
+class ContactRunConfig:
+    models: Sequence[str] = MODEL_NAMES
+    seeds: Sequence[int] = (0,)
+    fractions: Sequence[float] = (1.0,)
+    epochs: int = 60
+    batch_size: int = 30
+    lr: dict = field(default_factory=lambda: dict(PAPER_LR))
+    patience: int = 10  # epochs without validation improvement before stopping
+    max_train_windows: int | None = None  # strided subsample of the training windows (quick runs)
+    max_eval_windows: int | None = None  # strided subsample of validation / test windows (quick runs)
+    eval_batch_size: int = 256
+    device: str = "auto"
+    progress: bool = True
+
+    def __post_init__(self):
+        bad = [m for m in self.models if m not in MODEL_NAMES]
+        if bad:
+            raise ValueError(f"unknown models {bad}; choose from {', '.join(MODEL_NAMES)}")
+        if not self.models:
+            raise ValueError("no models given")
+        for f in self.fractions:
+            if not 0 < float(f) <= 1:
+                raise ValueError(f"fractions must be in (0, 1], got {f}")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ValueError("epochs and batch size must be >= 1")
+
+
+def _strided(idx: np.ndarray, cap: int | None) -> np.ndarray:
+    if cap is None or len(idx) <= cap:
+        return idx
+    return idx[np.linspace(0, len(idx) - 1, int(cap)).round().astype(np.int64)]
+
+
+@torch.no_grad()
+def evaluate_windows(model: nn.Module, data: WindowDataset, idx: np.ndarray, device: torch.device,
+                     batch_size: int = 256) -> tuple[float, np.ndarray]:
+    """(mean cross-entropy, predicted states) of ``model`` on windows ``idx``."""
+    model.eval()
+    loss, preds = 0.0, []
+    for i in range(0, len(idx), batch_size):
+        xb, yb = data.batch(idx[i:i + batch_size])
+        logits = model(torch.from_numpy(xb).to(device))
+        yt = torch.from_numpy(yb).to(device)
+        loss += float(nn.functional.cross_entropy(logits, yt, reduction="sum"))
+        preds.append(logits.argmax(1).cpu().numpy())
+    return loss / max(1, len(idx)), np.concatenate(preds) if preds else np.zeros(0, np.int64)
+
+
+def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits, sym: ContactSymmetry,
+              cfg: ContactRunConfig, on_epoch: Callable[[dict], None] | None = None) -> tuple[dict, np.ndarray]:
+    """Train one model; returns (result row, test confusion matrix)."""
+    device = choose_device(cfg.device)
+    gen = seed_everything(seed)
+    rng = np.random.default_rng(seed)
+    model = build_model(model_name, sym.rep_x, sym.rep_y, window=splits.train.window).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=float(cfg.lr[model_name]))
+    augment = RandomGroupAugment(sym.rep_x, sym.label_map()) if model_name == "cnn-aug" else None
+    tr_idx = _strided(splits.train.subset_indices(fraction), cfg.max_train_windows)
+    va_idx = _strided(np.arange(len(splits.val)), cfg.max_eval_windows)
+    te_idx = _strided(np.arange(len(splits.test)), cfg.max_eval_windows)
+    best = (np.inf, None, 0, 0.0)  # (val loss, state, epoch, val acc)
+    epoch_times, bad, epochs_run = [], 0, 0
+    from tqdm.auto import tqdm
+
+    bar = tqdm(range(1, cfg.epochs + 1), desc=f"{model_name} seed={seed} frac={fraction:g}", leave=False,
+               disable=not cfg.progress)
+    for epoch in bar:
+        model.train()
+        t0 = time.perf_counter()
+        order = rng.permutation(tr_idx)
+        running = 0.0
+        for i in range(0, len(order), cfg.batch_size):
+            xb, yb = splits.train.batch(order[i:i + cfg.batch_size])
+            x, y = torch.from_numpy(xb).to(device), torch.from_numpy(yb).to(device)
+            if augment is not None:
+                x, y = augment(x, y, gen)
+            loss = nn.functional.cross_entropy(model(x), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            running += loss.item() * len(yb)
+        epoch_times.append(time.perf_counter() - t0)
+        val_loss, val_pred = evaluate_windows(model, splits.val, va_idx, device, cfg.eval_batch_size)
+        val_acc = float(np.mean(val_pred == splits.val.y[va_idx]))
+        epochs_run = epoch
+        info = {"epoch": epoch, "train_loss": running / len(order), "val_loss": val_loss, "val_acc": val_acc,
+                "epoch_s": epoch_times[-1]}
+        bar.set_postfix(val_loss=f"{val_loss:.3f}", val_acc=f"{val_acc:.3f}")
+        if on_epoch is not None:
+            on_epoch(info)
+        if val_loss < best[0]:
+            best = (val_loss, {k: v.detach().clone() for k, v in model.state_dict().items()}, epoch, val_acc)
+            bad = 0
+        else:
+            bad += 1
+            if bad >= cfg.patience:
+                break
+    model.load_state_dict(best[1])
+    _, test_pred = evaluate_windows(model, splits.test, te_idx, device, cfg.eval_batch_size)
+    y_test = splits.test.y[te_idx]
+    row = {"model": model_name, "seed": int(seed), "fraction": float(fraction), **contact_metrics(y_test, test_pred),
+           "val_acc": best[3], "val_loss": best[0], "best_epoch": best[2], "epochs_run": epochs_run,
+           "epoch_s": float(np.mean(epoch_times)), "train_windows": len(tr_idx), "test_windows": len(te_idx),
+           "params": sum(p.numel() for p in model.parameters() if p.requires_grad)}
+    return row, confusion_matrix(y_test, test_pred)
+
+
+def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunConfig, out_dir: str | Path,
+                   plots: bool = True, log: Callable[[str], None] = print) -> list[dict]:
+    """All (model, seed, fraction) runs; writes results.csv (after every run), confusion.npz and plots."""
+    from ...io import save_npz, write_csv, write_json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, confusions = [], {}
+    total = len(cfg.models) * len(cfg.seeds) * len(cfg.fractions)
+    k = 0
+    for fraction in cfg.fractions:
+        for seed in cfg.seeds:
+            for name in cfg.models:
+                k += 1
+                t0 = time.perf_counter()
+                row, cm = train_one(name, seed, fraction, splits, sym, cfg)
+                row["wall_s"] = time.perf_counter() - t0
+                rows.append(row)
+                key = f"{name}|{fraction:g}"
+                confusions[key] = confusions.get(key, 0) + cm
+                write_csv(out / "results.csv", rows, list(RESULT_COLUMNS) + ["wall_s"])
+                log(f"[{k}/{total}] {name} seed={seed} fraction={fraction:g}: acc={row['acc']:.3f} "
+                    f"mean_f1={row['mean_f1']:.3f} balanced_acc={row['balanced_acc']:.3f} "
+                    f"epoch={row['epoch_s']:.1f}s best_epoch={row['best_epoch']}")
+    save_npz(out / "confusion.npz", **{k.replace("|", "__frac"): v for k, v in confusions.items()})
+    write_json(out / "config.json", {"models": list(cfg.models), "seeds": list(cfg.seeds),
+                                     "fractions": list(cfg.fractions), "epochs": cfg.epochs,
+                                     "batch_size": cfg.batch_size, "lr": cfg.lr, "patience": cfg.patience,
+                                     "max_train_windows": cfg.max_train_windows,
+                                     "max_eval_windows": cfg.max_eval_windows, "symmetry_source": sym.source,
+                                     "train_windows": len(splits.train), "val_windows": len(splits.val),
+                                     "test_windows": len(splits.test)})
+    if plots:
+        from .plots import plot_all
+
+        plot_all(rows, confusions, out)
+    return rows
