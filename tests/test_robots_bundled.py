@@ -1,0 +1,97 @@
+"""Loading and identification of the bundled robot library."""
+
+import numpy as np
+import pytest
+
+from morphsym.robots import NoSymmetryError, Robot, bundled_names, identify, load_robot
+
+EXPECTED = {"solo": "K4", "bolt": "C2", "a1": "C2", "go1": "C2", "go2": "C2", "anymal_b": "K4", "anymal_c": "K4",
+            "hyq": "K4", "talos": "C2", "g1": "C2", "icub": "C2", "atlas": "C2", "baxter": "C2",
+            "trifinger": "C3", "mini_cheetah": "C2"}
+
+
+def test_library_lists_at_least_the_required_robots():
+    assert set(EXPECTED) | {"ur5"} <= set(bundled_names())
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_expected_group(name):
+    sym = identify(name)
+    assert sym.group.name == EXPECTED[name]
+    res = max(max(v) for v in sym.residuals.values())
+    assert res <= sym.threshold
+    for g in sym.group:  # every element is a signed permutation consistent with its base matrix
+        R = sym.base_matrix(g)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+        assert np.allclose(R[:, 2], [0, 0, 1])  # gravity direction preserved
+
+
+def test_solo_k4_matches_the_paper():
+    sym = load_robot("solo").symmetry
+    names = sym.joint_names
+    gs = sym.group.index("g_s")
+    perm, signs = sym.rep_TqQ.perms[gs], sym.rep_TqQ.signs[gs]
+    assert names[perm[names.index("FL_HAA")]] == "FR_HAA" and signs[names.index("FL_HAA")] == -1
+    assert names[perm[names.index("HL_KFE")]] == "HR_KFE" and signs[names.index("HL_KFE")] == 1
+    assert sym.limb_names == ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+    gt = sym.group.index("g_t")
+    assert sym.limb_names[sym.rep_limbs.perms[gt][0]] == "HL_FOOT"
+    c2 = identify("solo", subgroup=["g_s"])
+    assert c2.group.name == "C2" and c2.group.names == ["e", "g_s"]
+
+
+def test_atlas_left_right_and_mini_cheetah_limits():
+    atlas = identify("atlas")
+    pairs = dict(zip(atlas.joint_names, np.array(atlas.joint_names)[atlas.rep_TqQ.perms[1]]))
+    assert pairs["l_leg_kny"] == "r_leg_kny" and pairs["back_bkz"] == "back_bkz"
+    mc = identify("mini_cheetah")
+    reasons = {c["name"]: c["reason"] for c in mc.candidates}
+    assert "limits" in reasons["g_t"]  # front/back thigh limits are not mirror images in this URDF
+
+
+def test_no_symmetry_is_a_clear_error():
+    with pytest.raises(NoSymmetryError, match="ur5: no morphological symmetry"):
+        identify("ur5")
+    assert identify("ur5", allow_trivial=True).group.order == 1
+
+
+def test_robot_helpers_within_limits():
+    r = load_robot("a1")
+    assert isinstance(r, Robot) and r.floating_base and r.model.nq == 19
+    q = r.random_q_js(50, 0)
+    lo, hi = r.position_limits
+    assert q.shape == (50, 12) and np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+    v = r.random_v_js(50, 0)
+    assert np.all(np.abs(v) <= r.velocity_limits)
+    np.testing.assert_allclose(r.neutral_q(), 0.0)
+    h = r.centroidal_momentum(q[:5], v[:5])
+    assert h.shape == (5, 6)
+    # zero joint velocity and zero base velocity: no momentum
+    np.testing.assert_allclose(r.centroidal_momentum(q[:2], np.zeros((2, 12))), 0.0, atol=1e-12)
+    # base velocity adds m * v to the linear momentum
+    base_q = np.r_[0, 0, 0, 0, 0, 0, 1.0]
+    base_v = np.r_[1.0, 0, 0, 0, 0, 0]
+    hb = r.centroidal_momentum(q[0], np.zeros(12), base=(base_q, base_v))
+    mass = sum(Y.mass for Y in r.model.inertias)
+    np.testing.assert_allclose(hb[:3], [mass, 0, 0], rtol=1e-9)
+
+
+def test_trifinger_is_fixed_base_without_meshes():
+    r = load_robot("trifinger")
+    assert not r.floating_base and len(r.joint_names) == 9
+    assert r.urdf_path.exists() and "mesh" not in r.urdf_path.read_text()
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        load_robot(tmp_path / "missing.urdf")
+    with pytest.raises(ValueError, match="unknown robot 'nosuchbot'"):
+        load_robot("nosuchbot")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(ValueError, match="cannot parse URDF"):
+        load_robot(bad)
+    notxml = tmp_path / "junk.urdf"
+    notxml.write_text("hello")
+    with pytest.raises(ValueError, match="not a URDF"):
+        load_robot(notxml)

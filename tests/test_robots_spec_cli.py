@@ -1,0 +1,135 @@
+"""Symmetry spec files and the `morphsym identify` / `morphsym robots` commands."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from morphsym.cli.main import main
+from morphsym.robots import SymmetryError, identify, load_robot
+from morphsym.robots.spec import SpecError, load_spec, save_spec
+
+
+@pytest.fixture(scope="module")
+def solo_sym():
+    return identify("solo")
+
+
+@pytest.mark.parametrize("suffix", [".yaml", ".json"])
+def test_spec_round_trip(solo_sym, tmp_path, suffix):
+    path = save_spec(solo_sym, tmp_path / f"solo{suffix}", robot_ref="solo")
+    loaded = load_spec(path)
+    assert loaded.group.name == "K4" and loaded.group.names == solo_sym.group.names
+    np.testing.assert_array_equal(loaded.rep_TqQ.perms, solo_sym.rep_TqQ.perms)
+    np.testing.assert_array_equal(loaded.rep_TqQ.signs, solo_sym.rep_TqQ.signs)
+    np.testing.assert_allclose(loaded.rep_E3.matrices(), solo_sym.rep_E3.matrices())
+    assert np.array_equal(loaded.group.table, solo_sym.group.table)
+
+
+def _edit(path, fn):
+    d = yaml.safe_load(path.read_text())
+    fn(d)
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+def test_wrong_sign_is_rejected_naming_element_and_joints(solo_sym, tmp_path):
+    p = save_spec(solo_sym.subgroup(["g_s"]), tmp_path / "c2.yaml", robot_ref="solo")
+
+    def flip(d):
+        for i in (2, 5):  # FL_KFE and FR_KFE (kept a valid C2 action)
+            d["elements"][1]["joint_signs"][i] *= -1
+    _edit(p, flip)
+    with pytest.raises(SymmetryError, match=r"'g_s'.*FL_KFE.*FR_KFE"):
+        load_spec(p)
+
+
+def test_wrong_permutation_is_rejected(solo_sym, tmp_path):
+    p = save_spec(solo_sym.subgroup(["g_s"]), tmp_path / "c2p.yaml", robot_ref="solo")
+
+    def swap(d):  # pair the hip joints FL <-> HR and FR <-> HL instead of FL <-> FR, HL <-> HR (a valid involution)
+        perm = d["elements"][1]["joint_perm"]
+        perm[0], perm[9], perm[3], perm[6] = 9, 0, 6, 3
+    _edit(p, swap)
+    with pytest.raises(SymmetryError, match=r"'g_s'.*FL_HAA takes HR_HAA"):
+        load_spec(p)
+
+
+def test_malformed_specs(solo_sym, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: solo\nelements: [unclosed\n")
+    with pytest.raises(SpecError, match="not valid YAML"):
+        load_spec(bad)
+    p = save_spec(solo_sym, tmp_path / "s.yaml", robot_ref="solo")
+    _edit(p, lambda d: d["elements"].pop())
+    with pytest.raises(SpecError, match="do not form a group|order"):
+        load_spec(p)
+    p2 = save_spec(solo_sym, tmp_path / "s2.yaml", robot_ref="solo")
+    _edit(p2, lambda d: d["elements"][1]["joint_perm"].pop())
+    with pytest.raises(SpecError, match="12 entries"):
+        load_spec(p2)
+    with pytest.raises(FileNotFoundError):
+        load_spec(tmp_path / "nope.yaml")
+    with pytest.raises(SpecError, match="joints do not match"):
+        load_spec(save_spec(solo_sym, tmp_path / "s3.yaml", robot_ref="solo"), load_robot("a1"))
+
+
+def test_cli_json_contract(capsys):
+    assert main(["identify", "solo", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out) == ["robot", "joints", "group", "order", "elements", "residuals"]
+    assert out["group"] == "K4" and out["order"] == 4 and len(out["elements"]) == 4
+    assert set(out["elements"][0]) == {"name", "joint_perm", "joint_signs", "base_matrix"}
+    assert set(out["residuals"]) == {"centroidal_momentum", "mass_matrix"}
+    # meaning: (g.q)[i] = joint_signs[i] * q[joint_perm[i]]
+    sym = identify("solo")
+    q = np.arange(1.0, 13.0)
+    for e in out["elements"]:
+        np.testing.assert_allclose(np.array(e["joint_signs"]) * q[e["joint_perm"]], sym.act_q(e["name"], q))
+
+
+def test_cli_summary_save_and_spec(tmp_path, capsys):
+    spec = tmp_path / "solo.yaml"
+    assert main(["identify", "solo", "--save", str(spec)]) == 0
+    text = capsys.readouterr().out
+    assert "group K4" in text and "Cayley table" in text and "FR_HAA -> FL_HAA (-1)" in text
+    assert "residuals" in text and spec.exists()
+    assert main(["identify", "solo", "--spec", str(spec), "--json", "--subgroup", "g_s"]) == 0
+    assert json.loads(capsys.readouterr().out)["order"] == 2
+    assert main(["identify", "atlas", "--symmetrize", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)["residuals"]
+    assert res["mass_matrix"] < 1e-9 and res["centroidal_momentum"] < 1e-9
+
+
+@pytest.mark.parametrize("args, message", [
+    (["identify", "/nonexistent/robot.urdf"], "not found"),
+    (["identify", "nosuchbot"], "unknown robot"),
+    (["identify", "ur5"], "no morphological symmetry"),
+    (["identify", "solo", "--subgroup", "g_x"], "no element named 'g_x'"),
+])
+def test_cli_bad_input_one_line(args, message, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error:") and message in err and "Traceback" not in err
+
+
+def test_cli_malformed_urdf_and_wrong_spec(tmp_path, capsys, solo_sym):
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='b'><joint name='j' type='revolute'><parent link='x'/></joint></robot>")
+    assert main(["identify", str(bad)]) == 2
+    assert "broken.urdf" in capsys.readouterr().err
+    p = save_spec(solo_sym.subgroup(["g_s"]), tmp_path / "w.yaml", robot_ref="solo")
+    _edit(p, lambda d: d["elements"][1]["joint_signs"].__setitem__(0, 1) or
+          d["elements"][1]["joint_signs"].__setitem__(3, 1))
+    assert main(["identify", "solo", "--spec", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "'g_s'" in err and "FL_HAA" in err
+
+
+def test_cli_robots_lists_library(capsys):
+    assert main(["robots", "--no-identify", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    names = {r["name"] for r in rows}
+    assert {"solo", "atlas", "trifinger", "mini_cheetah"} <= names
+    assert all("error" not in r for r in rows)
