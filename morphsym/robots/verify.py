@@ -276,6 +276,7 @@ def symmetrize(robot, symmetry):
         Rw = new_oMi[j].rotation
         Iloc = Rw.T @ inertia[k] @ Rw
         m.inertias[j] = pin.Inertia(float(mass[k]), Rw.T @ (com[k] - pos[k]), 0.5 * (Iloc + Iloc.T))
+    _symmetrize_limb_frames(robot, symmetry, m, d0, q, new_oMi, Rs)
     out = Robot(robot.name, m, robot.urdf_path, robot.floating_base)
     out.symmetrized = True
     v = verify(out, symmetry, n=8)
@@ -283,6 +284,25 @@ def symmetrize(robot, symmetry):
 
     out.__dict__["symmetry"] = replace(symmetry, residuals=v.residuals)
     return out
+
+
+def _symmetrize_limb_frames(robot, symmetry, m, d0, q, new_oMi, Rs) -> None:
+    """Orbit-average the world positions of the end-effector frames at q0 (so feet positions are equivariant)."""
+    import pinocchio as pin
+
+    if symmetry.rep_limbs is None or not symmetry.limb_names:
+        return
+    pin.updateFramePlacements(robot.model, d0)
+    fids = [robot.model.getFrameId(n) for n in symmetry.limb_names]
+    if any(f >= len(robot.model.frames) for f in fids):
+        return
+    P = np.array([d0.oMf[f].translation for f in fids])
+    avg = sum(P[symmetry.rep_limbs.perms[a]] @ R.T for a, R in enumerate(Rs)) / len(Rs)
+    for f, p in zip(fids, avg):
+        frame = m.frames[f]
+        parent = new_oMi[frame.parentJoint]
+        frame.placement = pin.SE3(frame.placement.rotation, parent.rotation.T @ (p - parent.translation))
+        m.frames[f] = frame
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
