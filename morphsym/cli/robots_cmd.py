@@ -1,4 +1,7 @@
-"""`morphsym robots [--json] [--no-identify]`: the bundled robot library with each robot's identified group."""
+"""`morphsym robots [--json] [--no-identify]`: the bundled robot library with each robot's identified group.
+
+Also `morphsym bench identify [NAME ...] [--repeats N]`: measured load and identification times per robot.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +11,43 @@ def register(cli) -> None:
     p.add_argument("--json", action="store_true", help="print the list as JSON")
     p.add_argument("--no-identify", action="store_true", help="only list names and URDF paths (fast)")
     p.set_defaults(func=run)
+    b = cli.subcommand("bench", "identify", help="time loading + identification of bundled robots (target < 5 s)")
+    b.add_argument("names", nargs="*", metavar="NAME", help="robots to time (default: all bundled)")
+    b.add_argument("--repeats", type=int, default=3, help="timed runs per robot (median reported)")
+    b.set_defaults(func=run_bench)
+
+
+def run_bench(args) -> int:
+    import statistics
+    import time
+
+    from morphsym.robots import identify, load_robot
+    from morphsym.robots.library import BUNDLED
+
+    names = args.names or list(BUNDLED)
+    if args.repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    t0 = time.perf_counter()
+    load_robot("solo")  # imports pinocchio/scipy once, reported separately
+    print(f"first import + load: {time.perf_counter() - t0:.2f} s")
+    print(f"{'robot':<13} {'joints':>6} {'group':<5} {'load s':>8} {'identify s':>11} {'max s':>7}")
+    worst = 0.0
+    for name in names:
+        loads, ids = [], []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            robot = load_robot(name)
+            t1 = time.perf_counter()
+            sym = identify(robot, allow_trivial=True)
+            t2 = time.perf_counter()
+            loads.append(t1 - t0)
+            ids.append(t2 - t1)
+        tot = max(a + b for a, b in zip(loads, ids))
+        worst = max(worst, tot)
+        print(f"{robot.name:<13} {len(robot.joint_names):>6} {sym.group.name:<5} {statistics.median(loads):>8.3f} "
+              f"{statistics.median(ids):>11.3f} {tot:>7.3f}")
+    print(f"slowest load + identify: {worst:.3f} s (target < 5 s: {'met' if worst < 5 else 'NOT met'})")
+    return 0
 
 
 def run(args) -> int:
