@@ -30,8 +30,7 @@ def _erd_solo() -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def solo():
+def make_solo():
     """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
     urdf = _erd_solo()
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
@@ -42,6 +41,11 @@ def solo():
     names = [model.names[j] for j in range(2, model.njoints)]
     sym = RobotSymmetry("solo", G, names, rep_q, rep_q, rep_e3, np.zeros(12))
     return SimpleNamespace(name="solo", model=model, urdf_path=urdf, symmetry=sym, floating_base=True)
+
+
+@pytest.fixture(scope="module")
+def solo():
+    return make_solo()
 
 
 def _joint_positions(model, q):

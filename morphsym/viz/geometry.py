@@ -46,7 +46,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = MAX_FACES
         inverse = inverse.reshape(-1)
         f = inverse[faces]
         keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-        f = np.unique(np.sort(f[keep], axis=1), axis=0) if keep.any() else f[:0]
+        f = f[keep]
+        _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)  # drop duplicates, keep winding
+        f = f[np.sort(first)]
         if len(f) <= max_faces:
             nv = inverse.max() + 1
             sums = np.zeros((nv, 3))

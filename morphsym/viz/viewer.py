@@ -1,0 +1,249 @@
+"""`morphsym view`: a local web page (viser) showing all |G| symmetric copies g.q of a robot.
+
+Joint sliders set the identity copy's joint angles q; every copy g is redrawn at g.q (eq. 6 for the base,
+rho_QJ(g) for the joints), laid side by side along y. Checkboxes toggle each element's copy, the CoM
+momentum arrows g.h = (R l, det(R) R k) (computed for a fixed, seeded velocity v), and the symmetry planes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .orbit import base_slices, orbit_configurations, symmetry_elements_geometry, transform_momentum
+from .render import ELEMENT_COLOURS
+
+__all__ = ["OrbitViewer", "angles_to_q"]
+
+
+def _rgb(colour: str) -> tuple[int, int, int]:
+    from matplotlib.colors import to_rgb
+
+    return tuple(int(round(255 * c)) for c in to_rgb(colour))
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    from .orbit import _matrix_to_quat
+
+    x, y, z, w = _matrix_to_quat(R)
+    return np.array([w, x, y, z])
+
+
+def angles_to_q(model, nq_base: int, angles: np.ndarray, base_q: np.ndarray | None = None) -> np.ndarray:
+    """Pinocchio q from one angle per movable joint: theta for 1-coordinate joints, (cos, sin) for continuous."""
+    import pinocchio as pin
+
+    q = pin.neutral(model)
+    if base_q is not None and nq_base:
+        q[:nq_base] = base_q
+    first = 2 if nq_base else 1
+    for a, j in zip(angles, range(first, model.njoints)):
+        iq, nq = model.idx_qs[j], model.nqs[j]
+        if nq == 1:
+            q[iq] = a
+        elif nq == 2:
+            q[iq:iq + 2] = np.cos(a), np.sin(a)
+    return q
+
+
+class OrbitViewer:
+    """A viser server drawing the orbit of ``robot`` (``.name``, ``.model``, ``.symmetry``, ``.urdf_path``).
+
+    ``host``/``port``: where to serve (``port=0`` asks viser for its default search from 8080). ``update()``
+    redraws and returns the orbit configurations drawn; ``stop()`` shuts the server down.
+    """
+
+    def __init__(self, robot, host: str = "127.0.0.1", port: int = 8080, seed: int = 0):
+        import pinocchio as pin
+        import viser
+
+        from .show import robot_geometry
+
+        self.robot = robot
+        self.model = robot.model
+        self.symmetry = robot.symmetry
+        self.data = self.model.createData()
+        self.nq_base, self.nv_base = base_slices(self.model, self.symmetry)
+        self.geometry = robot_geometry(robot)
+        rng = np.random.default_rng(seed)
+        self.velocity = 0.5 * rng.standard_normal(self.model.nv)
+        self.base_q = pin.neutral(self.model)[:self.nq_base] if self.nq_base else None
+        first = 2 if self.nq_base else 1
+        self.joint_ids = list(range(first, self.model.njoints))
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self._extent = self._robot_extent()
+        self.spacing = 1.4 * self._extent
+        self._build_scene()
+        self._build_gui()
+        n = len(self.symmetry.group)
+        width = self.spacing * n
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.0)
+        self.server.initial_camera.position = (0.75 * width, -0.35 * width, 0.4 * width)
+        self.configurations = self.update()
+
+    # ------------------------------------------------------------------ scene
+    def _robot_extent(self) -> float:
+        import pinocchio as pin
+
+        q = pin.neutral(self.model)
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        if self.geometry.has_meshes:
+            pts = np.concatenate([v for v, _ in self.geometry.world_meshes(self.data)])
+        else:
+            pts = np.array([f.translation for f in self.data.oMf])
+        return max(float(np.ptp(pts, axis=0).max()), 0.1)
+
+    def _offset(self, i: int) -> np.ndarray:
+        n = len(self.symmetry.group)
+        return np.array([0.0, (i - (n - 1) / 2) * self.spacing, 0.0])
+
+    def _build_scene(self) -> None:
+        scene = self.server.scene
+        n = len(self.symmetry.group)
+        scene.add_grid("/ground", width=self.spacing * (n + 1), height=2 * self.spacing, cell_size=0.1,
+                       section_size=0.5)
+        scene.add_light_directional("/sun", intensity=2.0, wxyz=_wxyz(np.eye(3)), position=(1.0, -1.0, 3.0))
+        self.copies, self.parts, self.skeletons, self.arrows, self.planes = [], [], [], [], []
+        for i, g in enumerate(self.symmetry.group.elements):
+            colour = _rgb(ELEMENT_COLOURS[i % len(ELEMENT_COLOURS)])
+            root = scene.add_frame(f"/copy_{i}", show_axes=False, position=self._offset(i))
+            scene.add_label(f"/copy_{i}/label", g.name, position=(0.0, 0.0, 0.7 * self._extent))
+            handles = []
+            if self.geometry.has_meshes:
+                for k, part in enumerate(self.geometry.parts):
+                    handles.append(scene.add_mesh_simple(f"/copy_{i}/part_{k}", part.vertices, part.faces,
+                                                         color=colour, side="double"))
+            self.parts.append(handles)
+            self.skeletons.append(None)
+            self.arrows.append(None)
+            kind, vec = symmetry_elements_geometry(self.symmetry.rep_E3.matrix(g))
+            self.planes.append((kind, vec, None))
+            self.copies.append((root, colour))
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.add_markdown(f"**{self.symmetry.robot_name}** — G = {self.symmetry.group.name} "
+                         f"(|G| = {len(self.symmetry.group)}). Sliders move the identity copy; copy g shows g.q.")
+        lower, upper = self.model.lowerPositionLimit, self.model.upperPositionLimit
+        self.sliders = []
+        with gui.add_folder("Joints"):
+            for j in self.joint_ids:
+                iq, nq = self.model.idx_qs[j], self.model.nqs[j]
+                lo = float(lower[iq]) if nq == 1 and np.isfinite(lower[iq]) else -np.pi
+                hi = float(upper[iq]) if nq == 1 and np.isfinite(upper[iq]) else np.pi
+                lo, hi = max(lo, -np.pi), min(hi, np.pi)
+                init = float(np.clip(0.0, lo, hi))
+                s = gui.add_slider(self.model.names[j], min=lo, max=hi, step=0.01, initial_value=init)
+                s.on_update(lambda _evt: self.update())
+                self.sliders.append(s)
+        with gui.add_folder("Elements"):
+            self.element_boxes = []
+            for g in self.symmetry.group.elements:
+                box = gui.add_checkbox(g.name, True)
+                box.on_update(lambda _evt: self._apply_visibility())
+                self.element_boxes.append(box)
+        with gui.add_folder("Observables"):
+            self.show_linear = gui.add_checkbox("CoM linear momentum (red)", True)
+            self.show_angular = gui.add_checkbox("CoM angular momentum (blue)", True)
+            self.show_planes = gui.add_checkbox("symmetry planes / axes", True)
+            for box in (self.show_linear, self.show_angular, self.show_planes):
+                box.on_update(lambda _evt: self.update())
+
+    def _apply_visibility(self) -> None:
+        for (root, _), box in zip(self.copies, self.element_boxes):
+            root.visible = bool(box.value)
+
+    # ------------------------------------------------------------------ update
+    def joint_angles(self) -> np.ndarray:
+        return np.array([float(s.value) for s in self.sliders])
+
+    def set_joint_angles(self, angles) -> list:
+        """Move the sliders (and so every copy) to ``angles``; returns the configurations drawn."""
+        angles = np.asarray(angles, dtype=np.float64).reshape(-1)
+        if angles.shape != (len(self.sliders),):
+            raise ValueError(f"expected {len(self.sliders)} joint angles, got {angles.size}")
+        with self.server.atomic():
+            for s, a in zip(self.sliders, angles):
+                s.value = float(np.clip(a, s.min, s.max))
+        return self.update()
+
+    def update(self) -> list:
+        """Redraw all copies at g.q for the sliders' q; returns the :class:`OrbitConfiguration` list."""
+        import pinocchio as pin
+
+        q = angles_to_q(self.model, self.nq_base, self.joint_angles(), self.base_q)
+        configs = orbit_configurations(self.model, self.symmetry, q, self.velocity)
+        pin.computeCentroidalMomentum(self.model, self.data, configs[0].q, configs[0].v)
+        l0, k0 = self.data.hg.linear.copy(), self.data.hg.angular.copy()
+        scene = self.server.scene
+        with self.server.atomic():
+            for i, cfg in enumerate(configs):
+                pin.forwardKinematics(self.model, self.data, cfg.q)
+                pin.updateFramePlacements(self.model, self.data)
+                colour = self.copies[i][1]
+                if self.parts[i]:
+                    for handle, part in zip(self.parts[i], self.geometry.parts):
+                        T = self.data.oMi[part.joint].homogeneous @ part.placement
+                        handle.position = T[:3, 3]
+                        handle.wxyz = _wxyz(T[:3, :3])
+                else:
+                    from .geometry import skeleton
+
+                    segs, _ = skeleton(self.model, self.data)
+                    if self.skeletons[i] is not None:
+                        self.skeletons[i].remove()
+                    self.skeletons[i] = scene.add_line_segments(
+                        f"/copy_{i}/skeleton", segs, colors=colour, thickness=max(0.012 * self._extent, 0.004))
+                self._draw_observables(i, cfg, l0, k0)
+        self.configurations = configs
+        return configs
+
+    def _draw_observables(self, i: int, cfg, l0: np.ndarray, k0: np.ndarray) -> None:
+        import pinocchio as pin
+
+        scene = self.server.scene
+        R = self.symmetry.rep_E3.matrix(cfg.element)
+        gl, gk = transform_momentum(R, l0, k0)
+        com = pin.centerOfMass(self.model, self.data, cfg.q)
+        if self.arrows[i] is not None:
+            self.arrows[i].remove()
+            self.arrows[i] = None
+        pts, cols = [], []
+        for vec, show, colour in ((gl, self.show_linear.value, (214, 39, 40)),
+                                  (gk, self.show_angular.value, (31, 119, 180))):
+            norm = np.linalg.norm(vec)
+            if show and norm > 1e-9:
+                pts.append([com, com + 0.5 * self._extent * vec / norm])
+                cols.append(colour)
+        if pts:
+            r = 0.012 * self._extent
+            self.arrows[i] = scene.add_arrows(f"/copy_{i}/momentum", np.array(pts), np.array(cols, dtype=np.uint8),
+                                              shaft_radius=r, head_radius=2.5 * r, head_length=6 * r)
+        kind, vec, handle = self.planes[i]
+        if handle is not None:
+            handle.remove()
+            handle = None
+        if self.show_planes.value and kind in ("plane", "axis"):
+            base_pos = cfg.q[:3] if self.nq_base else np.zeros(3)
+            base_rot = pin.Quaternion(cfg.q[3:7]).toRotationMatrix() if self.nq_base else np.eye(3)
+            d = base_rot @ vec
+            size = 0.5 * self._extent
+            if kind == "plane":
+                u = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
+                u /= np.linalg.norm(u)
+                w = np.cross(d, u)
+                corners = np.array([base_pos + size * (a * u + b * w) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+                handle = scene.add_mesh_simple(f"/copy_{i}/plane", corners, np.array([[0, 1, 2], [0, 2, 3]]),
+                                               color=self.copies[i][1], opacity=0.25, side="double")
+            else:
+                handle = scene.add_line_segments(f"/copy_{i}/axis", np.array([[base_pos - size * d,
+                                                                                 base_pos + size * d]]),
+                                                 colors=self.copies[i][1], thickness=0.006 * self._extent)
+        self.planes[i] = (kind, vec, handle)
+
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    def stop(self) -> None:
+        self.server.stop()

@@ -1,0 +1,81 @@
+"""`morphsym view`: the viser page draws every symmetric copy; checked in headless Chromium."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+pytest.importorskip("pinocchio")
+
+from test_viz_orbit import make_solo  # noqa: E402
+
+from morphsym.viz.viewer import OrbitViewer  # noqa: E402
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-quic", "--no-first-run", "--disable-component-update", "--disable-sync",
+                  "--enable-unsafe-swiftshader", "--hide-scrollbars"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    v = OrbitViewer(make_solo(), host="127.0.0.1", port=_free_port())
+    yield v
+    v.stop()
+
+
+def test_sliders_move_every_copy(viewer):
+    sym = viewer.symmetry
+    angles = np.linspace(-0.6, 0.6, len(viewer.sliders))
+    configs = viewer.set_joint_angles(angles)
+    np.testing.assert_allclose(viewer.joint_angles(), angles, atol=1e-9)
+    for c in configs:
+        np.testing.assert_allclose(c.q[7:], sym.act_q(c.element, angles), atol=1e-12)
+    # the mesh handles of copy g sit where forward kinematics of g.q puts them
+    import pinocchio as pin
+
+    data = viewer.model.createData()
+    pin.forwardKinematics(viewer.model, data, configs[2].q)
+    part = viewer.geometry.parts[5]
+    T = data.oMi[part.joint].homogeneous @ part.placement
+    np.testing.assert_allclose(viewer.parts[2][5].position, T[:3, 3], atol=1e-6)
+    with pytest.raises(ValueError, match="joint angles"):
+        viewer.set_joint_angles([0.0, 1.0])
+
+
+def test_element_toggle_hides_its_copy(viewer):
+    viewer.element_boxes[1].value = False
+    viewer._apply_visibility()
+    assert viewer.copies[1][0].visible is False and viewer.copies[0][0].visible is True
+    viewer.element_boxes[1].value = True
+    viewer._apply_visibility()
+    assert viewer.copies[1][0].visible is True
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
+def test_headless_chromium_sees_the_robots(viewer, tmp_path):
+    import matplotlib.image as mpimg
+
+    shot = tmp_path / "view.png"
+    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=900,560",
+           f"--screenshot={shot}", "--virtual-time-budget=3000", f"http://127.0.0.1:{viewer.port}"]
+    # virtual time fast-forwards the page's timers; each virtual second is ~60 software-rendered frames
+    subprocess.run(cmd, capture_output=True, timeout=150, check=False)
+    assert shot.exists(), "chromium wrote no screenshot"
+    img = mpimg.imread(shot)[..., :3]
+    h, w, _ = img.shape
+    canvas = img[160:h - 70, : int(0.6 * w)]  # the 3-D view, without the GUI panel, toast and axes gizmo
+    assert canvas.std() > 0.02, "the canvas is blank"
+    saturation = canvas.max(axis=2) - canvas.min(axis=2)
+    tinted = int((saturation > 0.2).sum())  # the copies are tinted; the grid and background are grey/white
+    assert tinted > 300, f"only {tinted} tinted pixels: the robots were not drawn"
