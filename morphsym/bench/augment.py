@@ -1,0 +1,111 @@
+"""Benchmark: batched augmentation of N x dim float32 samples with random g, gather path vs dense-matmul path.
+
+Gather path: :func:`morphsym.observables.augment` (one gather with per-sample index rows ``perm[g_n]`` and one
+sign multiply, in cache-sized chunks on CPU). Dense baselines (the strongest of which is reported as
+``matmul_s``): (a) the paper's E.1 - stack all |G| matrices, one matrix-matrix product x @ [M_0^T | ... ],
+then pick each sample's block; (b) the same in cache-sized chunks; (c) a per-element masked matmul
+``out[g == a] = x[g == a] @ M_a^T``. All paths are timed in the same run (best of ``repeats``) and checked
+against each other.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..observables import augment, observation
+from ..observables.examples import mini_cheetah_like_symmetry, solo_like_symmetry
+from ..reps import Rep, copies, direct_sum, trivial
+
+__all__ = ["bench_rep", "run_augment_benchmark"]
+
+CONTACT_FIELDS = ["q_js", "v_js", "base_lin_acc", "base_ang_vel", "feet_pos", "feet_vel"]
+
+
+def bench_rep(group: str = "c2", dim: int = 54) -> Rep:
+    """The contact experiment's 54-dim input rep (C2 Mini-Cheetah-style, or K4 Solo-style), tiled to ``dim``.
+
+    ``dim = 54 k + r``: k copies of the 54-dim rep, then r invariant coordinates.
+    """
+    if group not in ("c2", "k4"):
+        raise ValueError(f"unknown benchmark group {group!r}; choose 'c2' or 'k4'")
+    if int(dim) < 1:
+        raise ValueError(f"--dim must be >= 1, got {dim}")
+    sym = mini_cheetah_like_symmetry() if group == "c2" else solo_like_symmetry()
+    base = observation(sym, CONTACT_FIELDS).rep
+    k, r = divmod(int(dim), base.dim)
+    parts = ([copies(base, k)] if k else []) + ([trivial(sym.group, r)] if r else [])
+    return parts[0] if len(parts) == 1 else direct_sum(*parts)
+
+
+def _best(fn, repeats: int, sync) -> tuple[float, object]:
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        sync()
+        t0 = time.perf_counter()
+        out = fn()
+        sync()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", repeats: int = 3,
+                          device: str = "cpu", seed: int = 0, chunk_rows: int = 16384) -> dict:
+    """Time gather vs dense-matmul augmentation; returns figures (seconds) and ``ratio = matmul_s / gather_s``."""
+    import torch
+
+    if int(n) < 1 or int(repeats) < 1:
+        raise ValueError(f"--n and --repeats must be >= 1, got {n} and {repeats}")
+    rep = bench_rep(group, dim)
+    G = rep.group
+    dev = torch.device(device)
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.randn(int(n), rep.dim, generator=gen).to(dev)
+    g = torch.randint(0, len(G), (int(n),), generator=gen).to(dev)
+    mats = torch.as_tensor(rep.matrices(), dtype=torch.float32, device=dev)  # (|G|, d, d)
+    stacked = mats.permute(2, 0, 1).reshape(rep.dim, len(G) * rep.dim)  # x @ stacked = [M_a x]_a
+    masks = [g == a for a in range(len(G))]
+
+    def sync():
+        if dev.type == "cuda":
+            torch.cuda.synchronize(dev)
+
+    def gather():
+        return augment(x, rep, g)
+
+    def stacked_full():
+        blocks = (x @ stacked).reshape(-1, len(G), rep.dim)
+        return torch.take_along_dim(blocks, g[:, None, None], dim=1)[:, 0]
+
+    def stacked_chunked():
+        out = torch.empty_like(x)
+        for s in range(0, x.shape[0], chunk_rows):
+            blocks = (x[s:s + chunk_rows] @ stacked).reshape(-1, len(G), rep.dim)
+            out[s:s + chunk_rows] = torch.take_along_dim(blocks, g[s:s + chunk_rows, None, None], dim=1)[:, 0]
+        return out
+
+    def masked():
+        out = torch.empty_like(x)
+        for a, m in enumerate(masks):
+            out[m] = x[m] @ mats[a].T
+        return out
+
+    with torch.inference_mode():
+        gather()  # warm-up (table caches, allocator)
+        gather_s, ref = _best(gather, repeats, sync)
+        baselines = {}
+        for name, fn in (("stacked", stacked_full), ("stacked_chunked", stacked_chunked), ("masked", masked)):
+            fn()
+            t, out = _best(fn, repeats, sync)
+            err = float((out - ref).abs().max())
+            if err > 1e-5:
+                raise RuntimeError(f"dense baseline {name!r} disagrees with the gather path (max error {err})")
+            baselines[name] = t
+            del out
+    best_name = min(baselines, key=baselines.get)
+    matmul_s = baselines[best_name]
+    return {"gather_s": gather_s, "matmul_s": matmul_s, "ratio": matmul_s / gather_s, "baselines": baselines,
+            "matmul_baseline": best_name, "n": int(n), "dim": rep.dim, "group": G.name, "device": str(dev),
+            "repeats": int(repeats), "torch_threads": torch.get_num_threads(),
+            "bytes": int(np.prod(x.shape)) * 4}

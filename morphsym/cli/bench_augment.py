@@ -1,0 +1,36 @@
+"""`morphsym bench augment [--n 1000000] [--dim 54] [--group c2|k4] [--device cpu] [--repeats 3] [--json]`."""
+
+from __future__ import annotations
+
+import json
+
+
+def register(cli) -> None:
+    p = cli.subcommand("bench", "augment",
+                       help="time batched augmentation: gather (signed permutation) vs dense matmul, as a ratio")
+    p.add_argument("--n", type=int, default=1_000_000, help="number of samples (default 1,000,000)")
+    p.add_argument("--dim", type=int, default=54, help="sample dimension (default 54, the contact input)")
+    p.add_argument("--group", choices=["c2", "k4"], default="c2",
+                   help="c2: Mini-Cheetah-style contact input rep (default); k4: Solo-style")
+    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--repeats", type=int, default=3, help="timed repeats; the best is reported (default 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON object {gather_s, matmul_s, ratio}")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from morphsym.bench.augment import run_augment_benchmark
+
+    res = run_augment_benchmark(n=args.n, dim=args.dim, group=args.group, repeats=args.repeats,
+                                device=args.device, seed=args.seed)
+    if args.json:
+        print(json.dumps({k: res[k] for k in ("gather_s", "matmul_s", "ratio")}))
+        return 0
+    print(f"augment {res['n']:,} x {res['dim']} float32 ({res['bytes'] / 2**20:.0f} MiB), G = {res['group']}, "
+          f"device {res['device']}, {res['torch_threads']} torch threads, best of {res['repeats']}")
+    print(f"  gather + sign multiply : {res['gather_s'] * 1e3:9.1f} ms")
+    for name, t in res["baselines"].items():
+        print(f"  dense matmul ({name:15s}): {t * 1e3:9.1f} ms")
+    print(f"  ratio matmul_s / gather_s = {res['ratio']:.2f}  (strongest dense baseline: {res['matmul_baseline']})")
+    return 0

@@ -1,0 +1,28 @@
+"""`morphsym bench augment`: the JSON contract and the consistency of the timed paths (tiny sizes)."""
+
+import json
+
+import pytest
+
+from morphsym.bench.augment import bench_rep, run_augment_benchmark
+from morphsym.cli.main import main
+
+
+def test_bench_augment_json_keys_exactly(capsys):
+    assert main(["bench", "augment", "--n", "3000", "--repeats", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"gather_s", "matmul_s", "ratio"}
+    assert out["gather_s"] > 0 and out["matmul_s"] > 0
+    assert out["ratio"] == pytest.approx(out["matmul_s"] / out["gather_s"])
+
+
+def test_bench_figures_and_reps(capsys):
+    res = run_augment_benchmark(n=2000, dim=60, group="k4", repeats=1)
+    assert res["dim"] == 60 and res["group"] == "K4" and set(res["baselines"]) == {"stacked", "stacked_chunked",
+                                                                                    "masked"}
+    assert res["matmul_s"] == min(res["baselines"].values())
+    assert bench_rep("c2", 54).is_signed_perm and not bench_rep("c2", 54).is_permutation
+    assert main(["bench", "augment", "--n", "500", "--repeats", "1"]) == 0
+    assert "ratio matmul_s / gather_s" in capsys.readouterr().out
+    assert main(["bench", "augment", "--n", "0"]) == 2
+    assert "must be >= 1" in capsys.readouterr().err
