@@ -1,0 +1,162 @@
+"""Benchmark: isotypic (block-diagonal) EMLP vs an nn.Linear MLP of the same widths, same run, same device.
+
+Model: ``num_layers`` = 3 hidden layers of width w = |G| * copies between in_rep = out_rep = regular(G) * copies,
+i.e. 4 linear maps of size w x w (the "4-layer EMLP of width w"), ReLU. Timed: ``fwd`` = forward under
+no_grad; ``train`` = forward + sum-loss + backward (grads set to None each step). Trials of dense and
+isotypic are interleaved and the minima compared: ratio = isotypic time / dense time (< 1: faster).
+
+    python -m morphsym.bench.isotypic [--json] [--quick] [--device cuda] [--sweep]
+    morphsym bench layers --isotypic [--json]
+
+``--json`` prints one object per line with keys ``group``, ``width``, ``batch``, ``train_ratio``, ``fwd_ratio``.
+``--sweep`` also times the orbit-basis EMLP over widths (where the isotypic path starts to pay).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import torch
+from torch import nn
+
+GROUPS = ("K4", "C2", "C2xC2xC2")
+
+
+def make_group(name: str):
+    """K4, C2, C2xC2xC2 (or any C<n> / D<n>) by name."""
+    from ..groups import cyclic, dihedral, direct_product, klein4
+
+    if name == "K4":
+        return klein4()
+    if name in ("C2xC2xC2", "C2^3"):
+        return direct_product(klein4(), cyclic(2))
+    if len(name) > 1 and name[0] in "CD" and name[1:].isdigit():
+        return (cyclic if name[0] == "C" else dihedral)(int(name[1:]))
+    raise ValueError(f"unknown group {name!r}; use K4, C2, C2xC2xC2, C<n> or D<n>")
+
+
+def dense_mlp(width: int, num_layers: int) -> nn.Module:
+    mods: list[nn.Module] = []
+    for k in range(num_layers + 1):
+        mods.append(nn.Linear(width, width))
+        if k < num_layers:
+            mods.append(nn.ReLU())
+    return nn.Sequential(*mods)
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _step(model: nn.Module, x: torch.Tensor, train: bool, device: torch.device) -> float:
+    _sync(device)
+    t0 = time.perf_counter()
+    if train:
+        model(x).sum().backward()
+        for p in model.parameters():
+            p.grad = None
+    else:
+        with torch.no_grad():
+            model(x)
+    _sync(device)
+    return time.perf_counter() - t0
+
+
+def compare(models: dict[str, nn.Module], x: torch.Tensor, repeats: int, device: torch.device,
+            warmup: int = 2) -> dict[str, dict[str, float]]:
+    """Minimum seconds over ``repeats`` trials per model for "fwd" and "train", trials interleaved across
+    models (the minimum is the estimate least affected by other load on a shared machine)."""
+    out: dict[str, dict[str, float]] = {name: {} for name in models}
+    for train in (False, True):
+        key = "train" if train else "fwd"
+        times: dict[str, list[float]] = {name: [] for name in models}
+        for _ in range(warmup):
+            for m in models.values():
+                _step(m, x, train, device)
+        for _ in range(repeats):
+            for name, m in models.items():
+                times[name].append(_step(m, x, train, device))
+        for name in models:
+            out[name][key] = min(times[name])
+    return out
+
+
+def bench_case(group_name: str, width: int, batch: int, repeats: int, device: torch.device,
+               num_layers: int = 3, with_orbit: bool = False) -> dict:
+    """Times of the dense MLP, the isotypic EMLP (and optionally the orbit EMLP) for one configuration."""
+    from ..nn.isotypic import IsotypicEMLP
+    from ..reps import regular
+
+    G = make_group(group_name)
+    if width % len(G):
+        raise ValueError(f"width {width} is not a multiple of |{G.name}| = {len(G)}")
+    copies = width // len(G)
+    rep = regular(G) * copies
+    models = {"dense": dense_mlp(width, num_layers).to(device),
+              "isotypic": IsotypicEMLP(rep, rep, copies, num_layers, "relu").to(device)}
+    if with_orbit:
+        from ..nn import EMLP
+
+        models["orbit"] = EMLP(rep, rep, copies, num_layers, "relu").to(device)
+    x = torch.randn(batch, width, device=device)
+    t = compare(models, x, repeats, device)
+    row = {"group": G.name, "width": width, "batch": batch,
+           "train_ratio": t["isotypic"]["train"] / t["dense"]["train"],
+           "fwd_ratio": t["isotypic"]["fwd"] / t["dense"]["fwd"]}
+    return row, t
+
+
+def _fmt_ms(s: float) -> str:
+    return f"{1e3 * s:9.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m morphsym.bench.isotypic", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="one JSON object per line")
+    ap.add_argument("--quick", action="store_true", help="small run: width 256, batch 64")
+    ap.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
+    ap.add_argument("--groups", nargs="+", default=list(GROUPS), help="groups to time (default: K4 C2 C2xC2xC2)")
+    ap.add_argument("--widths", nargs="+", type=int, default=None, help="hidden widths (default 2048)")
+    ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default 256 4096)")
+    ap.add_argument("--repeats", type=int, default=None, help="timed trials per model (median)")
+    ap.add_argument("--sweep", action="store_true", help="widths 64..2048 at batch 256, with the orbit EMLP too")
+    args = ap.parse_args(argv)
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda requested but torch.cuda.is_available() is False")
+    if args.sweep:
+        widths, batches = args.widths or [64, 128, 256, 512, 1024, 2048], args.batches or [256]
+    elif args.quick:
+        widths, batches = args.widths or [256], args.batches or [64]
+    else:
+        widths, batches = args.widths or [2048], args.batches or [256, 4096]
+    torch.manual_seed(0)
+    if not args.json:
+        cols = ("group       width  batch  dense_fwd_ms  iso_fwd_ms  dense_train_ms  iso_train_ms  fwd_ratio  "
+                "train_ratio")
+        print(f"device={device} threads={torch.get_num_threads()} torch={torch.__version__}")
+        print(cols + ("  orbit_train_ms  iso/orbit_train" if args.sweep else ""))
+    for group in args.groups:
+        for width in widths:
+            for batch in batches:
+                reps = args.repeats or (3 if batch * width >= 4096 * 2048 else 5 if not args.quick else 3)
+                row, t = bench_case(group, width, batch, reps, device, with_orbit=args.sweep)
+                if args.json:
+                    print(json.dumps(row), flush=True)
+                    continue
+                line = (f"{row['group']:<10} {width:6d} {batch:6d} {_fmt_ms(t['dense']['fwd'])}    "
+                        f"{_fmt_ms(t['isotypic']['fwd'])}  {_fmt_ms(t['dense']['train'])}      "
+                        f"{_fmt_ms(t['isotypic']['train'])}   {row['fwd_ratio']:8.3f}  {row['train_ratio']:10.3f}")
+                if args.sweep:
+                    line += (f"  {_fmt_ms(t['orbit']['train'])}      "
+                             f"{t['isotypic']['train'] / t['orbit']['train']:8.3f}")
+                print(line, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

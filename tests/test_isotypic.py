@@ -1,0 +1,186 @@
+"""IsotypicLinear / IsotypicEMLP: equivariance, equality of function with the orbit-basis layers, init, bench."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from morphsym.groups import cyclic, dihedral, direct_product, klein4
+from morphsym.nn import EMLP, EquivariantLinear, EquivariantShapeError
+from morphsym.nn.isotypic import (
+    IsotypicEMLP,
+    IsotypicLinear,
+    NotEquivariantError,
+    choose_basis,
+    make_emlp,
+)
+from morphsym.reps import direct_sum, hom_dim, regular, signed_perm, trivial
+
+GROUPS = {
+    "C2": lambda: cyclic(2),
+    "K4": klein4,
+    "C2^3": lambda: direct_product(klein4(), cyclic(2)),
+    "C3": lambda: cyclic(3),
+    "D4": lambda: dihedral(4),
+}
+
+
+def _mats(rep):
+    return torch.as_tensor(rep.matrices(), dtype=torch.float32)
+
+
+def _rel_equiv_error(f, in_rep, out_rep, x):
+    f = torch.no_grad()(f)
+    y = f(x)
+    Mi, Mo = _mats(in_rep), _mats(out_rep)
+    errs = [(f(x @ Mi[g].T) - y @ Mo[g].T).norm() / y.norm() for g in range(len(in_rep.group))]
+    return float(max(errs))
+
+
+def _signed_rep(G):
+    """A signed-permutation rep: the regular rep twisted by a sign character (where G has one besides 1)."""
+    from morphsym.irreps import real_irreps
+
+    sign = [ir for ir in real_irreps(G) if ir.dim == 1 and not ir.is_trivial]
+    if not sign:
+        return None
+    reg = regular(G)
+    chi = sign[0].character.astype(np.int64)
+    return signed_perm(G, {g: (reg.perms[g], np.full(len(G), chi[g])) for g in G.generator_indices})
+
+
+def _pairs(G):
+    reg = regular(G)
+    mixed = direct_sum(reg, trivial(G, 2), reg)
+    pairs = [(reg * 3, reg * 2), (mixed, reg * 3), (reg * 2, trivial(G, 3)), (mixed, mixed)]
+    s = _signed_rep(G)
+    if s is not None:
+        pairs.append((direct_sum(s, reg), s * 2))
+    return pairs
+
+
+@pytest.mark.parametrize("name", list(GROUPS))
+def test_isotypic_linear_equivariant_and_param_count(name):
+    torch.manual_seed(0)
+    G = GROUPS[name]()
+    for a, b in _pairs(G):
+        lay = IsotypicLinear(a, b)
+        if lay.bias is not None:
+            with torch.no_grad():
+                lay.bias.normal_()
+        ref = EquivariantLinear(a, b)
+        assert lay.num_params == hom_dim(a, b) == ref.num_params
+        assert lay.num_bias_params == ref.num_bias_params
+        assert sum(p.numel() for p in lay.parameters()) == ref.num_params + ref.num_bias_params
+        x = torch.randn(6, a.dim)
+        assert _rel_equiv_error(lay, a, b, x) < 1e-5
+
+
+@pytest.mark.parametrize("name", list(GROUPS))
+def test_equal_function_with_orbit_layer(name):
+    """Orbit coefficients -> dense W -> blocks: the same outputs, and back to the same dense W."""
+    torch.manual_seed(1)
+    G = GROUPS[name]()
+    for a, b in _pairs(G):
+        ref = EquivariantLinear(a, b)
+        with torch.no_grad():
+            ref.coefficients.normal_()
+            if ref.bias_coefficients is not None:
+                ref.bias_coefficients.normal_()
+        iso = IsotypicLinear.from_linear(ref)
+        x = torch.randn(5, 3, a.dim)  # leading batch dimensions
+        with torch.no_grad():
+            y_ref, y_iso = ref(x), iso(x)
+        assert y_iso.shape == y_ref.shape
+        assert float((y_iso - y_ref).norm() / y_ref.norm()) < 1e-5
+        W, bias = iso.dense_weight()
+        np.testing.assert_allclose(W.numpy(), ref.weight.detach().double().numpy(), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", list(GROUPS))
+def test_isotypic_emlp_equivariant_and_equal_to_emlp(name):
+    torch.manual_seed(2)
+    G = GROUPS[name]()
+    reg = regular(G)
+    in_rep = direct_sum(reg, trivial(G, 1))
+    for out_rep in (reg * 2, trivial(G, 2)):
+        m = IsotypicEMLP(in_rep, out_rep, hidden_copies=3, num_layers=2, activation="elu")
+        x = torch.randn(8, in_rep.dim)
+        assert _rel_equiv_error(m, in_rep, out_rep, x) < 1e-5
+        ref = EMLP(in_rep, out_rep, 3, 2, "elu")
+        for lin in ref.layers:
+            with torch.no_grad():
+                if lin.bias_coefficients is not None:
+                    lin.bias_coefficients.normal_()
+        iso = IsotypicEMLP.from_emlp(ref)
+        assert iso.num_params == ref.num_params
+        with torch.no_grad():
+            y = ref(x)
+            assert float((iso(x) - y).norm() / y.norm()) < 1e-5
+
+
+def test_uniform_fast_path_and_state_dict():
+    G = klein4()
+    rep = regular(G) * 8
+    lay = IsotypicLinear(rep, rep)
+    assert lay.uniform
+    assert set(lay.state_dict()) == {"blocks", "bias"}  # change-of-basis buffers are not persistent
+    assert lay.blocks.shape == (4, 8, 8)
+    D4 = regular(dihedral(4)) * 2
+    assert not IsotypicLinear(D4, D4).uniform
+
+
+def test_init_matches_orbit_rule_variance():
+    """E ||W||_F^2 = m / gamma under the orbit rule (fan_in); the isotypic init reproduces it."""
+    torch.manual_seed(3)
+    G = klein4()
+    reg = regular(G)
+    for a, b in [(reg * 32, reg * 32), (direct_sum(reg * 4, trivial(G, 3)), reg * 32)]:
+        norms_iso, norms_orb = [], []
+        for _ in range(8):
+            lay = IsotypicLinear(a, b)
+            lay.reset_parameters(nonlinearity="relu")
+            norms_iso.append(float(lay.dense_weight()[0].pow(2).sum()))
+            ref = EquivariantLinear(a, b)
+            ref.reset_parameters(nonlinearity="relu")
+            norms_orb.append(float(ref.weight.pow(2).sum()))
+        expected = b.dim / 0.5
+        assert abs(np.mean(norms_iso) / expected - 1) < 0.1
+        assert abs(np.mean(norms_iso) / np.mean(norms_orb) - 1) < 0.1
+
+
+def test_bad_input_raises():
+    G = klein4()
+    reg = regular(G)
+    lay = IsotypicLinear(reg * 2, reg)
+    with pytest.raises(EquivariantShapeError, match="last dimension"):
+        lay(torch.randn(3, 5))
+    with pytest.raises(NotEquivariantError, match="not G-equivariant"):
+        lay.load_dense(torch.randn(4, 8))
+    with pytest.raises(EquivariantShapeError, match="shape"):
+        lay.load_dense(torch.randn(8, 4))
+    with pytest.raises(ValueError, match="different groups"):
+        IsotypicLinear(reg, regular(cyclic(2)))
+    with pytest.raises(ValueError, match="basis"):
+        make_emlp(reg, reg, 2, 1, basis="fourier")
+
+
+def test_choose_basis_and_make_emlp():
+    K4, C3 = klein4(), cyclic(3)
+    assert choose_basis(regular(K4), 2) == "orbit"  # width 8: the transforms do not pay
+    assert choose_basis(regular(K4), 512) == "isotypic"
+    assert choose_basis(regular(C3), 1024) == "orbit"  # complex irreps: 5/9 of the dense multiply-adds
+    assert isinstance(make_emlp(regular(K4), trivial(K4), 512, 1, basis="auto"), IsotypicEMLP)
+    assert isinstance(make_emlp(regular(K4), trivial(K4), 2, 1, basis="auto"), EMLP)
+
+
+def test_bench_json_keys(capsys):
+    from morphsym.bench.isotypic import main
+
+    assert main(["--json", "--groups", "C2", "K4", "--widths", "16", "--batches", "4", "--repeats", "1"]) == 0
+    lines = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
+    assert [r["group"] for r in lines] == ["C2", "K4"]
+    for r in lines:
+        assert set(r) == {"group", "width", "batch", "train_ratio", "fwd_ratio"}
+        assert r["width"] == 16 and r["batch"] == 4 and r["train_ratio"] > 0 and r["fwd_ratio"] > 0
