@@ -1,0 +1,70 @@
+"""CNN dimensions and E-CNN equivariance (float32, rel. err < 1e-5)."""
+
+import numpy as np
+import pytest
+import torch
+
+from morphsym.experiments.common import RandomGroupAugment, act
+from morphsym.experiments.contact.models import ContactCNN, ContactECNN, build_model, conv_out_steps
+from morphsym.experiments.contact.symmetry import contact_symmetry
+
+
+@pytest.fixture(scope="module")
+def sym():
+    return contact_symmetry("mini_cheetah")
+
+
+def test_cnn_dims_match_lin_et_al():
+    assert conv_out_steps(150) == 37 and 128 * conv_out_steps(150) == 4736
+    m = ContactCNN()
+    assert m.flat_dim == 4736
+    linears = [mod for mod in m.classifier if isinstance(mod, torch.nn.Linear)]
+    assert [(lin.in_features, lin.out_features) for lin in linears] == [(4736, 2048), (2048, 512), (512, 16)]
+    convs = [mod for mod in m.features if isinstance(mod, torch.nn.Conv1d)]
+    assert [(c.in_channels, c.out_channels) for c in convs] == [(54, 64), (64, 64), (64, 128), (128, 128)]
+    assert sum(isinstance(mod, torch.nn.Dropout) and mod.p == 0.5 for mod in m.classifier) == 2
+    assert m(torch.zeros(2, 54, 150)).shape == (2, 16)
+    with pytest.raises(ValueError, match="expected input"):
+        m(torch.zeros(2, 150, 54))
+
+
+@pytest.mark.parametrize("prefer_library", [True, False])
+def test_ecnn_equivariant(sym, prefer_library):
+    torch.manual_seed(0)
+    m = ContactECNN(sym.rep_x, sym.rep_y, prefer_library=prefer_library).eval()
+    assert m.flat_dim == 4736
+    x = torch.randn(3, 54, 150)
+    with torch.no_grad():
+        y = m(x)
+        for g in range(len(sym.group)):
+            yg = m(act(sym.rep_x, g, x))
+            err = float((yg - act(sym.rep_y, g, y)).norm() / y.norm())
+            assert err < 1e-5, (g, err)
+        # not trivially invariant: the swap really moves the logits
+        assert float((m(act(sym.rep_x, 1, x)) - y).norm() / y.norm()) > 1e-3
+        # predictions follow the label map
+        pred, pred_g = y.argmax(1).numpy(), m(act(sym.rep_x, 1, x)).argmax(1).numpy()
+        assert np.array_equal(sym.label_map()[1][pred], pred_g)
+
+
+def test_ecnn_fewer_parameters(sym):
+    cnn = build_model("cnn", sym.rep_x, sym.rep_y)
+    ecnn = build_model("ecnn", sym.rep_x, sym.rep_y)
+    n_cnn = sum(p.numel() for p in cnn.parameters())
+    n_ecnn = sum(p.numel() for p in ecnn.parameters() if p.requires_grad)
+    assert n_ecnn < 0.6 * n_cnn  # about half the free weights for C2
+    with pytest.raises(ValueError, match="unknown model"):
+        build_model("mlp", sym.rep_x, sym.rep_y)
+
+
+def test_augmentation_is_consistent(sym):
+    aug = RandomGroupAugment(sym.rep_x, sym.label_map())
+    x = torch.randn(64, 54, 150)
+    y = torch.randint(0, 16, (64,))
+    gen = torch.Generator().manual_seed(0)
+    xa, ya = aug(x, y, gen)
+    swapped = (xa != x).any(dim=(1, 2))
+    assert 0 < int(swapped.sum()) < 64
+    lm = torch.as_tensor(sym.label_map()[1])
+    assert torch.equal(ya[swapped], lm[y[swapped]]) and torch.equal(ya[~swapped], y[~swapped])
+    assert torch.allclose(xa[swapped], act(sym.rep_x, 1, x[swapped]))
