@@ -95,3 +95,16 @@ def test_bad_inputs(tmp_path):
     notxml.write_text("hello")
     with pytest.raises(ValueError, match="not a URDF"):
         load_robot(notxml)
+
+
+def test_threshold_and_closure_consistency():
+    """A generator is only added when every element of the closure stays under the threshold."""
+    full = identify("hyq")
+    res = {g: max(full.residuals[k][full.group.index(g)] for k in full.residuals) for g in ("g_s", "g_t", "g_r")}
+    assert max(res.values()) < full.threshold
+    with pytest.raises(NoSymmetryError, match="threshold"):
+        identify("hyq", threshold=min(res.values()) / 2)
+    if res["g_r"] > max(res["g_s"], res["g_t"]):
+        mid = identify("hyq", threshold=(max(res["g_s"], res["g_t"]) + res["g_r"]) / 2)
+        assert mid.group.order == 2
+        assert any("closure" in c["reason"] for c in mid.candidates)

@@ -277,6 +277,11 @@ def _block(R: np.ndarray, perm: np.ndarray, signs: np.ndarray) -> np.ndarray:
     return M
 
 
+def _signed_perm_of(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p = np.argmax(np.abs(B), axis=1)
+    return p.astype(np.int64), np.sign(B[np.arange(len(p)), p]).astype(np.int64)
+
+
 def _closure_contains(G: FiniteGroup, M: np.ndarray) -> bool:
     return bool(np.any(np.all(np.isclose(G.realization, M[None], atol=1e-6), axis=(1, 2))))
 
@@ -328,17 +333,35 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     kinetic = [c for c in accepted if not c.preserves_gravity]
     proper = [c for c in accepted if c.preserves_gravity]
     nv = robot.nv_j
+    cache: dict[bytes, dict] = {}
+
+    def residuals_of(M: np.ndarray) -> dict:
+        key = np.round(M, 6).tobytes()
+        if key not in cache:
+            p, s = _signed_perm_of(M[3:, 3:])
+            cache[key] = dynamics_residuals(robot, M[:3, :3], p, s, q0_vec, n=n_samples, seed=seed)
+        return cache[key]
+
     G = None
     gens: list[Candidate] = []
     for c in sorted(proper, key=lambda c: (np.linalg.det(c.R) > 0, c.residual)):  # reflections generate first
         M = _block(c.R, c.perm, c.signs)
         if G is not None and _closure_contains(G, M):
             continue
-        gens.append(c)
-        names = [x.name if x.name not in ("e", "g") else f"g{k + 1}" for k, x in enumerate(gens)]
+        trial = gens + [c]
+        names = [x.name if x.name not in ("e", "g") else f"g{k + 1}" for k, x in enumerate(trial)]
         if len(set(names)) != len(names):
-            names = [f"g{k + 1}" for k in range(len(gens))]
-        G = from_generators([_block(x.R, x.perm, x.signs) for x in gens], names)
+            names = [f"g{k + 1}" for k in range(len(trial))]
+        G_try = from_generators([_block(x.R, x.perm, x.signs) for x in trial], names)
+        worst = max(range(len(G_try)), key=lambda a: max(residuals_of(G_try.realization[a])[k]
+                                                          for k in ("centroidal_momentum", "mass_matrix")))
+        r_worst = residuals_of(G_try.realization[worst])
+        if max(r_worst["centroidal_momentum"], r_worst["mass_matrix"]) > threshold:
+            c.reason = (f"its closure with {[x.name for x in gens]} contains "
+                        f"{element_name(G_try.realization[worst][:3, :3]) or G_try.names[worst]} whose residual "
+                        f"exceeds the threshold")
+            continue
+        gens, G = trial, G_try
     if G is None:
         if not allow_trivial:
             best = next((c for c in cands if c.matched), None)
@@ -347,17 +370,14 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
             raise NoSymmetryError(f"{robot.name}: no morphological symmetry found ({hint})")
         G = from_generators([np.eye(3 + nv)], ["g1"])
     real = G.realization
-    Rs, perms, signs = real[:, :3, :3], [], []
-    for a in range(len(G)):
-        B = real[a, 3:, 3:]
-        p = np.argmax(np.abs(B), axis=1)
-        perms.append(p)
-        signs.append(np.sign(B[np.arange(nv), p]).astype(np.int64))
-    perms, signs = np.array(perms, dtype=np.int64).reshape(len(G), nv), np.array(signs).reshape(len(G), nv)
+    Rs = real[:, :3, :3]
+    ps = [_signed_perm_of(real[a, 3:, 3:]) for a in range(len(G))]
+    perms = np.array([p for p, _ in ps], dtype=np.int64).reshape(len(G), nv)
+    signs = np.array([s for _, s in ps], dtype=np.int64).reshape(len(G), nv)
     G = _renamed(G, Rs)
     res = {"centroidal_momentum": [], "mass_matrix": []}
     for a in range(len(G)):
-        r = dynamics_residuals(robot, Rs[a], perms[a], signs[a], q0_vec, n=n_samples, seed=seed)
+        r = residuals_of(real[a])
         res["centroidal_momentum"].append(r["centroidal_momentum"])
         res["mass_matrix"].append(r["mass_matrix"])
     qp, qs = zip(*(expand_joint_action(robot, perms[a], signs[a]) for a in range(len(G))))
