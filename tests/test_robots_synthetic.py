@@ -122,3 +122,25 @@ def test_symmetrize_makes_an_approximate_symmetry_exact(urdfs, tmp_path):
     v = verify(exact, sym, n=8, seed=3)
     assert v.max_residuals["mass_matrix"] < 1e-9 and v.max_residuals["centroidal_momentum"] < 1e-9
     assert exact.symmetry.group is sym.group
+
+
+def test_symmetrized_feet_positions_are_equivariant(tmp_path):
+    import pickle
+
+    import pinocchio as pin
+
+    text = syn.quadruped().replace('origin xyz="0.01 0.03 0"', 'origin xyz="0.013 0.03 0"', 1)
+    robot = load_robot(syn.write(text, tmp_path / "quad_feet.urdf"))
+    sym = identify(robot)
+    exact = pickle.loads(pickle.dumps(symmetrize(robot, sym)))
+    fids = [exact.model.getFrameId(n) for n in sym.limb_names]
+
+    def feet(q):
+        d = exact.model.createData()
+        pin.framesForwardKinematics(exact.model, d, exact.full_q(q))
+        return np.array([d.oMf[f].translation for f in fids])
+
+    q = exact.random_q_js(1, 5)[0]
+    for g in sym.group:
+        expected = feet(q)[sym.rep_limbs.perms[g.index]] @ sym.base_matrix(g).T
+        np.testing.assert_allclose(feet(sym.act_q(g, q)), expected, atol=1e-12)

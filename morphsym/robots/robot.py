@@ -30,14 +30,11 @@ class Robot:
     """A robot model: ``name``, ``model`` (pin.Model), ``data``, ``urdf_path``, ``floating_base``, ``joint_names``."""
 
     def __init__(self, name: str, model, urdf_path: Path | None, floating_base: bool):
-        import pinocchio as pin
-
         self.name = name
         self.model = model
         self.data = model.createData()
         self.urdf_path = Path(urdf_path) if urdf_path is not None else None
         self.floating_base = bool(floating_base)
-        self._pin = pin
         first = 2 if self.floating_base else 1
         #: Pinocchio joint ids of the movable (non-base) joints, in model order
         self.joint_ids = [j for j in range(first, model.njoints)]
@@ -171,7 +168,8 @@ class Robot:
 
         ``base``: optional ``(base_q (..., 7), base_v (..., 6))``; identity pose and zero velocity by default.
         """
-        pin = self._pin
+        import pinocchio as pin
+
         q_js, v_js = np.asarray(q_js, dtype=np.float64), np.asarray(v_js, dtype=np.float64)
         bq, bv = base if base is not None else (None, None)
         Q = self.full_q(q_js, bq)
@@ -187,7 +185,8 @@ class Robot:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """The full generalized mass matrix M(q) (nv, nv) at a Pinocchio configuration (symmetrized)."""
-        pin = self._pin
+        import pinocchio as pin
+
         M = pin.crba(self.model, self.data, np.asarray(q, dtype=np.float64))
         return np.triu(M) + np.triu(M, 1).T
 
@@ -195,6 +194,8 @@ class Robot:
     @cached_property
     def limb_names(self) -> list[str]:
         """End-effector frame names: per leaf joint, its attached body frame farthest from the joint origin."""
+        import pinocchio as pin
+
         m = self.model
         has_child = np.zeros(m.njoints, bool)
         for j in range(1, m.njoints):
@@ -205,10 +206,10 @@ class Robot:
                 continue
             best, best_d = None, -1.0
             for f in m.frames:
-                if f.parentJoint != j or f.type not in (self._pin.FrameType.BODY, self._pin.FrameType.FIXED_JOINT):
+                if f.parentJoint != j or f.type not in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT):
                     continue
                 d = float(np.linalg.norm(f.placement.translation))
-                if d > best_d + 1e-9 or (abs(d - best_d) <= 1e-9 and f.type == self._pin.FrameType.BODY):
+                if d > best_d + 1e-9 or (abs(d - best_d) <= 1e-9 and f.type == pin.FrameType.BODY):
                     best, best_d = f.name, d
             names.append(best if best is not None else m.names[j])
         return names
