@@ -242,7 +242,8 @@ def load_robot(name_or_path, *, floating_base: bool | None = None, name: str | N
         return name_or_path
     s = str(name_or_path)
     p = Path(s).expanduser()
-    if p.suffix.lower() in (".urdf", ".xml") or p.exists() or "/" in s:
+    looks_like_path = p.suffix.lower() in (".urdf", ".xml") or "/" in s or "\\" in s
+    if looks_like_path or (p.is_file() and not is_bundled(s)):
         if not p.exists():
             raise FileNotFoundError(f"URDF file not found: {p}")
         if p.is_dir():
@@ -274,4 +275,6 @@ def _urdf_robot_name(text: str) -> str | None:
 
 
 def is_bundled(name: str) -> bool:
-    return name.lower() in BUNDLED
+    from .library import ALIASES
+
+    return name.lower() in BUNDLED or name.lower() in ALIASES
