@@ -28,11 +28,20 @@ def test_cnn_dims_match_lin_et_al():
         m(torch.zeros(2, 150, 54))
 
 
-@pytest.mark.parametrize("prefer_library", [True, False])
-def test_ecnn_equivariant(sym, prefer_library):
+@pytest.fixture(scope="module")
+def ecnn(sym):
     torch.manual_seed(0)
-    m = ContactECNN(sym.rep_x, sym.rep_y, prefer_library=prefer_library).eval()
-    assert m.flat_dim == 4736
+    return ContactECNN(sym.rep_x, sym.rep_y).eval()
+
+
+@pytest.mark.parametrize("prefer_library", [True, False])
+def test_ecnn_equivariant(sym, ecnn, prefer_library):
+    if prefer_library:  # the paper's widths, layers from morphsym.nn
+        m = ecnn
+        assert m.flat_dim == 4736
+    else:  # the projection adapter, small widths
+        m = ContactECNN(sym.rep_x, sym.rep_y, channels=(8, 8, 16, 16), fc=(32, 16), prefer_library=False).eval()
+        assert m.layer_source == "adapter"
     x = torch.randn(3, 54, 150)
     with torch.no_grad():
         y = m(x)
@@ -47,10 +56,8 @@ def test_ecnn_equivariant(sym, prefer_library):
         assert np.array_equal(sym.label_map()[1][pred], pred_g)
 
 
-def test_ecnn_fewer_parameters(sym):
-    cnn = build_model("cnn", sym.rep_x, sym.rep_y)
-    ecnn = build_model("ecnn", sym.rep_x, sym.rep_y)
-    n_cnn = sum(p.numel() for p in cnn.parameters())
+def test_ecnn_fewer_parameters(sym, ecnn):
+    n_cnn = sum(p.numel() for p in ContactCNN().parameters())
     n_ecnn = sum(p.numel() for p in ecnn.parameters() if p.requires_grad)
     assert n_ecnn < 0.6 * n_cnn  # about half the free weights for C2
     with pytest.raises(ValueError, match="unknown model"):
