@@ -1,16 +1,19 @@
 """Automatic identification of a robot's discrete morphological symmetry group (the paper's 4 steps).
 
-1. Candidate Euclidean actions R (orthogonal 3x3 about the base origin): reflections through the base planes and
-   rotations about the base axes by 360/n, kept when the base body's mass distribution is invariant
-   (R c_B = c_B, R I_B R^T = I_B within tolerance).
-2. Matching: at the reference configuration q0, joint i of the mirrored robot is joint pi(i) with
-   R p_pi(i) = p_i (world joint position), R a_pi(i) = +-a_i (world axis), equal mass, R c = c' (world CoM) and
-   R I R^T = I' (world inertia) of the bodies, and the parent map commuting: parent(i) = pi(parent(pi^-1 ...)).
-3. Signs: s_i = det(R) (R a_pi(i)) . a_i for revolute joints, (R a_pi(i)) . a_i for prismatic ones, so that
-   (g.q)[i] = s_i (q - q0)[pi(i)] + q0[i]; joint limits must map onto joint limits.
+1. Candidate Euclidean actions R (orthogonal 3x3 about the base frame origin): reflections through the base
+   planes and rotations about the base axes by 360/n, kept when the base body's inertia is invariant,
+   ``R I_B R^T ~ I_B`` (its CoM only loosely: real bases are off-centre by centimetres).
+2. Matching: at the reference configuration q0, joint i is the image of joint pi(i) when
+   ``R p_pi(i) = p_i`` (world joint origins), ``R a_pi(i) = +-a_i`` (world axes), the links have equal mass and
+   ``R c_pi(i) = c_i`` (world CoMs), within tolerances relative to the robot's size (world inertias
+   ``R I R^T`` only rank the assignment); the parent map must commute (the image of pi(i)'s parent is i's parent)
+   and joint limits must map onto joint limits.
+3. Signs: ``s_i = det(R) (R a_pi(i)) . a_i`` for revolute joints, ``(R a_pi(i)) . a_i`` for prismatic ones, so
+   that ``(g.q)[i] = s_i (q - q0)[pi(i)] + q0[i]``.
 4. Verification on the dynamics (centroidal momentum and full mass matrix, see :mod:`.verify`), ranking by
    residual, acceptance under a relative ``threshold``, and closure into a group with
-   :func:`morphsym.groups.from_generators`; rho_E3(g) = R.
+   :func:`morphsym.groups.from_generators` (a generator joins only if its whole closure stays under the
+   threshold); rho_E3(g) = R.
 
 Candidates that flip the vertical axis preserve the kinetic energy but not the potential energy in gravity;
 they are reported in ``RobotSymmetry.kinetic_only`` and never put into G.
@@ -349,10 +352,7 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
         if G is not None and _closure_contains(G, M):
             continue
         trial = gens + [c]
-        names = [x.name if x.name not in ("e", "g") else f"g{k + 1}" for k, x in enumerate(trial)]
-        if len(set(names)) != len(names):
-            names = [f"g{k + 1}" for k in range(len(trial))]
-        G_try = from_generators([_block(x.R, x.perm, x.signs) for x in trial], names)
+        G_try = from_generators([_block(x.R, x.perm, x.signs) for x in trial], _gen_names(trial))
         worst = max(range(len(G_try)), key=lambda a: max(residuals_of(G_try.realization[a])[k]
                                                           for k in ("centroidal_momentum", "mass_matrix")))
         r_worst = residuals_of(G_try.realization[worst])
@@ -362,6 +362,12 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
                         f"exceeds the threshold")
             continue
         gens, G = trial, G_try
+    for x in list(gens):  # drop generators the others already generate (keeps a minimal, reflection-first set)
+        rest = [y for y in gens if y is not x]
+        if rest:
+            G_rest = from_generators([_block(y.R, y.perm, y.signs) for y in rest], _gen_names(rest))
+            if len(G_rest) == len(G):
+                gens, G = rest, G_rest
     if G is None:
         if not allow_trivial:
             best = next((c for c in cands if c.matched), None)
@@ -394,6 +400,11 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
         names = [s.strip() for s in subgroup.split(",")] if isinstance(subgroup, str) else list(subgroup)
         sym = sym.subgroup([n for n in names if n])
     return sym
+
+
+def _gen_names(gens: list[Candidate]) -> list[str]:
+    names = [x.name if x.name not in ("e", "g") else f"g{k + 1}" for k, x in enumerate(gens)]
+    return names if len(set(names)) == len(names) else [f"g{k + 1}" for k in range(len(gens))]
 
 
 def _renamed(G: FiniteGroup, Rs: np.ndarray) -> FiniteGroup:
