@@ -133,3 +133,15 @@ def test_cli_robots_lists_library(capsys):
     names = {r["name"] for r in rows}
     assert {"solo", "atlas", "trifinger", "mini_cheetah"} <= names
     assert all("error" not in r for r in rows)
+
+
+def test_cli_q0_offset(tmp_path, capsys):
+    from morphsym.robots import synthetic
+
+    urdf = synthetic.write(synthetic.biped(knee_offset=0.3), tmp_path / "offset.urdf")
+    assert main(["identify", str(urdf)]) == 2
+    assert "no morphological symmetry" in capsys.readouterr().err
+    assert main(["identify", str(urdf), "--q0", "0,0,0,0,0,0.3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["group"] == "C2"
+    assert main(["identify", str(urdf), "--q0", "0,1"]) == 2
+    assert "q0 must have" in capsys.readouterr().err

@@ -15,6 +15,8 @@ def register(cli) -> None:
                    help="acceptance threshold on the relative dynamics residual (default 0.2)")
     p.add_argument("--spec", metavar="FILE", help="verify this hand-written symmetry spec instead of identifying")
     p.add_argument("--samples", type=int, default=16, help="random states used to verify each element")
+    p.add_argument("--q0", metavar="X,Y,...", help="reference joint configuration (nq_j comma-separated values) "
+                   "about which the action is affine (default: zero angles)")
     p.set_defaults(func=run)
 
 
@@ -35,7 +37,13 @@ def run(args) -> int:
         if args.subgroup:
             sym = sym.subgroup([s.strip() for s in args.subgroup.split(",") if s.strip()])
     else:
-        sym = identify(robot, threshold=threshold, subgroup=args.subgroup, n_samples=args.samples)
+        q0 = None
+        if args.q0:
+            try:
+                q0 = [float(x) for x in args.q0.split(",") if x.strip()]
+            except ValueError:
+                raise ValueError(f"--q0 must be comma-separated numbers, got {args.q0!r}") from None
+        sym = identify(robot, threshold=threshold, subgroup=args.subgroup, n_samples=args.samples, q0=q0)
     t_id = time.perf_counter() - t0 - t_load
     if args.symmetrize:
         robot = symmetrize(robot, sym)
@@ -77,6 +85,10 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
         lines.append(f"  {g}: {r}")
     mx = {k: max(v) for k, v in sym.residuals.items() if v}
     lines.append("  max: " + ", ".join(f"{k.replace('_', ' ')} {v:.2e}" for k, v in mx.items()))
+    rejected = [c for c in sym.candidates if c["reason"] and c["name"] in ("g_s", "g_t", "g_r")]
+    if rejected:
+        lines.append("rejected candidates:")
+        lines += [f"  {c['name']}: {c['reason']}" for c in rejected]
     if sym.kinetic_only:
         kin = ", ".join(f"{c['name']} (residual {max(c['residuals'].values()):.1e})" for c in sym.kinetic_only)
         lines.append(f"kinetic-energy symmetries broken by gravity (not in G): {kin}")
