@@ -103,3 +103,15 @@ def test_contact_input_spec_on_mini_cheetah():
     table_legs = Rep(legs.group, perms=perms)
     table3_gy = [0, 2, 1, 3, 8, 10, 9, 11, 4, 6, 5, 7, 12, 14, 13, 15]
     assert augment_labels(np.arange(16), contact_state_rep(table_legs), "g_s").tolist() == table3_gy
+
+
+def test_docs_worked_example_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "observables.md").read_text()
+    code = re.findall(r"```python\n(.*?)\n```", text, flags=re.S)[0]
+    env = {}
+    exec(compile(code, "docs/observables.md", "exec"), env)
+    rel = np.abs(env["h_of_aug"] - env["h_aug"]).max() / np.abs(env["h"]).max()
+    assert rel <= 3 * max(env["robot"].symmetry.residuals["centroidal_momentum"]) + 1e-9
