@@ -170,7 +170,10 @@ def test_choose_basis_and_make_emlp():
     K4, C3 = klein4(), cyclic(3)
     assert choose_basis(regular(K4), 2) == "orbit"  # width 8: the transforms do not pay
     assert choose_basis(regular(K4), 512) == "isotypic"
-    assert choose_basis(regular(C3), 1024) == "orbit"  # complex irreps: 5/9 of the dense multiply-adds
+    assert choose_basis(regular(C3), 64) == "orbit"  # per-irrep products need a larger width
+    assert choose_basis(regular(C3), 512) == "isotypic"
+    assert choose_basis(regular(cyclic(1)), 4096) == "orbit"  # the trivial group: blocks save nothing
+    assert choose_basis(regular(K4), 512, device="cuda") == "isotypic"
     assert isinstance(make_emlp(regular(K4), trivial(K4), 512, 1, basis="auto"), IsotypicEMLP)
     assert isinstance(make_emlp(regular(K4), trivial(K4), 2, 1, basis="auto"), EMLP)
 

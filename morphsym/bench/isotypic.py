@@ -67,7 +67,7 @@ def _step(model: nn.Module, x: torch.Tensor, train: bool, device: torch.device) 
 
 
 def compare(models: dict[str, nn.Module], x: torch.Tensor, repeats: int, device: torch.device,
-            warmup: int = 2) -> dict[str, dict[str, float]]:
+            warmup: int = 1) -> dict[str, dict[str, float]]:
     """Minimum seconds over ``repeats`` trials per model for "fwd" and "train", trials interleaved across
     models (the minimum is the estimate least affected by other load on a shared machine)."""
     out: dict[str, dict[str, float]] = {name: {} for name in models}
@@ -123,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--widths", nargs="+", type=int, default=None, help="hidden widths (default 2048)")
     ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default 256 4096)")
     ap.add_argument("--repeats", type=int, default=None, help="timed trials per model (median)")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     ap.add_argument("--sweep", action="store_true", help="widths 64..2048 at batch 256, with the orbit EMLP too")
     args = ap.parse_args(argv)
     device = torch.device(args.device)
@@ -134,6 +135,10 @@ def main(argv: list[str] | None = None) -> int:
         widths, batches = args.widths or [256], args.batches or [64]
     else:
         widths, batches = args.widths or [2048], args.batches or [256, 4096]
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {args.threads}")
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     if not args.json:
         cols = ("group       width  batch  dense_fwd_ms  iso_fwd_ms  dense_train_ms  iso_train_ms  fwd_ratio  "

@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..irreps import isotypic_decomposition
+from ..irreps import isotypic_decomposition, real_irreps
 from ..reps import Rep, hom_dim, regular
 from . import init as _init
 from .basis import check_same_group
@@ -371,36 +371,40 @@ class IsotypicEMLP(nn.Module):
         return out
 
 
-#: hidden widths (|G| * hidden_copies) from which the isotypic EMLP is faster than the orbit one, per device
-#: type; measured with ``python -m morphsym.bench.isotypic --sweep`` (see docs/isotypic.md)
-ISOTYPIC_MIN_WIDTH: dict[str, int] = {"cpu": 256, "cuda": 1024}
+#: hidden widths (|G| * hidden_copies) from which the isotypic EMLP beats the orbit-basis EMLP, per device type,
+#: for groups whose regular rep splits into distinct real 1-d irreps (C2, K4, C2^3: one bmm per layer);
+#: other groups (per-irrep products, e.g. C_n, D_n) need ``_GENERAL_WIDTH_FACTOR`` times more. CPU: measured
+#: with ``python -m morphsym.bench.isotypic --sweep`` (docs/isotypic.md); CUDA: not measured, conservative.
+ISOTYPIC_MIN_WIDTH: dict[str, int] = {"cpu": 128, "cuda": 2048}
+_GENERAL_WIDTH_FACTOR = 3
 
-#: the block product must save at least this fraction of the dense multiply-adds to be worth the transforms
-_MAX_FLOP_RATIO = 0.5
+#: the block product must need at most this fraction of the dense multiply-adds
+_MAX_FLOP_RATIO = 0.6
 
 
 def _flop_ratio(group) -> float:
     """Block multiply-adds / dense multiply-adds for regular(G) * k -> regular(G) * k: sum d^3 / T / |G|^2."""
-    from ..irreps import real_irreps
-
     return sum(ir.dim ** 3 / ir.type_index for ir in real_irreps(group)) / len(group) ** 2
 
 
 def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, device=None) -> str:
     """"isotypic" where the block-diagonal EMLP is measured to be faster than the orbit one, else "orbit".
 
-    Rule: the hidden width |G| * hidden_copies reaches ``ISOTYPIC_MIN_WIDTH[device type]`` and the block
-    product needs at most half the dense multiply-adds (sum_psi d^3 / T <= |G|^2 / 2).
+    Rule: the block product needs at most 60% of the dense multiply-adds (sum_psi d^3 / T <= 0.6 |G|^2) and
+    the hidden width |G| * hidden_copies reaches ``ISOTYPIC_MIN_WIDTH[device type]`` (times 3 unless every
+    irrep of G is real and 1-d).
     """
     if not isinstance(in_rep, Rep):
         raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")
     if out_rep is not None:
         check_same_group(in_rep, out_rep)
     hidden_copies = check_positive_int("hidden_copies", hidden_copies)
+    G = in_rep.group
     kind = torch.device(device).type if device is not None else "cpu"
-    width = len(in_rep.group) * hidden_copies
     threshold = ISOTYPIC_MIN_WIDTH.get(kind, ISOTYPIC_MIN_WIDTH["cuda"])
-    if width >= threshold and _flop_ratio(in_rep.group) <= _MAX_FLOP_RATIO:
+    if not all(ir.dim == 1 and ir.type_index == 1 for ir in real_irreps(G)):
+        threshold *= _GENERAL_WIDTH_FACTOR
+    if len(G) * hidden_copies >= threshold and _flop_ratio(G) <= _MAX_FLOP_RATIO:
         return "isotypic"
     return "orbit"
 
