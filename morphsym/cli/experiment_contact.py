@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-QUICK = {"epochs": 2, "max_train_windows": 900, "max_eval_windows": 900, "sim_duration": 12.0}
+QUICK = {"epochs": 2, "max_train_windows": 900, "max_eval_windows": 900}
 
 
 def register(cli) -> None:
@@ -15,9 +15,9 @@ def register(cli) -> None:
     src.add_argument("--data", metavar="DIR", help="folder of the 15 real .mat recordings (Lin et al. 2021)")
     src.add_argument("--sim", action="store_true", help="use (generate or reuse) the simulated recordings")
     p.add_argument("--data-dir", default=None,
-                   help="simulation cache folder (default ~/.cache/morphsym/contact_sim)")
+                   help="simulation folder (default ~/.cache/morphsym/contact_sim/<config hash>)")
     p.add_argument("--sim-duration", type=float, default=None,
-                   help="seconds per simulated recording (default 20, --quick 12; >= 10 so that the 15%% "
+                   help="seconds per simulated recording (default 20; >= 10 so that the 15%% "
                         "validation part holds a window)")
     p.add_argument("--sim-recordings", default=None,
                    help="comma list of simulated recordings to use (default: all; see docs/experiment_contact.md)")
@@ -62,7 +62,6 @@ def run(args) -> int:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     quick = QUICK if args.quick else {}
     if args.sim:
-        duration = args.sim_duration if args.sim_duration is not None else quick.get("sim_duration")
         configs = DEFAULT_SIM_RECORDINGS
         if args.sim_recordings:
             known = {c.name: c for c in DEFAULT_SIM_RECORDINGS}
@@ -71,7 +70,7 @@ def run(args) -> int:
             if unknown:
                 raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
             configs = tuple(known[n] for n in wanted)
-        folder = generate_sim_dataset(args.data_dir, configs=configs, duration=duration,
+        folder = generate_sim_dataset(args.data_dir, configs=configs, duration=args.sim_duration,
                                       progress=not args.no_progress)
         recs, train_names, test_names = load_sim_dataset(folder)
         splits = make_splits(recs, train_names, test_names)

@@ -191,7 +191,7 @@ class WindowDataset:
         x, y = self.batch([i])
         return x[0], y[0]
 
-    def subset_indices(self, fraction: float, rng: np.random.Generator | None = None) -> np.ndarray:
+    def subset_indices(self, fraction: float) -> np.ndarray:
         """Indices of the first ``fraction`` of each recording's windows (a contiguous, causal sub-sample)."""
         if not 0 < fraction <= 1:
             raise ContactDataError(f"fraction must be in (0, 1], got {fraction}")

@@ -85,11 +85,15 @@ SIM_TEST = ("trot_sidewalk", "pace_slippery", "bound_grass", "walk_asphalt")
 
 
 def default_cache_dir() -> Path:
+    """Root of the simulation caches (one sub-folder per configuration hash)."""
     return Path.home() / ".cache" / "morphsym" / "contact_sim"
 
 
-def _foot_targets(spec: QuadrupedSpec, cfg: SimRecordingConfig, t: float, offsets, duty):
-    """Foot (x, z) targets relative to each hip-pitch joint and stance flags, legs in data order."""
+def _foot_targets(cfg: SimRecordingConfig, t: float, offsets, duty):
+    """Foot (x, z) targets relative to each hip-pitch joint and stance flags, legs in data order.
+
+    Stance (phase < duty) sweeps x from +stride/2 to -stride/2 at z = -height; swing returns on a raised arc.
+    """
     phase = (cfg.frequency * t + np.asarray(offsets)) % 1.0
     stance = phase < duty
     s = np.where(stance, phase / duty, (phase - duty) / max(1.0 - duty, 1e-9))
@@ -143,7 +147,7 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
         blend = min(1.0, max(0.0, (step - settle / 2) / (settle / 2)))
         if step % sub == 0:
             wobble = 0.98 * wobble + 0.02 * rng.normal(0.0, 1.0, 3)
-        x, z, _ = _foot_targets(spec, cfg, t, offsets, duty)
+        x, z, _ = _foot_targets(cfg, t, offsets, duty)
         x, z = blend * (x + 0.01 * wobble[0]), blend * z + (1 - blend) * (-cfg.height)
         z = z + 0.01 * wobble[1]
         # attitude feedback: lower the legs on the side/end that is high, keeping the trunk level
@@ -210,15 +214,21 @@ def _config_hash(configs, spec) -> str:
 def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_RECORDINGS,
                          spec: QuadrupedSpec = DEFAULT_SPEC, duration: float | None = None,
                          progress: bool = True, force: bool = False) -> Path:
-    """Simulate ``configs`` into ``out_dir`` (NPZ per recording + manifest.json + model files); cached."""
+    """Simulate ``configs`` into ``out_dir`` (NPZ per recording + manifest.json + model files); cached.
+
+    Without ``out_dir`` the folder is ``~/.cache/morphsym/contact_sim/<config hash>``; an existing folder whose
+    manifest has the same configuration hash is reused as is. Returns the folder.
+    """
     from tqdm import tqdm
 
     from ...io import atomic_write_text
 
-    out = Path(out_dir) if out_dir is not None else default_cache_dir()
     if duration is not None:
         configs = tuple(SimRecordingConfig(**{**asdict(c), "duration": float(duration)}) for c in configs)
+    if not configs:
+        raise ContactDataError("no recordings to simulate")
     key = _config_hash(configs, spec)
+    out = Path(out_dir) if out_dir is not None else default_cache_dir() / key
     manifest = out / "manifest.json"
     if not force and manifest.is_file():
         try:
