@@ -145,3 +145,10 @@ def test_cli_q0_offset(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["group"] == "C2"
     assert main(["identify", str(urdf), "--q0", "0,1"]) == 2
     assert "q0 must have" in capsys.readouterr().err
+
+
+def test_wrong_base_matrix_is_rejected(tmp_path):
+    p = save_spec(identify("atlas"), tmp_path / "atlas.yaml", robot_ref="atlas")
+    _edit(p, lambda d: d["elements"][1].__setitem__("base_matrix", [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]))
+    with pytest.raises(SymmetryError, match=r"'g_s'.*failing joints: .*no kinematic-tree symmetry"):
+        load_spec(p)

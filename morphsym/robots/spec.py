@@ -239,7 +239,7 @@ def _check_geometry(robot, names, perms, signs, Rs, q0, source) -> None:
     parts = []
     for nm, p, s, R in zip(names, perms, signs, Rs):
         joints, msgs = _mismatches(robot, geo, R, p, s, q0_ang)
-        if msgs:
+        if joints:
             parts.append(f"element {nm!r}: " + "; ".join(msgs))
     if parts:
         raise SymmetryError(f"{source}: not a symmetry of {robot.name}: " + " | ".join(parts))

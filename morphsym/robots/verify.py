@@ -139,6 +139,7 @@ class Verification:
     failing_joints: dict[str, list[str]] = field(default_factory=dict)
     mismatches: dict[str, list[str]] = field(default_factory=dict)
     threshold: float = 0.2
+    notes: dict[str, list[str]] = field(default_factory=dict)
 
     @property
     def max_residuals(self) -> dict[str, float]:
@@ -163,6 +164,7 @@ class Verification:
             r = ", ".join(f"{k} {v[a]:.2e}" for k, v in self.residuals.items())
             why = "; ".join(self.mismatches.get(g, [])) or \
                 f"failing joints: {', '.join(self.failing_joints.get(g, [])) or 'none singled out'}"
+            why += "".join(" " + n for n in self.notes.get(g, []))
             parts.append(f"element {g!r} is not a symmetry of {self.robot_name} (residuals {r}; threshold "
                          f"{self.threshold:g}): {why}")
         raise SymmetryError((context + ": " if context else "") + " | ".join(parts))
@@ -172,9 +174,11 @@ def _mismatches(robot, geo, R, perm, signs, q0_ang) -> tuple[list[str], list[str
     """Joints whose (perm, sign) differ from the kinematic-tree match of R (empty lists when R matches nothing)."""
     from .identify import match_joints
 
-    gp, gs, _ = match_joints(geo, R, q0_ang, check_limits=False)
+    gp, gs, reason = match_joints(geo, R, q0_ang, check_limits=False)
     if gp is None:
-        return [], []
+        from .identify import _name_joints
+
+        return [], [f"(its base matrix maps no kinematic-tree symmetry: {_name_joints(reason, robot.joint_names)})"]
     names = robot.joint_names
     joints, msgs = [], []
     for i in range(len(names)):
@@ -208,7 +212,7 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
     q0_ang = _q0_angles(robot, symmetry.q0)
     G = symmetry.group
     res = {"centroidal_momentum": [], "mass_matrix": []}
-    failing, mism = {}, {}
+    failing, mism, notes = {}, {}, {}
     for g in G:
         R = symmetry.base_matrix(g)
         perm, signs = symmetry.rep_TqQ.perms[g.index], symmetry.rep_TqQ.signs[g.index]
@@ -216,14 +220,16 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
         res["centroidal_momentum"].append(r["centroidal_momentum"])
         res["mass_matrix"].append(r["mass_matrix"])
         joints, msgs = _mismatches(robot, geo, R, perm, signs, q0_ang)
-        if msgs:
+        if joints:
             mism[g.name] = msgs
+        elif msgs:
+            notes[g.name] = msgs
         if not joints:
             order = np.argsort(-r["joint_rows"])
             joints = [robot.joint_names[k] for k in order if r["joint_rows"][k] > 1.0][:6]
         if joints:
             failing[g.name] = joints
-    return Verification(robot.name, list(G.names), res, failing, mism, threshold)
+    return Verification(robot.name, list(G.names), res, failing, mism, threshold, notes)
 
 
 # ------------------------------------------------------------------ symmetrize
