@@ -199,7 +199,9 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
     whose mass-matrix rows disagree most).
     """
     from .identify import DEFAULT_THRESHOLD, _q0_angles, reference_geometry
+    from .robot import load_robot
 
+    robot = load_robot(robot)
     threshold = DEFAULT_THRESHOLD if threshold is None else float(threshold)
     if list(symmetry.joint_names) != list(robot.joint_names):
         raise SymmetryError(f"the symmetry's joints do not match {robot.name}'s joints "
@@ -239,8 +241,11 @@ def symmetrize(robot, symmetry):
     import pinocchio as pin
 
     from .identify import reference_geometry
-    from .robot import Robot
+    from .robot import Robot, load_robot
 
+    robot = load_robot(robot)
+    if list(symmetry.joint_names) != list(robot.joint_names):
+        raise SymmetryError(f"cannot symmetrize {robot.name} with a symmetry of other joints")
     G = symmetry.group
     m = robot.model.copy() if hasattr(robot.model, "copy") else pin.Model(robot.model)
     d0 = robot.model.createData()
