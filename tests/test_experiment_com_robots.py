@@ -80,3 +80,18 @@ def test_cli_bad_input_is_a_one_line_error(tmp_path, capsys, argv, message):
                "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "--no-progress", *argv])
     assert rc == 2
     assert message in capsys.readouterr().err
+
+
+def test_cli_figure_paper_writes_one_png_per_panel(tmp_path, monkeypatch):
+    from morphsym.cli import experiment_com
+
+    monkeypatch.setattr(experiment_com, "PAPER_HIDDEN", {"solo": [8], "atlas": [8]})
+    out = tmp_path / "paper"
+    rc = main(["experiment", "com", "--figure", "paper", "--models", "emlp", "--samples", "200", "--seeds", "1",
+               "--fractions", "1.0", "--max-epochs", "1", "--out", str(out), "--cache", str(tmp_path / "c"),
+               "--no-progress"])
+    assert rc == 0
+    for panel in ("fig2_left_solo", "fig2_middle_atlas", "fig2_right_solo_k4_vs_c2"):
+        assert (out / f"{panel}.png").stat().st_size > 1000
+    with open(out / "fig2_right_solo_k4_vs_c2" / "results.csv") as fh:
+        assert sorted(r["group"] for r in csv.DictReader(fh)) == ["C2", "K4"]

@@ -83,6 +83,9 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
 
     def record(row: dict, cfg: RunConfig) -> None:
         rows[run_id(cfg)] = row
+        # keep results.csv current, so an interrupted sweep still leaves its finished runs in it
+        common.write_results_csv(out / "results.csv", [rows[run_id(c)] for c in configs if run_id(c) in rows],
+                                 RESULT_COLUMNS)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(last=f"{cfg.model} h{cfg.hidden} f{cfg.fraction:g}: {row['test_mse']:.3g}")
