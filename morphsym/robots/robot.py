@@ -6,6 +6,7 @@ continuous joints), ``v_js`` has ``nv_j = model.nv - 6`` (for a fixed base, ``nq
 
 from __future__ import annotations
 
+import sys
 from functools import cached_property
 from pathlib import Path
 
@@ -222,14 +223,53 @@ class Robot:
 
 
 def _build_model(path: Path, floating_base: bool):
+    """pin.buildModelFromUrdf, with urdfdom's C-level error output folded into the raised URDFError."""
     import pinocchio as pin
 
-    try:
+    def build():
         if floating_base:
             return pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
         return pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as exc:
-        raise URDFError(f"cannot parse URDF {path}: {str(exc).strip().splitlines()[0] if str(exc) else exc}") from None
+
+    model, exc, c_err = _capture_c_stderr(build)
+    if exc is None:
+        if c_err.strip():
+            sys.stderr.write(c_err)
+        return model
+    if not isinstance(exc, (RuntimeError, ValueError)):
+        raise exc
+    detail = " ".join(line.strip() for line in c_err.splitlines() if line.strip().startswith("Error"))
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    raise URDFError(f"cannot parse URDF {path}: {first}" + (f" ({detail.removeprefix('Error:').strip()})"
+                                                             if detail else "")) from None
+
+
+def _capture_c_stderr(fn):
+    """Run fn() with file descriptor 2 redirected to a temporary file; returns (result, exception, text)."""
+    import os
+    import tempfile
+
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no real stderr: nothing to capture
+        try:
+            return fn(), None, ""
+        except Exception as exc:  # noqa: BLE001 - re-raised by the caller
+            return None, exc, ""
+    result, error = None, None
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            result = fn()
+        except Exception as exc:  # noqa: BLE001 - re-raised by the caller
+            error = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read().decode(errors="replace")
+    return result, error, text
 
 
 def load_robot(name_or_path, *, floating_base: bool | None = None, name: str | None = None) -> Robot:
