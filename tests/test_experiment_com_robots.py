@@ -95,3 +95,13 @@ def test_cli_figure_paper_writes_one_png_per_panel(tmp_path, monkeypatch):
         assert (out / f"{panel}.png").stat().st_size > 1000
     with open(out / "fig2_right_solo_k4_vs_c2" / "results.csv") as fh:
         assert sorted(r["group"] for r in csv.DictReader(fh)) == ["C2", "K4"]
+
+
+def test_reps_agree_with_the_observables_layer():
+    from morphsym.observables import observation
+    from morphsym.observables.fields import momentum_rep
+
+    sym = load_momentum_robot("solo", "K4", symmetrized=False).symmetry
+    spec = observation(sym, ["q_js", "v_js"])
+    np.testing.assert_array_equal(spec.rep.matrices(), cds.input_rep(sym).matrices())
+    np.testing.assert_array_equal(momentum_rep(sym.rep_E3).matrices(), cds.output_rep(sym).matrices())
