@@ -152,3 +152,9 @@ def test_wrong_base_matrix_is_rejected(tmp_path):
     _edit(p, lambda d: d["elements"][1].__setitem__("base_matrix", [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]))
     with pytest.raises(SymmetryError, match=r"'g_s'.*failing joints: .*no kinematic-tree symmetry"):
         load_spec(p)
+
+
+def test_cli_bench_identify_prints_times(capsys):
+    assert main(["bench", "identify", "bolt", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "bolt" in out and "C2" in out and "target < 5 s: met" in out
