@@ -214,10 +214,65 @@ def test_matches_dense_projection_gradient():
     w = layer.weight
     w.retain_grad()
     torch.nn.functional.linear(x, w).pow(2).sum().backward()
-    idx = layer.basis_index.long().numpy()
-    r = layer.num_params
+    W = w.detach().numpy().ravel()
+    c = layer.coefficients.detach().numpy()
     gw = w.grad.numpy().ravel()
-    expect = np.zeros(r)
-    np.add.at(expect, idx[idx < r], gw[idx < r])
-    np.add.at(expect, idx[(idx >= r) & (idx < 2 * r)] - r, -gw[(idx >= r) & (idx < 2 * r)])
+    expect = np.zeros(layer.num_params)
+    for k in range(layer.num_params):  # entries equal to +c_k or -c_k (coefficients are distinct)
+        expect[k] = gw[np.isclose(W, c[k])].sum() - gw[np.isclose(W, -c[k])].sum()
     assert np.allclose(layer.coefficients.grad.numpy(), expect, atol=1e-5)
+
+
+def test_threaded_index_add_matches_serial():
+    from morphsym.nn.linear import _index_add
+
+    torch.manual_seed(0)
+    n, size = 700_000, 1000
+    index = torch.randint(0, size, (n,), dtype=torch.int32)
+    src = torch.randn(n, dtype=torch.float64)
+    expect = torch.zeros(size, dtype=torch.float64).index_add_(0, index, src)
+    got = _index_add(size, index, src)
+    if torch.get_num_threads() >= 2:
+        assert n // (1 << 18) >= 2  # the threaded path is taken
+    assert torch.allclose(got, expect)
+    src2 = torch.randn(n, 3, dtype=torch.float64)
+    assert torch.allclose(_index_add(size, index, src2), torch.zeros(size, 3, dtype=torch.float64).index_add_(
+        0, index, src2))
+
+
+def test_compact_ext_layouts():
+    G = groups.klein4()
+    R = reps.regular(G)
+    perm = orbit_basis(R * 2, R)
+    assert not perm.has_negative and not perm.has_zero and perm.index.max() < perm.num_params
+    chi = [c for c in sign_characters(G) if c.min() < 0][0]
+    zero = orbit_basis(reps.trivial(G) + sign_rep(G, chi), reps.trivial(G))
+    assert zero.has_zero and not zero.has_negative and zero.index.max() == zero.num_params
+    signed = orbit_basis(reps.tensor(R, sign_rep(G, chi)), R)
+    assert signed.has_negative and signed.index.max() < 2 * signed.num_params
+
+
+@pytest.mark.parametrize("name", ["C2", "K4", "D4", "C3"])
+def test_lifted_product_matches_gather_path(name, monkeypatch):
+    import morphsym.nn.linear as lin_mod
+
+    G = GROUPS[name]
+    R = reps.regular(G)
+    chi = sign_characters(G)[-1]
+    signed = reps.tensor(R, sign_rep(G, chi))
+    for in_rep, out_rep in [(R * 3, R * 2), (signed * 2, signed * 3), (reps.tensor(R, R), R)]:
+        layer = EquivariantLinear(in_rep, out_rep)
+        assert layer._lift is not None
+        with torch.no_grad():
+            layer.bias_coefficients.normal_()
+        x = torch.randn(2, 3, in_rep.dim, requires_grad=True)
+        outs = []
+        for factor in (1e9, 0.0):  # lifted, then gather
+            monkeypatch.setattr(lin_mod, "LIFT_ROWS_FACTOR", factor)
+            y = layer(x)
+            grads = torch.autograd.grad(y.pow(2).sum(), [x, layer.coefficients, layer.bias_coefficients])
+            outs.append((y.detach(), *grads))
+        for a, b in zip(*outs):
+            assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+        assert max(equivariance_errors(layer, in_rep, out_rep, x.detach()[0])) < 1e-5
+    assert EquivariantLinear(R * 2, reps.trivial(G))._lift is None  # not bijective: gather path

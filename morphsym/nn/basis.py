@@ -6,6 +6,8 @@ of entries under this action is one free coefficient; an orbit that maps an entr
 is forced to zero. The orbits are found in O(|G| m n) time and O(m n) memory (one pass per element,
 rows processed in chunks) and stored as ONE int32 array of signed indices into ``ext = [c, -c, 0]``:
 ``idx[e] = k`` for ``+c_k``, ``r + k`` for ``-c_k`` and ``2 r`` for a forced zero, so ``W = ext[idx]``.
+The parts of ``ext`` that no entry uses are left out (``ext = c`` for permutation reps without forced zeros;
+the zero then sits at ``r`` when there are no negative entries), so the common case needs no concatenation.
 
 For reps that are not signed permutations, :func:`dense_hom_basis` returns an orthonormal basis of the
 nullspace of the stacked constraints ``(rho_out(g) kron rho_in(g) - I) vec(W) = 0`` over the generators.
@@ -42,15 +44,22 @@ class BasisError(RepError):
 
 @dataclass
 class OrbitBasis:
-    """A +-1 orbit basis stored as signed indices into ``ext = [c, -c, 0]``.
+    """A +-1 orbit basis stored as signed indices into ``ext = [c, -c (if has_negative), 0 (if has_zero)]``.
 
-    ``index``: int32 array (size = number of entries), values in ``[0, 2 r]``; ``num_params``: r;
-    ``num_nonzero``: entries not forced to zero, which equals lambda_B = sum of squared basis entries.
+    ``index``: int32 array (size = number of entries); ``num_params``: r; ``num_nonzero``: entries not
+    forced to zero, which equals lambda_B = sum of squared basis entries.
     """
 
     index: np.ndarray
     num_params: int
     num_nonzero: int
+    has_negative: bool = True
+    has_zero: bool = True
+
+    @property
+    def ext_size(self) -> int:
+        """Length of ``ext``: r (+ r with negative entries) (+ 1 with forced zeros)."""
+        return self.num_params * (1 + int(self.has_negative)) + int(self.has_zero)
 
     @property
     def lambda_B(self) -> float:
@@ -67,16 +76,20 @@ def check_same_group(in_rep: Rep, out_rep: Rep) -> None:
                          f"{out_rep.group.name}); build both from the same FiniteGroup object")
 
 
-def _signed_index(best: np.ndarray, sign: np.ndarray) -> tuple[np.ndarray, int, int]:
+def _signed_index(best: np.ndarray, sign: np.ndarray) -> OrbitBasis:
     """From per-entry orbit minimum ``best`` and sign (0 = forced zero) to the signed int32 index."""
     size = best.shape[0]
     is_param = (best == np.arange(size, dtype=best.dtype)) & (sign != 0)
-    number = np.cumsum(is_param, dtype=np.int64) - 1  # parameter number of each representative entry
+    number = np.cumsum(is_param, dtype=np.int32) - 1  # parameter number of each representative entry
     r = int(number[-1] + 1) if size else 0
-    idx = number[best].astype(np.int32)
-    idx[sign < 0] += r
-    idx[sign == 0] = 2 * r
-    return idx, r, int(np.count_nonzero(sign))
+    idx = number[best]
+    neg, zero = sign < 0, sign == 0
+    has_neg, has_zero = bool(neg.any()), bool(zero.any())
+    if has_neg:
+        idx[neg] += r
+    if has_zero:
+        idx[zero] = r * (1 + int(has_neg))
+    return OrbitBasis(idx, r, size - int(np.count_nonzero(zero)), has_neg, has_zero)
 
 
 def orbit_basis(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
@@ -118,8 +131,7 @@ def orbit_basis(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
     # conflicts are orbit-wide once propagated to the representative
     zero = conflict | conflict[best]
     best_sign[zero] = 0
-    idx, r, nnz = _signed_index(best, best_sign)
-    return OrbitBasis(idx, r, nnz)
+    return _signed_index(best, best_sign)
 
 
 def coordinate_orbit_basis(rep: Rep) -> OrbitBasis:
@@ -138,8 +150,7 @@ def coordinate_orbit_basis(rep: Rep) -> OrbitBasis:
         best[lower] = t[lower]
         best_sign[lower] = s[lower]
     best_sign[conflict | conflict[best]] = 0
-    idx, r, nnz = _signed_index(best, best_sign)
-    return OrbitBasis(idx, r, nnz)
+    return _signed_index(best, best_sign)
 
 
 def dense_hom_basis(in_rep: Rep, out_rep: Rep, max_entries: int = DENSE_FALLBACK_MAX_ENTRIES,
@@ -171,3 +182,71 @@ def dense_invariant_basis(rep: Rep) -> np.ndarray:
     from ..reps import invariant_basis
 
     return invariant_basis(rep)
+
+
+def copy_blocks(rep: Rep) -> tuple[Rep, int] | None:
+    """``(rho, k)`` when a signed-permutation rep is k copies rho (+) ... (+) rho in copy-major order.
+
+    The smallest block dimension d (a divisor of dim) for which every copy acts like the first is used.
+    """
+    if not rep.is_signed_perm or rep.dim == 0:
+        return None
+    n = len(rep.group)
+    for d in range(1, rep.dim + 1):
+        if rep.dim % d:
+            continue
+        k = rep.dim // d
+        p = rep.perms.reshape(n, k, d) - (np.arange(k) * d)[None, :, None]
+        s = rep.signs.reshape(n, k, d)
+        if np.all(p == p[:, :1]) and np.all(s == s[:, :1]):
+            return Rep(rep.group, perms=p[:, 0], signs=s[:, 0], check=False), k
+    return None  # unreachable: d = dim always matches
+
+
+@dataclass
+class LiftPlan:
+    """Index plan of the lifted product for W: (rho_o)^k_out <- (rho_i)^k_in with a bijective block basis.
+
+    Each block row h of the small basis holds every orbit t exactly once, at column J[h, t] with sign
+    sigma[h, t]. With Z[n, h, b, t] = sigma[h, t] x[n, b * d_in + J[h, t]] (one gather, ``lift_index``),
+    y[n, a * d_out + h] = sum_{b, t} C[a, b, t] Z[n, h, b, t] is ONE matmul with C = c.view(k_out, k_in r),
+    and dL/dx = sum_h of the gradient on Z gathered back through ``fold_index``.
+    """
+
+    d_out: int
+    d_in: int
+    k_out: int
+    k_in: int
+    r: int
+    lift_index: np.ndarray  # (d_out * k_in * r,) int32 into x's columns
+    fold_index: np.ndarray  # (d_out * n,) int32 into Z's columns
+    sigma: np.ndarray | None  # (d_out * k_in * r,) +-1 or None when all +1
+
+
+def lift_plan(in_rep: Rep, out_rep: Rep) -> LiftPlan | None:
+    """A :class:`LiftPlan` when both reps are copies of blocks whose basis is bijective per row, else None."""
+    bi, bo = copy_blocks(in_rep), copy_blocks(out_rep)
+    if bi is None or bo is None:
+        return None
+    (rho_i, k_in), (rho_o, k_out) = bi, bo
+    d_in, d_out = rho_i.dim, rho_o.dim
+    small = orbit_basis(rho_i, rho_o)
+    r = small.num_params
+    if small.has_zero or r != d_in:
+        return None
+    idx = small.index.reshape(d_out, d_in).astype(np.int64)
+    t = np.where(idx >= r, idx - r, idx)
+    sg = np.where(idx >= r, -1, 1)
+    if not np.all(np.sort(t, axis=1) == np.arange(r)[None, :]):
+        return None
+    if not np.array_equal(t[0], np.arange(r)):  # generic numbering = (a, b, t) needs reps in block row 0
+        return None
+    J = np.argsort(t, axis=1)  # J[h, t] = column of orbit t in row h
+    sig = np.take_along_axis(sg, J, axis=1)  # sigma[h, t]
+    h_, b_, t_ = np.meshgrid(np.arange(d_out), np.arange(k_in), np.arange(r), indexing="ij")
+    lift = (b_ * d_in + J[h_, t_]).reshape(-1)
+    sigma = np.broadcast_to(sig[:, None, :], (d_out, k_in, r)).reshape(-1)
+    h2, b2, j2 = np.meshgrid(np.arange(d_out), np.arange(k_in), np.arange(d_in), indexing="ij")
+    fold = ((h2 * k_in + b2) * r + t[h2, j2]).reshape(-1)
+    return LiftPlan(d_out, d_in, k_out, k_in, r, lift.astype(np.int32), fold.astype(np.int32),
+                    None if np.all(sigma == 1) else sigma.astype(np.float32))

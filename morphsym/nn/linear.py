@@ -3,16 +3,20 @@
 ``EquivariantLinear(in_rep, out_rep)`` is a drop-in for ``torch.nn.Linear(in_rep.dim, out_rep.dim)`` on the
 last dimension. Its weight is W = sum_k c_k B_k with B the +-1 orbit basis of :mod:`morphsym.nn.basis`,
 expanded by one gather from ``ext = [c, -c, 0]`` through a single int32 index buffer (4 bytes per weight
-entry); the bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Reps that are not signed
+entry; unused parts of ext are left out); the backward is one index_add, split over threads on CPU. The
+bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Reps that are not signed
 permutations use a dense orthonormal basis with a size guard.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 from ..reps import Rep, hom_dim
 from . import init as _init
@@ -22,6 +26,7 @@ from .basis import (
     coordinate_orbit_basis,
     dense_hom_basis,
     dense_invariant_basis,
+    lift_plan,
     orbit_basis,
 )
 
@@ -32,28 +37,109 @@ class EquivariantShapeError(ValueError):
     """Raised when an input's shape does not match the layer's representation dimensions."""
 
 
+#: train-mode inputs with N rows use the lifted product when N * d_out <= LIFT_ROWS_FACTOR * out_features
+LIFT_ROWS_FACTOR = 1.0
+
+_POOL: ThreadPoolExecutor | None = None
+_PARALLEL_MIN_ENTRIES = 1 << 18
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=max(1, min(torch.get_num_threads(), 8) - 1),
+                                   thread_name_prefix="morphsym-index-add")
+    return _POOL
+
+
+def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
+    """zeros(size, ...).index_add_(0, index, src), split into chunks over threads on CPU.
+
+    CPU index_add over a 1-D target runs on one thread; each chunk accumulates into its own buffer
+    (torch releases the GIL inside the op) and the buffers are summed.
+    """
+    shape = (size,) + tuple(src.shape[1:])
+    n = index.shape[0]
+    chunks = min(torch.get_num_threads(), 8, n // _PARALLEL_MIN_ENTRIES)
+    if src.device.type != "cpu" or chunks < 2:
+        return src.new_zeros(shape).index_add_(0, index, src)
+    bounds = [n * k // chunks for k in range(chunks + 1)]
+    bufs = [src.new_zeros(shape) for _ in range(chunks)]
+    futs = [_pool().submit(bufs[k].index_add_, 0, index[bounds[k]:bounds[k + 1]], src[bounds[k]:bounds[k + 1]])
+            for k in range(1, chunks)]
+    out = bufs[0].index_add_(0, index[:bounds[1]], src[:bounds[1]])
+    for f in futs:
+        out.add_(f.result())
+    return out
+
+
 class _SignedGather(torch.autograd.Function):
-    """out[e] = ext[index[e]] with ext = [c, -c, 0] along dim 0; backward is one index_add."""
+    """out[e] = ext[index[e]] with ext = [c, -c, 0] (unused parts left out) along dim 0."""
 
     @staticmethod
-    def forward(ctx, coeffs: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-        r = coeffs.shape[0]
+    def forward(ctx, coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool, has_zero: bool):
         ctx.save_for_backward(index)
-        ctx.num = r
-        ext = torch.cat([coeffs, -coeffs, coeffs.new_zeros((1,) + tuple(coeffs.shape[1:]))])
+        ctx.layout = (coeffs.shape[0], has_negative, has_zero)
+        parts = [coeffs]
+        if has_negative:
+            parts.append(-coeffs)
+        if has_zero:
+            parts.append(coeffs.new_zeros((1,) + tuple(coeffs.shape[1:])))
+        ext = torch.cat(parts) if len(parts) > 1 else coeffs
         return ext.index_select(0, index)
 
     @staticmethod
+    @once_differentiable
     def backward(ctx, grad: torch.Tensor):
         (index,) = ctx.saved_tensors
-        r = ctx.num
-        g_ext = grad.new_zeros((2 * r + 1,) + tuple(grad.shape[1:])).index_add(0, index, grad)
-        return g_ext[:r] - g_ext[r:2 * r], None
+        r, has_negative, has_zero = ctx.layout
+        size = r * (1 + int(has_negative)) + int(has_zero)
+        g_ext = _index_add(size, index, grad.contiguous())
+        g = g_ext[:r] - g_ext[r:2 * r] if has_negative else g_ext[:r]
+        return g, None, None, None
 
 
-def signed_gather(coeffs: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """``cat([c, -c, 0])[index]`` along dim 0, with a single index_add backward."""
-    return _SignedGather.apply(coeffs, index)
+class _LiftedLinear(torch.autograd.Function):
+    """y = x W^T for W built from ``coeffs`` by a :class:`~morphsym.nn.basis.LiftPlan`, without forming W.
+
+    Forward: Z = sigma * x[:, lift] (N, d_out k_in r) and Y = Z.view(N d_out, k_in r) @ C^T; backward: two
+    matmuls and one gather-and-sum for dx. FLOPs equal a dense Linear's; no mn-sized tensor is touched.
+    """
+
+    @staticmethod
+    def forward(ctx, x, coeffs, lift, fold, sigma, d_out: int, k_out: int):
+        N = x.shape[0]
+        z = x.index_select(1, lift)
+        if sigma is not None:
+            z.mul_(sigma)
+        zv = z.view(N * d_out, -1)
+        cm = coeffs.view(k_out, -1)
+        y = (zv @ cm.t()).view(N, d_out, k_out).transpose(1, 2).reshape(N, d_out * k_out)
+        ctx.save_for_backward(zv, cm, fold, sigma)
+        ctx.dims = (N, d_out, k_out)
+        return y
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, gy):
+        zv, cm, fold, sigma = ctx.saved_tensors
+        N, d_out, k_out = ctx.dims
+        gY = gy.reshape(N, k_out, d_out).transpose(1, 2).reshape(N * d_out, k_out)
+        gx = gc = None
+        if ctx.needs_input_grad[1]:
+            gc = (gY.t() @ zv).reshape(-1)
+        if ctx.needs_input_grad[0]:
+            gz = (gY @ cm).view(N, -1)
+            if sigma is not None:
+                gz.mul_(sigma)
+            gx = gz.index_select(1, fold).view(N, d_out, -1).sum(1)
+        return gx, gc, None, None, None, None, None
+
+
+def signed_gather(coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool = True,
+                  has_zero: bool = True) -> torch.Tensor:
+    """``cat([c, -c, 0])[index]`` along dim 0 (parts per the flags), with an index_add backward."""
+    return _SignedGather.apply(coeffs, index, has_negative, has_zero)
 
 
 class _EquivariantMap(nn.Module):
@@ -74,6 +160,7 @@ class _EquivariantMap(nn.Module):
         if self._signed:
             ob = orbit_basis(in_rep, out_rep)
             r, lam = ob.num_params, ob.lambda_B
+            self._layout = (ob.has_negative, ob.has_zero)
             self.register_buffer("basis_index", torch.from_numpy(ob.index), persistent=False)
             self.basis_matrix = None
         else:
@@ -90,6 +177,7 @@ class _EquivariantMap(nn.Module):
             if out_rep.is_signed_perm:
                 bb = coordinate_orbit_basis(out_rep)
                 rb = bb.num_params
+                self._bias_layout = (bb.has_negative, bb.has_zero)
                 self.register_buffer("bias_index", torch.from_numpy(bb.index), persistent=False)
                 self.bias_matrix = None
             else:
@@ -128,7 +216,7 @@ class _EquivariantMap(nn.Module):
         if self.taps is not None:
             c = c.t()  # (r, k): one row per orbit
         if self._signed:
-            w = signed_gather(c, self.basis_index)
+            w = signed_gather(c, self.basis_index, *self._layout)
         else:
             w = self.basis_matrix.to(c.dtype) @ c
         return w.reshape(self._shape)
@@ -138,8 +226,7 @@ class _EquivariantMap(nn.Module):
         if cb is None:
             return None
         if self.bias_index is not None:
-            ext = torch.cat([cb, -cb, cb.new_zeros(1)])
-            return ext[self.bias_index.long()]
+            return signed_gather(cb, self.bias_index, *self._bias_layout)
         return self.bias_matrix.to(cb.dtype) @ cb
 
     def _key(self):
@@ -189,7 +276,9 @@ class _EquivariantMap(nn.Module):
     def stored_bytes(self) -> int:
         """Bytes held by the layer's basis buffers (index or dense basis, weight and bias)."""
         total = 0
-        for b in (self.basis_index, self.basis_matrix, self.bias_index, self.bias_matrix):
+        for b in (self.basis_index, self.basis_matrix, self.bias_index, self.bias_matrix,
+                  getattr(self, "lift_index", None), getattr(self, "fold_index", None),
+                  getattr(self, "lift_sigma", None)):
             if b is not None:
                 total += b.numel() * b.element_size()
         return total
@@ -214,12 +303,31 @@ class EquivariantLinear(_EquivariantMap):
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
         super().__init__(in_rep, out_rep, bias=bias, taps=None)
+        plan = lift_plan(in_rep, out_rep) if self._signed else None
+        self._lift = None if plan is None else (plan.d_out, plan.k_out)
+        for name, arr in (("lift_index", None if plan is None else plan.lift_index),
+                          ("fold_index", None if plan is None else plan.fold_index),
+                          ("lift_sigma", None if plan is None else plan.sigma)):
+            self.register_buffer(name, None if arr is None else torch.from_numpy(arr.copy()), persistent=False)
+
+    def _lift_pays(self, rows: int) -> bool:
+        """The lifted product touches N * n * d_out values instead of the m * n weight entries."""
+        return self._lift is not None and rows * self._lift[0] <= LIFT_ROWS_FACTOR * self.out_features
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 0 or x.shape[-1] != self.in_features:
             raise EquivariantShapeError(
                 f"EquivariantLinear expects inputs with last dimension in_rep.dim = {self.in_features}, "
                 f"got shape {tuple(x.shape)}")
+        rows = x.numel() // max(self.in_features, 1)
+        if self._lift is not None and (self.training or torch.is_grad_enabled()) and self._lift_pays(rows):
+            c = self.coefficients
+            x2 = x.reshape(rows, self.in_features).to(c.dtype)
+            y = _LiftedLinear.apply(x2, c, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
+            b = self._expand_bias()
+            if b is not None:
+                y = y + b
+            return y.reshape(x.shape[:-1] + (self.out_features,))
         w, b = self.expanded()
         return F.linear(x, w, b)
 
