@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
-
 QUICK = {"samples": 5000, "hidden": "64", "fractions": "0.1,1.0", "seeds": 2, "max_epochs": 40, "patience": 10}
 FULL = {"hidden": "128", "fractions": "0.05,0.1,0.25,0.5,1.0", "seeds": 3, "max_epochs": 600, "patience": 50}
 PAPER_HIDDEN = {"solo": [64, 128, 256, 512], "atlas": [256, 512, 1024]}
 
 
 def register(cli) -> None:
-    p = cli.subcommand("experiment", "com", help="CoM momentum regression: MLP vs MLP-aug vs EMLP (paper Fig. 2)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--robot", default="solo", help="robot name (solo, atlas, ...) or URDF path")
+    p = cli.subcommand("experiment", "com", help="CoM momentum regression: MLP vs MLP-aug vs EMLP (paper Fig. 2)")
+    p.add_argument("--robot", default="solo", help="robot name (solo, atlas, ...) or URDF path (default solo)")
     p.add_argument("--group", default=None,
                    help="group(s) for the models, comma separated (e.g. K4,C2); default: the robot's group")
-    p.add_argument("--models", default="mlp,mlp-aug,emlp", help="comma list of mlp, mlp-aug, emlp")
+    p.add_argument("--models", default="mlp,mlp-aug,emlp", help="comma list of mlp, mlp-aug, emlp (default all three)")
     p.add_argument("--hidden", default=None, help=f"hidden width(s) hc, comma list (default {FULL['hidden']})")
     p.add_argument("--fractions", default=None, help=f"training fractions of the train split "
                                                       f"(default {FULL['fractions']})")
@@ -23,17 +20,17 @@ def register(cli) -> None:
     p.add_argument("--out", default=None, help="output folder (default runs/com-<robot>)")
     p.add_argument("--samples", type=int, default=None, help="dataset size (default: Solo 100k, Atlas 500k)")
     p.add_argument("--symmetrize", default="model", choices=["model", "orbit", "none"],
-                   help="make targets exactly equivariant: symmetrized robot model, orbit averaging, or raw")
-    p.add_argument("--data-seed", type=int, default=0, help="seed of the dataset and its 70/15/15 split")
+                   help="exact equivariance: symmetrized robot model (default), orbit averaging, or raw")
+    p.add_argument("--data-seed", type=int, default=0, help="seed of the dataset and its 70/15/15 split (default 0)")
     p.add_argument("--max-epochs", type=int, default=None, help=f"epoch cap (default {FULL['max_epochs']})")
     p.add_argument("--patience", type=int, default=None,
                    help=f"early-stopping patience in epochs (default {FULL['patience']})")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default: Solo 2.4e-3, Atlas 1.5e-3)")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--num-layers", type=int, default=2, help="hidden layers")
-    p.add_argument("--activation", default="elu")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1, mps")
-    p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--batch-size", type=int, default=256, help="mini-batch size (default 256)")
+    p.add_argument("--num-layers", type=int, default=2, help="hidden layers (default 2)")
+    p.add_argument("--activation", default="elu", help="pointwise activation (default elu)")
+    p.add_argument("--device", default="auto", help="auto (default), cpu, cuda, cuda:1, mps")
+    p.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run on a Ray cluster (ray.init address; 'local' starts a one-CPU local instance)")
     p.add_argument("--cache", default=None, help="dataset cache folder (default ~/.cache/morphsym/com)")
