@@ -158,3 +158,14 @@ def test_cli_bench_identify_prints_times(capsys):
     assert main(["bench", "identify", "bolt", "--repeats", "1"]) == 0
     out = capsys.readouterr().out
     assert "bolt" in out and "C2" in out and "target < 5 s: met" in out
+
+
+def test_spec_of_a_urdf_path_loads_back(tmp_path, capsys):
+    from morphsym.robots import synthetic
+
+    urdf = synthetic.write(synthetic.quadruped(), tmp_path / "q.urdf")
+    spec = tmp_path / "q.yaml"
+    assert main(["identify", str(urdf), "--save", str(spec)]) == 0
+    capsys.readouterr()
+    assert yaml.safe_load(spec.read_text())["robot"] == str(urdf.resolve())
+    assert load_spec(spec).group.name == "K4"

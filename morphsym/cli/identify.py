@@ -49,8 +49,7 @@ def run(args) -> int:
         robot = symmetrize(robot, sym)
         sym = robot.symmetry
     if args.save:
-        ref = args.robot if not robot.urdf_path or args.robot.lower() == robot.name.lower() else str(robot.urdf_path)
-        save_spec(sym, args.save, robot_ref=ref)
+        save_spec(sym, args.save)
     if args.json:
         print(json.dumps(symmetry_to_dict(sym), indent=2))
         return 0

@@ -395,11 +395,19 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
                         rep_TqQ=rep_TqQ, rep_E3=rep_E3, q0=q0_vec, floating_base=robot.floating_base,
                         limb_names=limbs, rep_limbs=rep_limbs, residuals=res,
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
-                        threshold=float(threshold))
+                        threshold=float(threshold), robot_source=_source_of(robot))
     if subgroup:
         names = [s.strip() for s in subgroup.split(",")] if isinstance(subgroup, str) else list(subgroup)
         sym = sym.subgroup([n for n in names if n])
     return sym
+
+
+def _source_of(robot) -> str | None:
+    from .robot import is_bundled
+
+    if is_bundled(robot.name):
+        return robot.name
+    return str(robot.urdf_path) if robot.urdf_path is not None else None
 
 
 def _gen_names(gens: list[Candidate]) -> list[str]:

@@ -295,7 +295,7 @@ def load_robot(name_or_path, *, floating_base: bool | None = None, name: str | N
             floating_base = 'link name="world"' not in text and "link name='world'" not in text
         model = _build_model(p, floating_base)
         robot_name = name or _urdf_robot_name(text) or p.stem
-        robot = Robot(robot_name, model, p, floating_base)
+        robot = Robot(robot_name, model, p.resolve(), floating_base)
     else:
         entry, path = resolve(s)
         fb = entry.floating_base if floating_base is None else floating_base

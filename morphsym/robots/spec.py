@@ -48,8 +48,7 @@ def symmetry_to_dict(sym: RobotSymmetry) -> dict:
 def spec_dict(sym: RobotSymmetry, robot_ref: str | None = None) -> dict:
     """The spec file content: :func:`symmetry_to_dict` plus generators, q0 and per-element residuals."""
     d = symmetry_to_dict(sym)
-    if robot_ref is not None:
-        d["robot"] = robot_ref
+    d["robot"] = robot_ref or sym.robot_source or sym.robot_name
     d["generators"] = [g.name for g in sym.group.generators]
     d["q0"] = [float(x) for x in sym.q0]
     d["element_residuals"] = {k: [float(x) for x in v] for k, v in sym.residuals.items()}
@@ -123,10 +122,13 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
     if robot is None:
         if "robot" not in data:
             raise SpecError(f"{path}: no 'robot' key and no robot given")
-        robot = load_robot(data["robot"])
+        ref = str(data["robot"])
+        local = path.parent / ref
+        robot = load_robot(local if not Path(ref).is_absolute() and local.is_file() else ref)
     else:
         robot = load_robot(robot)
     sym = symmetry_from_dict(data, robot, source=str(path), check_geometry=verify)
+    sym.robot_source = str(data.get("robot") or robot.name)
     if verify:
         v = _verify(robot, sym, n=n, threshold=threshold)
         v.raise_if_failed(context=f"spec {path}")

@@ -35,6 +35,8 @@ class RobotSymmetry:
     candidates: list[dict] = field(default_factory=list)
     #: the acceptance threshold used by identify() (None for a hand-written spec)
     threshold: float | None = None
+    #: how to load the robot again: a bundled name or a URDF path (used by spec files)
+    robot_source: str | None = None
 
     def __post_init__(self):
         for r in (self.rep_Q, self.rep_TqQ, self.rep_E3) + ((self.rep_limbs,) if self.rep_limbs else ()):
