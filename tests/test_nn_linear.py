@@ -256,6 +256,7 @@ def test_compact_ext_layouts():
 def test_lifted_product_matches_gather_path(name, monkeypatch):
     import morphsym.nn.linear as lin_mod
 
+    monkeypatch.setattr(lin_mod, "LIFT_MIN_ENTRIES", 0)
     G = GROUPS[name]
     R = reps.regular(G)
     chi = sign_characters(G)[-1]

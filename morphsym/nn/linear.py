@@ -39,6 +39,8 @@ class EquivariantShapeError(ValueError):
 
 #: train-mode inputs with N rows use the lifted product when N * d_out <= LIFT_ROWS_FACTOR * out_features
 LIFT_ROWS_FACTOR = 1.0
+#: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
+LIFT_MIN_ENTRIES = 1 << 16
 
 _POOL: ThreadPoolExecutor | None = None
 _PARALLEL_MIN_ENTRIES = 1 << 18
@@ -303,7 +305,8 @@ class EquivariantLinear(_EquivariantMap):
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
         super().__init__(in_rep, out_rep, bias=bias, taps=None)
-        plan = lift_plan(in_rep, out_rep) if self._signed else None
+        big = in_rep.dim * out_rep.dim >= LIFT_MIN_ENTRIES
+        plan = lift_plan(in_rep, out_rep) if self._signed and big else None
         self._lift = None if plan is None else (plan.d_out, plan.k_out)
         for name, arr in (("lift_index", None if plan is None else plan.lift_index),
                           ("fold_index", None if plan is None else plan.fold_index),
