@@ -108,3 +108,10 @@ def test_threshold_and_closure_consistency():
         mid = identify("hyq", threshold=(max(res["g_s"], res["g_t"]) + res["g_r"]) / 2)
         assert mid.group.order == 2
         assert any("closure" in c["reason"] for c in mid.candidates)
+
+
+def test_joint_limits_reject_front_back_reflection_of_a1():
+    """A1's knees all bend backwards: the front/back mirror keeps the dynamics but leaves the joint limits."""
+    assert identify("a1").group.name == "C2"
+    loose = identify("a1", check_limits=False)
+    assert loose.group.name == "K4" and max(max(v) for v in loose.residuals.values()) < loose.threshold

@@ -15,6 +15,8 @@ def register(cli) -> None:
                    help="acceptance threshold on the relative dynamics residual (default 0.2)")
     p.add_argument("--spec", metavar="FILE", help="verify this hand-written symmetry spec instead of identifying")
     p.add_argument("--samples", type=int, default=16, help="random states used to verify each element")
+    p.add_argument("--ignore-limits", action="store_true",
+                   help="accept actions whose image of the joint limits differs from the limits (dynamics only)")
     p.add_argument("--q0", metavar="X,Y,...", help="reference joint configuration (nq_j comma-separated values) "
                    "about which the action is affine (default: zero angles)")
     p.set_defaults(func=run)
@@ -43,7 +45,8 @@ def run(args) -> int:
                 q0 = [float(x) for x in args.q0.split(",") if x.strip()]
             except ValueError:
                 raise ValueError(f"--q0 must be comma-separated numbers, got {args.q0!r}") from None
-        sym = identify(robot, threshold=threshold, subgroup=args.subgroup, n_samples=args.samples, q0=q0)
+        sym = identify(robot, threshold=threshold, subgroup=args.subgroup, n_samples=args.samples, q0=q0,
+                       check_limits=not args.ignore_limits)
     t_id = time.perf_counter() - t0 - t_load
     if args.symmetrize:
         robot = symmetrize(robot, sym)
