@@ -10,6 +10,7 @@ permutations use a dense orthonormal basis with a size guard.
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -42,16 +43,17 @@ LIFT_ROWS_FACTOR = 1.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[int, ThreadPoolExecutor] | None = None
 _PARALLEL_MIN_ENTRIES = 1 << 18
 
 
 def _pool() -> ThreadPoolExecutor:
+    """A process-local worker pool (re-created after fork, whose child has no worker threads)."""
     global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=max(1, min(torch.get_num_threads(), 8) - 1),
-                                   thread_name_prefix="morphsym-index-add")
-    return _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=max(1, min(torch.get_num_threads(), 8) - 1),
+                                                 thread_name_prefix="morphsym-index-add"))
+    return _POOL[1]
 
 
 def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
