@@ -115,3 +115,11 @@ def test_joint_limits_reject_front_back_reflection_of_a1():
     assert identify("a1").group.name == "C2"
     loose = identify("a1", check_limits=False)
     assert loose.group.name == "K4" and max(max(v) for v in loose.residuals.values()) < loose.threshold
+
+
+def test_generated_trifinger_matches_the_packaged_one(tmp_path):
+    from morphsym.robots.library import DATA_DIR, build_trifinger_urdf
+
+    text = build_trifinger_urdf(tmp_path / "tri.urdf")
+    assert (tmp_path / "tri.urdf").read_text() == text == (DATA_DIR / "trifinger" / "trifinger.urdf").read_text()
+    assert identify(load_robot(tmp_path / "tri.urdf", floating_base=False)).group.name == "C3"

@@ -81,7 +81,13 @@ def resolve(name: str) -> tuple[RobotEntry, Path]:
     else:
         path = DATA_DIR / entry.relpath
         if entry.name == "trifinger" and not path.exists():
-            build_trifinger_urdf(path)
+            try:
+                build_trifinger_urdf(path)
+            except OSError:  # read-only install: generate into the temp folder instead
+                import tempfile
+
+                path = Path(tempfile.gettempdir()) / "morphsym" / "trifinger.urdf"
+                build_trifinger_urdf(path)
     if not path.exists():
         raise FileNotFoundError(f"URDF of bundled robot {entry.name!r} not found at {path}")
     return entry, path
