@@ -97,11 +97,65 @@ def orbit_basis(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
 
     Per element g, the target of entry (i, j) is ``po_g[i] * n + pi_g[j]`` with sign ``so_g[i] si_g[j]``;
     the orbit representative is the minimum target over g, and an orbit is zero when some g reaches the
-    representative with both signs.
+    representative with both signs. When both reps are copies of smaller blocks (e.g. regular(G) * k), the
+    block basis is computed once and tiled (same numbering, O(mn) with a small constant).
     """
     check_same_group(in_rep, out_rep)
     if not (in_rep.is_signed_perm and out_rep.is_signed_perm):
         raise BasisError("orbit_basis needs signed-permutation reps; use dense_hom_basis otherwise")
+    if in_rep.dim * out_rep.dim >= 2**31 - 1:
+        raise BasisError(f"weight with m*n = {in_rep.dim * out_rep.dim} entries exceeds the int32 index range")
+    bi, bo = copy_blocks(in_rep), copy_blocks(out_rep)
+    if bi is not None and bo is not None and bi[1] * bo[1] > 1:
+        return _tiled_orbit_basis(bi, bo)
+    return orbit_basis_direct(in_rep, out_rep)
+
+
+def _tiled_orbit_basis(blocks_in: tuple[Rep, int], blocks_out: tuple[Rep, int]) -> OrbitBasis:
+    """Tile the block basis: orbit (a, b, t) of W[(a, h), (b, j)] has its representative at block row h(t).
+
+    Global numbering follows representative positions (a, h(t), b, j(t)) in row-major order, exactly as
+    :func:`orbit_basis_direct` numbers them.
+    """
+    (rho_i, k_in), (rho_o, k_out) = blocks_in, blocks_out
+    d_in, d_out = rho_i.dim, rho_o.dim
+    small = orbit_basis_direct(rho_i, rho_o)
+    r_s = small.num_params
+    if r_s == 0:  # every entry is forced to zero
+        return OrbitBasis(np.zeros(k_out * d_out * k_in * d_in, np.int32), 0, 0, False, True)
+    v = small.index.astype(np.int64).reshape(d_out, d_in)
+    neg = (v >= r_s) & (v < 2 * r_s) if small.has_negative else np.zeros_like(v, bool)
+    zero = v == small.ext_size - 1 if small.has_zero else np.zeros_like(v, bool)
+    t = np.where(neg, v - r_s, v)
+    t[zero] = 0
+    rep_pos = np.full(max(r_s, 1), -1, np.int64)  # first (row-major) small entry of each orbit
+    flat = np.arange(d_out * d_in)
+    ok = ~zero.ravel()
+    rep_pos[t.ravel()[ok][::-1]] = flat[ok][::-1]
+    rep_row = rep_pos[:r_s] // d_in
+    row_start = np.searchsorted(rep_row, np.arange(d_out))  # orbits are numbered in rep order
+    row_count = np.bincount(rep_row, minlength=d_out)
+    h_t = rep_row[t]
+    off = (row_start[h_t] * k_in + (t - row_start[h_t])).astype(np.int32)
+    per_b = row_count[h_t].astype(np.int32)
+    r = k_out * k_in * r_s
+    if r >= 2**31 - 1:
+        raise BasisError(f"{r} coefficients exceed the int32 index range")
+    off = off + np.where(neg, r, 0).astype(np.int32)
+    idx = np.empty((k_out, d_out, k_in, d_in), np.int32)
+    np.add(off[None, :, None, :], (np.arange(k_in, dtype=np.int32)[None, None, :, None] * per_b[None, :, None, :]),
+           out=idx)
+    idx += (np.arange(k_out, dtype=np.int32) * np.int32(k_in * r_s))[:, None, None, None]
+    has_neg, has_zero = bool(neg.any()), bool(zero.any())
+    if has_zero:
+        idx[np.broadcast_to(zero[None, :, None, :], idx.shape)] = r * (1 + int(has_neg))
+    nnz = int(np.count_nonzero(~zero)) * k_out * k_in
+    return OrbitBasis(idx.reshape(-1), r, nnz, has_neg, has_zero)
+
+
+def orbit_basis_direct(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
+    """:func:`orbit_basis` by the direct pass over group elements (no block tiling)."""
+    check_same_group(in_rep, out_rep)
     m, n = out_rep.dim, in_rep.dim
     size = m * n
     if size >= 2**31 - 1:
