@@ -144,7 +144,7 @@ def test_init_matches_orbit_rule_variance():
             norms_iso.append(float(lay.dense_weight()[0].pow(2).sum()))
             ref = EquivariantLinear(a, b)
             ref.reset_parameters(nonlinearity="relu")
-            norms_orb.append(float(ref.weight.pow(2).sum()))
+            norms_orb.append(float(ref.weight.detach().pow(2).sum()))
         expected = b.dim / 0.5
         assert abs(np.mean(norms_iso) / expected - 1) < 0.1
         assert abs(np.mean(norms_iso) / np.mean(norms_orb) - 1) < 0.1

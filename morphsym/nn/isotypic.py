@@ -29,7 +29,7 @@ from torch import nn
 from ..irreps import isotypic_decomposition, real_irreps
 from ..reps import Rep, hom_dim, regular
 from . import init as _init
-from .basis import check_same_group
+from .basis import BasisError, check_same_group
 from .linear import EquivariantLinear, EquivariantShapeError, check_positive_int
 from .models import EMLP, ModelError, make_activation
 
@@ -180,23 +180,29 @@ class IsotypicLinear(nn.Module):
 
         Between copies of the regular rep every entry orbit has |G| elements, the orbit rule is an isotropic
         Gaussian on Hom_G and equals N(0, 1 / (gamma T k)) per block entry (k = k_in for fan_in, k_out for
-        fan_out); otherwise an orbit-basis weight is sampled and projected onto the blocks.
+        fan_out); otherwise an orbit-basis weight is sampled and projected onto the blocks (and where the orbit
+        layer cannot be built, dense reps beyond its size guard, the isotropic rule above is used).
         """
-        if self._regular_in_out and std is None:
+        if mode not in _init.MODES:
+            raise _init.InitError(f"unknown init mode {mode!r}; use one of {_init.MODES}")
+        ref = None
+        if not (self._regular_in_out and std is None):
+            try:
+                ref = EquivariantLinear(self.in_rep, self.out_rep, bias=False)
+            except BasisError:
+                ref = None  # dense reps too large for the orbit layer's dense fallback: isotropic rule below
+        if ref is not None:
+            ref.reset_parameters(mode=mode, nonlinearity=nonlinearity, std=std)
+            with torch.no_grad():
+                self.load_dense(ref.weight.detach().double())
+        else:
             g = _init.gamma(nonlinearity)
-            if mode not in _init.MODES:
-                raise _init.InitError(f"unknown init mode {mode!r}; use one of {_init.MODES}")
             with torch.no_grad():
                 for j, (i, pos_in, _, T, Kin, Kout) in enumerate(self._maps):
                     if pos_in < 0:
                         continue
-                    s = 1.0 / math.sqrt(g * T * (Kin if mode == "fan_in" else Kout))
+                    s = std if std is not None else 1.0 / math.sqrt(g * T * (Kin if mode == "fan_in" else Kout))
                     (self.blocks[j] if self.uniform else self._block(i)).normal_(0.0, s)
-        else:
-            ref = EquivariantLinear(self.in_rep, self.out_rep, bias=False)
-            ref.reset_parameters(mode=mode, nonlinearity=nonlinearity, std=std)
-            with torch.no_grad():
-                self.load_dense(ref.weight.detach().double())
         if self.bias is not None:
             with torch.no_grad():
                 self.bias.zero_()
