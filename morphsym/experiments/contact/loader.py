@@ -12,7 +12,7 @@ Windows are strided views (``numpy.lib.stride_tricks.sliding_window_view``) of e
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +56,7 @@ class Recording:
     name: str
     features: np.ndarray
     contacts: np.ndarray
+    meta: dict = field(default_factory=dict)  # free-form facts (e.g. simulation statistics)
 
     def __post_init__(self):
         if self.features.ndim != 2 or self.features.shape[1] != NUM_FEATURES:

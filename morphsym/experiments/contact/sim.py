@@ -139,8 +139,8 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     n_rec = int(cfg.duration * RECORD_HZ)
     rows, contacts = [], []
     prev_p = None
-    step = 0
-    # slowly varying gait perturbations (smooth random walk on stride, height, abduction)
+    step = falls = 0
+    # slowly varying perturbations (smooth random walk) of the feet's fore-aft offset, height and abduction
     wobble = np.zeros(3)
     while len(rows) < n_rec:
         t = max(0.0, (step - settle) * timestep)
@@ -177,14 +177,16 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
                               data.sensordata[gyro_adr:gyro_adr + 3], p.reshape(-1), v.reshape(-1)])
         rows.append(row)
         contacts.append(_foot_contacts(model, data, foot_geom, floor))
-        if R[2, 2] < 0.3:  # fell over: stand up again in place
+        if R[2, 2] < 0.3:  # fell over: stand up again in place (counted in the manifest)
+            falls += 1
             data.qpos[3:7] = (1, 0, 0, 0)
             data.qpos[2] = cfg.height + spec.foot_radius + 0.01
             data.qvel[:] = 0
             data.qpos[qadr] = q_stand
             mujoco.mj_forward(model, data)
     feats = np.asarray(rows, dtype=np.float64)
-    return Recording(cfg.name, feats.astype(np.float32), np.asarray(contacts, dtype=np.uint8))
+    return Recording(cfg.name, feats.astype(np.float32), np.asarray(contacts, dtype=np.uint8),
+                     meta={"falls": falls, "contact_rate": np.asarray(contacts).mean(0).round(3).tolist()})
 
 
 def _foot_contacts(model, data, foot_geom, floor, min_force: float = 1.0) -> np.ndarray:
@@ -240,8 +242,10 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
     atomic_write_text(out / "quadruped.xml", quadruped_mjcf(spec))
     atomic_write_text(out / "quadruped.urdf", quadruped_urdf(spec))
     names = [c.name for c in configs]
+    stats = {}
     for cfg in tqdm(configs, desc="simulating recordings", disable=not progress):
         rec = simulate_recording(cfg, spec)
+        stats[cfg.name] = rec.meta
         f = rec.features.astype(np.float64)
         cols = {}
         o = 0
@@ -257,7 +261,7 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
         k = max(1, (2 * len(names)) // 3)
         train, test = names[:k], names[k:]
     write_json(manifest, {"config_hash": key, "record_hz": RECORD_HZ, "recordings": [asdict(c) for c in configs],
-                          "train": train, "test": test, "spec": asdict(spec)})
+                          "train": train, "test": test, "spec": asdict(spec), "stats": stats})
     return out
 
 
