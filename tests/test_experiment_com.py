@@ -130,3 +130,17 @@ def test_sweep_on_a_local_ray_instance(tmp_path):
     rows = run_sweep(cfgs, tmp_path / "ray", ray_address="local", progress=False, plot=False)
     assert [r["model"] for r in rows] == ["mlp", "emlp"] and all(np.isfinite(r["test_mse"]) for r in rows)
     assert (tmp_path / "ray" / "results.csv").exists()
+
+
+@pytest.mark.slow  # two spawned workers import torch: ~8 s idle, ~27 s on the loaded shared machine
+def test_sweep_in_two_spawned_worker_processes(tmp_path):
+    robot = _toy()
+    spec = cds.DatasetSpec("toy", "K4", 300, seed=0, symmetrize="none")
+    cds.load_dataset(spec, tmp_path / "cache", progress=False, robot=robot)
+    base = RunConfig(robot="toy", group="K4", samples=300, symmetrize="none", hidden=8, max_epochs=2, patience=2,
+                     cache_dir=str(tmp_path / "cache"))
+    cfgs = sweep_configs(base, ["mlp", "emlp"], [8], [1.0], [0])
+    rows = run_sweep(cfgs, tmp_path / "jobs", jobs=2, progress=False, plot=False)
+    serial = [run_one(c) for c in cfgs]  # the same runs in this process: seeded, so identical
+    assert [r["test_mse"] for r in rows] == pytest.approx([r["test_mse"] for r in serial], rel=1e-6)
+    assert len(list((tmp_path / "jobs" / "runs").glob("*.json"))) == 2
