@@ -118,7 +118,7 @@ def test_sweep_writes_csv_and_png_and_resumes(tmp_path):
     assert [r["test_mse"] for r in again] == [r["test_mse"] for r in rows]
 
 
-@pytest.mark.slow  # starting Ray takes ~15-35 s on the shared 2-core machine
+@pytest.mark.slow  # starting Ray: 34 s measured on the loaded shared 2-core machine
 def test_sweep_on_a_local_ray_instance(tmp_path):
     pytest.importorskip("ray")
     robot = _toy()
@@ -132,7 +132,7 @@ def test_sweep_on_a_local_ray_instance(tmp_path):
     assert (tmp_path / "ray" / "results.csv").exists()
 
 
-@pytest.mark.slow  # two spawned workers import torch: ~8 s idle, ~27 s on the loaded shared machine
+@pytest.mark.slow  # two spawned workers each import torch: 27 s measured on the loaded shared machine
 def test_sweep_in_two_spawned_worker_processes(tmp_path):
     robot = _toy()
     spec = cds.DatasetSpec("toy", "K4", 300, seed=0, symmetrize="none")
