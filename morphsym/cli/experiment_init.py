@@ -1,0 +1,41 @@
+"""`morphsym experiment init [--quick] --out DIR`: the initialization study of supp. D.2 / fig. 8."""
+
+from __future__ import annotations
+
+
+def register(cli) -> None:
+    p = cli.subcommand("experiment", "init",
+                       help="activation variance through 10-layer MLP / K4-EMLP, four initializations (supp. fig. 8)")
+    p.add_argument("--out", required=True, metavar="DIR", help="writes DIR/init_activations.png and DIR/init.csv")
+    p.add_argument("--quick", action="store_true", help="smaller batch and fewer initialization draws")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--width", type=int, default=256, help="hidden width (a multiple of |G| = 4)")
+    p.add_argument("--layers", type=int, default=10, help="hidden layers")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import dataclasses
+    from pathlib import Path
+
+    from morphsym.experiments.init_study import InitStudyConfig, run_init_study, write_init_study
+
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise NotADirectoryError(f"--out {args.out} exists and is not a directory")
+    if args.width < 4 or args.layers < 1:
+        raise ValueError(f"--width must be >= 4 and --layers >= 1, got {args.width} and {args.layers}")
+    config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
+    config = dataclasses.replace(config, seed=args.seed, width=args.width, layers=args.layers)
+    result = run_init_study(config)
+    png, csv = write_init_study(result, args.out)
+    print(f"reps: {result.reps_source}; {len(result.rows)} rows in {result.seconds:.1f} s")
+    print(f"{'model':5s} {'act':4s} {'init':9s} {'Var(y) layer 1':>15s} {'layer ' + str(config.layers):>10s} "
+          f"{'max/min':>8s}")
+    groups: dict = {}
+    for row in result.rows:
+        groups.setdefault((row["model"], row["activation"], row["init"]), []).append(row["variance"])
+    for (model, act, init), var in groups.items():
+        ratio = max(var) / min(var) if min(var) > 0 else float("inf")
+        print(f"{model:5s} {act:4s} {init:9s} {var[0]:15.3g} {var[-1]:10.3g} {ratio:8.3g}")
+    print(f"wrote {png} and {csv}")
+    return 0
