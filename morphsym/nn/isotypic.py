@@ -90,16 +90,17 @@ class _Layout(nn.Module):
     def to_iso(self, h: torch.Tensor) -> list[torch.Tensor]:
         """Internal tensor -> one (d, batch, K) tensor per irrep present (coordinate j, batch, copy c)."""
         parts = []
-        if self.copies:
-            z = self.to_iso_stacked(h)
+        if self.copies:  # torch.split: one concatenation in backward instead of one zero-padded slice per irrep
             B = h.shape[1]
-            for _, d, m, o, K in self.slabs:
-                s = z[o:o + d * m].view(d, m, B, self.k)
+            chunks = self.to_iso_stacked(h).split([d * m for _, d, m, _, _ in self.slabs], 0)
+            for (_, d, m, _, K), s in zip(self.slabs, chunks):
+                s = s.view(d, m, B, self.k)
                 parts.append(s.permute(0, 2, 1, 3).reshape(d, B, K) if m > 1 else s.view(d, B, K))
         else:
-            z = h @ self.Q
-            for _, d, _, o, K in self.slabs:
-                parts.append(z[:, o:o + d * K].view(h.shape[0], d, K).transpose(0, 1))
+            B = h.shape[0]
+            chunks = (h @ self.Q).split([d * K for _, d, _, _, K in self.slabs], 1)
+            for (_, d, _, _, K), s in zip(self.slabs, chunks):
+                parts.append(s.reshape(B, d, K).transpose(0, 1))
         return parts
 
     def from_iso(self, parts: list[torch.Tensor]) -> torch.Tensor:
