@@ -97,12 +97,21 @@ def test_augment_random_is_uniform_and_per_sample():
     assert torch.equal(g, g2)
 
 
-def test_gradients_flow_through_augmentation():
-    spec = _specs()["c2-contact"]
-    x = torch.randn(8, spec.dim, requires_grad=True)
-    g = torch.randint(0, 2, (8,))
-    augment(x, spec, g).pow(2).sum().backward()
-    assert torch.allclose(x.grad, 2 * x.detach())  # signed permutations are orthogonal
+@pytest.mark.parametrize("name", ["c2-contact", "k4-affine", "c2-dense"])
+def test_gradient_path_matches_and_flows(name):
+    """Tensors that need gradients take the single torch gather / stacked matmul: same values, gradients flow."""
+    spec = _specs()[name]
+    x = torch.randn(4, 3, spec.dim, dtype=torch.float64, requires_grad=True)
+    g = torch.tensor([0, 1, 1, 0])
+    y = augment(x, spec, g)
+    assert y.requires_grad
+    assert torch.allclose(y.detach(), augment(x.detach(), spec, g), atol=1e-12)
+    for b in range(4):
+        assert np.allclose(y[b].detach().numpy(), _reference(x[b].detach(), spec, [int(g[b])] * 3), atol=1e-12)
+    y.pow(2).sum().backward()
+    for b in range(4):  # d/dx |M x + c|^2 = 2 M^T (M x + c), row-wise 2 y M
+        M = torch.as_tensor(spec.rep.matrix(int(g[b])))
+        assert torch.allclose(x.grad[b], 2 * y[b].detach() @ M, atol=1e-12)
 
 
 def test_numpy_memmap_streamed_into_out(tmp_path, monkeypatch):

@@ -2,9 +2,11 @@
 
 For a signed-permutation rep this is one gather with per-sample index rows ``perm[g_n]`` and one multiply by
 ``signs[g_n]`` (plus a per-element bias ``x0 - rho(g) x0`` for affine fields); dense reps fall back to one
-stacked matrix product. On CPU the rows are processed in cache-sized chunks (each chunk one gather + one
-multiply), which keeps the per-sample index rows in cache. Works on torch tensors (any device, any float
-dtype) and NumPy arrays (including memory-mapped arrays from disk, written chunk by chunk into ``out``).
+stacked matrix product. On CPU (NumPy arrays, and torch CPU tensors through a zero-copy NumPy view) the rows
+are processed in cache-sized chunks, each chunk one gather + one multiply: the per-sample index rows stay in
+cache and no multi-threaded small ops contend for the cores. Torch tensors on other devices (or that need
+gradients) take one torch gather over the whole batch. NumPy arrays may be memory-mapped from disk and
+written chunk by chunk into ``out``.
 
 Shapes: ``x`` is ``(..., dim)``; ``g`` is one element (name, index or GroupElement) or an integer array of
 element indices whose shape is a prefix of ``x.shape[:-1]`` (e.g. ``(batch,)`` for ``(batch, time, dim)``:
@@ -24,8 +26,8 @@ from .spec import ObservationSpec
 
 __all__ = ["augment", "augment_random", "augment_labels", "random_elements", "CPU_CHUNK_ROWS"]
 
-#: rows per chunk on CPU (index rows of CHUNK x dim int64 stay in cache)
-CPU_CHUNK_ROWS = 16384
+#: rows per chunk on CPU (the chunk's index rows, CHUNK x dim int64, stay in cache)
+CPU_CHUNK_ROWS = 8192
 
 _TABLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -148,52 +150,85 @@ def _augment_torch(x, tab: _Tables, g):
 
     if not x.dtype.is_floating_point:
         x = x.to(torch.get_default_dtype())
+    lead = tuple(x.shape[:-1])
+    idx, single = _element_indices(g, tab.rep.group, lead, torch_device=x.device)
+    grad = torch.is_grad_enabled() and x.requires_grad
+    if x.device.type == "cpu" and not grad and x.dtype in _NUMPY_DTYPES:
+        # CPU: the chunked NumPy kernel (single-threaded, cache-resident index rows) on a zero-copy view
+        out = torch.empty(x.shape, dtype=x.dtype)
+        g_np = idx if single else idx.numpy()
+        _rows_kernel(x.detach().numpy(), tab, g_np, single, out.numpy())
+        return out
     t = tab.torch_tables(x.device, x.dtype)
-    idx, single = _element_indices(g, tab.rep.group, tuple(x.shape[:-1]), torch_device=x.device)
     if single:
         idx = torch.full((), idx, dtype=torch.int64, device=x.device)
-    # one element per flattened row
-    lead = tuple(x.shape[:-1])
     rows_g = idx.reshape(idx.shape + (1,) * (len(lead) - idx.dim())).expand(lead).reshape(-1)
     x2 = x.reshape(-1, tab.dim)
-    if not tab.is_perm:
-        y = _dense_rows(x2, rows_g, t, tab)
-        return y.reshape(x.shape)
-    chunked = x.device.type == "cpu" and not (torch.is_grad_enabled() and x.requires_grad)
-    if not chunked:
+    if tab.is_perm:  # one gather with per-sample index rows, one sign multiply
         y = torch.gather(x2, 1, t["perms"][rows_g])
         if not tab.unsigned:
             y = y * t["signs"][rows_g]
-        if "bias" in t:
-            y = y + t["bias"][rows_g]
-        return y.reshape(x.shape)
-    y = torch.empty_like(x2)
-    n = x2.shape[0]
-    for s in range(0, n, CPU_CHUNK_ROWS):
-        gc = rows_g[s:s + CPU_CHUNK_ROWS]
-        yc = y[s:s + CPU_CHUNK_ROWS]
-        torch.gather(x2[s:s + CPU_CHUNK_ROWS], 1, t["perms"][gc], out=yc)
-        if not tab.unsigned:
-            yc.mul_(t["signs"][gc])
-        if "bias" in t:
-            yc.add_(t["bias"][gc])
+    else:  # dense fallback: one stacked product x @ [M_0^T | M_1^T | ...], then each row's block
+        blocks = (x2 @ t["stacked"]).reshape(-1, tab.order, tab.dim)
+        y = torch.take_along_dim(blocks, rows_g[:, None, None], dim=1)[:, 0]
+    if "bias" in t:
+        y = y + t["bias"][rows_g]
     return y.reshape(x.shape)
 
 
-def _dense_rows(x2, rows_g, t, tab: _Tables):
-    """Dense fallback: one stacked product x @ [M_0^T | M_1^T | ...], then each row's block."""
-    import torch
+def _torch_numpy_dtypes():
+    try:
+        import torch
+    except ImportError:  # pragma: no cover
+        return ()
+    return (torch.float32, torch.float64, torch.float16)
 
+
+_NUMPY_DTYPES = _torch_numpy_dtypes()
+
+
+def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray) -> None:
+    """out = rho(g_row) x_row (+ bias) over rows of the flattened (rows, dim) view, CPU_CHUNK_ROWS at a time.
+
+    Per chunk: flat index rows ``row * dim + perm[g_row]``, one take, one sign multiply (signed perms), or one
+    stacked matmul and a block pick (dense). ``idx`` has the shape of a prefix of the leading axes.
+    """
+    D = tab.dim
+    x2 = x.reshape(-1, D)
+    out2 = out.reshape(-1, D)
+    if not np.shares_memory(out2, out) and out.size:
+        raise ObservableError("'out' must be a C-contiguous array")
     n = x2.shape[0]
-    y = torch.empty_like(x2)
-    step = CPU_CHUNK_ROWS if x2.device.type == "cpu" else max(n, 1)
+    lead = x.shape[:-1]
+    idx_flat = None if single else np.ascontiguousarray(idx, dtype=np.int64).reshape(-1)
+    inner = 1 if single else int(np.prod(lead[np.ndim(idx):], dtype=np.int64))
+    step = max(1, int(CPU_CHUNK_ROWS))
+    dt = x.dtype
+    signs = None if (not tab.is_perm or tab.unsigned) else tab.signs.astype(dt)
+    bias = None if tab.bias is None else tab.bias.astype(dt)
+    if not tab.is_perm:
+        stacked = np.transpose(tab.mats, (2, 0, 1)).reshape(D, tab.order * D).astype(dt)
+    step = min(step, max(n, 1))
+    offsets = (np.arange(step, dtype=np.int64) * D)[:, None]
     for s in range(0, n, step):
-        blocks = (x2[s:s + step] @ t["stacked"]).reshape(-1, tab.order, tab.dim)
-        gc = rows_g[s:s + step]
-        y[s:s + step] = torch.take_along_dim(blocks, gc[:, None, None], dim=1)[:, 0]
-    if "bias" in t:
-        y = y + t["bias"][rows_g]
-    return y
+        e = min(n, s + step)
+        xc = np.ascontiguousarray(x2[s:e])
+        if single:
+            gc = np.full(e - s, int(idx), dtype=np.int64)
+        else:
+            gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
+        oc, m = out2[s:e], e - s
+        if tab.is_perm:
+            flat = tab.perms[gc]  # the chunk's per-sample index rows
+            flat += offsets[:m]
+            np.take(xc.reshape(-1), flat, out=oc, mode="clip")  # indices are in range by construction
+            if signs is not None:
+                np.multiply(oc, signs[gc], out=oc)
+        else:
+            blocks = (xc @ stacked).reshape(m, tab.order, D)
+            oc[...] = blocks[np.arange(m), gc]
+        if bias is not None:
+            np.add(oc, bias[gc], out=oc)
 
 
 def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
@@ -204,28 +239,9 @@ def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
         out = np.empty(x.shape, dtype=x.dtype)
     elif tuple(out.shape) != tuple(x.shape):
         raise ObservableError(f"'out' has shape {tuple(out.shape)}, data has shape {tuple(x.shape)}")
-    lead = x.shape[:-1]
-    if single:
-        idx = np.asarray(idx)
-    # chunk over the first axis so that memory-mapped inputs/outputs are streamed
-    n0 = lead[0] if lead else 1
-    step = max(1, CPU_CHUNK_ROWS // max(1, int(np.prod(lead[1:], dtype=np.int64)) if lead else 1))
-    for s in range(0, n0, step):
-        xs = x[s:s + step] if lead else x
-        gs = idx if (single or idx.ndim == 0) else idx[s:s + step]
-        gfull = np.broadcast_to(gs.reshape(gs.shape + (1,) * (xs.ndim - 1 - gs.ndim)), xs.shape[:-1])
-        if tab.is_perm:
-            ys = np.take_along_axis(xs, tab.perms[gfull], axis=-1)
-            if not tab.unsigned:
-                ys = ys * tab.signs[gfull].astype(x.dtype)
-        else:
-            ys = np.einsum("...ij,...j->...i", tab.mats[gfull].astype(x.dtype), xs)
-        if tab.bias is not None:
-            ys = ys + tab.bias[gfull].astype(x.dtype)
-        if lead:
-            out[s:s + step] = ys
-        else:
-            out[...] = ys
+    elif not out.flags.c_contiguous:
+        raise ObservableError("'out' must be a C-contiguous array")
+    _rows_kernel(x, tab, idx, single, out)
     return out
 
 
