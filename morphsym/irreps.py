@@ -33,6 +33,7 @@ __all__ = [
     "real_irreps",
     "isotypic_decomposition",
     "character_inner",
+    "isotypic_projector",
 ]
 
 _TYPES = {1: "real", 2: "complex", 4: "quaternionic"}
@@ -88,6 +89,16 @@ class RealIrrep:
 def character_inner(G: FiniteGroup, chi_a: np.ndarray, chi_b: np.ndarray) -> float:
     """<chi_a, chi_b> = (1/|G|) sum_g chi_a(g^-1) chi_b(g) for real characters."""
     return float(np.dot(np.asarray(chi_a)[G.inverse_index], np.asarray(chi_b))) / len(G)
+
+
+def isotypic_projector(rep: Rep, irrep: RealIrrep) -> np.ndarray:
+    """P_psi = dim(psi) / (|G| T_psi) sum_g chi_psi(g) rho(g): the orthogonal projector onto the psi-isotypic part."""
+    if not isinstance(rep, Rep) or not isinstance(irrep, RealIrrep):
+        raise IrrepError("isotypic_projector needs a Rep and a RealIrrep")
+    if irrep.group is not rep.group:
+        raise IrrepError(f"irrep of {irrep.group.name} used with a rep of {rep.group.name}")
+    coef = irrep.dim / (len(rep.group) * irrep.type_index)
+    return coef * np.einsum("g,gij->ij", irrep.character, rep.matrices())
 
 
 def _lru_get(cache: OrderedDict, key):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from morphsym.groups import cyclic, dihedral, direct_product, klein4
-from morphsym.irreps import IrrepError, character_inner, isotypic_decomposition, real_irreps
+from morphsym.irreps import IrrepError, character_inner, isotypic_decomposition, isotypic_projector, real_irreps
 from morphsym.reps import Rep, copies, dense, direct_sum, regular, signed_perm, trivial
 
 GROUPS = {
@@ -89,8 +89,16 @@ def test_change_of_basis_orthogonal_and_block_diagonalizing(name):
         for g in range(len(G)):
             np.testing.assert_allclose(Q.T @ rep.matrix(g) @ Q, dec.block_diagonal(g), atol=1e-10)
         chi = rep.characters()
-        for ir, k in zip(dec.irreps, dec.multiplicities):
+        for ir, k, off in zip(dec.irreps, dec.multiplicities, dec.offsets):
             assert k == round(character_inner(G, chi, ir.character) / ir.type_index)
+            Qpsi = Q[:, off:off + ir.dim * k]  # its columns span the range of the character projector
+            np.testing.assert_allclose(Qpsi @ Qpsi.T, isotypic_projector(rep, ir), atol=1e-10)
+
+
+def test_walsh_hadamard_for_elementary_abelian_groups():
+    for G in (cyclic(2), klein4(), direct_product(klein4(), cyclic(2))):
+        dec = isotypic_decomposition(copies(regular(G), 4))
+        np.testing.assert_allclose(np.abs(dec.local_Q), 1 / np.sqrt(len(G)), atol=1e-12)
 
 
 def test_copies_structure_and_cache():
