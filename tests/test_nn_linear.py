@@ -277,3 +277,34 @@ def test_lifted_product_matches_gather_path(name, monkeypatch):
             assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
         assert max(equivariance_errors(layer, in_rep, out_rep, x.detach()[0])) < 1e-5
     assert EquivariantLinear(R * 2, reps.trivial(G))._lift is None  # not bijective: gather path
+
+
+def test_empty_batch_and_leading_dims_in_train_mode():
+    G = groups.klein4()
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 64, R * 64)  # 65536 entries: the lifted product is available
+    assert layer._lift is not None
+    assert layer(torch.randn(0, 256)).shape == (0, 256)
+    x = torch.randn(2, 3, 256)
+    assert layer(x).shape == (2, 3, 256)
+    with torch.no_grad():
+        assert torch.allclose(layer(x), torch.nn.functional.linear(x, layer.weight, layer.bias), atol=1e-5)
+
+
+@pytest.mark.parametrize("has_negative,has_zero", [(False, False), (True, False), (False, True), (True, True)])
+def test_custom_gather_matches_native(has_negative, has_zero):
+    from morphsym.nn.linear import _SignedGather
+
+    torch.manual_seed(1)
+    r, n = 5000, 600_000
+    size = r * (1 + has_negative) + has_zero
+    index = torch.randint(0, size, (n,), dtype=torch.int32)
+    c = torch.randn(r, 2, dtype=torch.float64, requires_grad=True)
+    g = torch.randn(n, 2, dtype=torch.float64)
+    got = _SignedGather.apply(c, index, has_negative, has_zero)
+    (gc,) = torch.autograd.grad(got, c, g)
+    parts = [c] + ([-c] if has_negative else []) + ([torch.zeros(1, 2, dtype=c.dtype)] if has_zero else [])
+    ref = torch.cat(parts)[index.long()]
+    (gr,) = torch.autograd.grad(ref, c, g)
+    assert torch.equal(got, ref)
+    assert torch.allclose(gc, gr)

@@ -101,11 +101,13 @@ def bench_layer(G, spec: LayerSpec, batch: int = 256, repeats: int = 9, device: 
     t0 = time.perf_counter()
     if spec.kind == "conv":
         layer = EquivariantConv1d(in_rep, out_rep, spec.kernel, padding=spec.kernel // 2)
-        ref = nn.Conv1d(spec.n, spec.m, spec.kernel, padding=spec.kernel // 2)
     else:
         layer = EquivariantLinear(in_rep, out_rep)
-        ref = nn.Linear(spec.n, spec.m)
     build_s = time.perf_counter() - t0
+    if spec.kind == "conv":
+        ref = nn.Conv1d(spec.n, spec.m, spec.kernel, padding=spec.kernel // 2)
+    else:
+        ref = nn.Linear(spec.n, spec.m)
     mn = spec.m * spec.n
     r = layer.num_params
     taps = spec.kernel if spec.kind == "conv" else 1

@@ -39,7 +39,7 @@ class EquivariantShapeError(ValueError):
 
 
 #: train-mode inputs with N rows use the lifted product when N * d_out <= LIFT_ROWS_FACTOR * out_features
-LIFT_ROWS_FACTOR = 1.0
+LIFT_ROWS_FACTOR = 1.5
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
@@ -142,8 +142,20 @@ class _LiftedLinear(torch.autograd.Function):
 
 def signed_gather(coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool = True,
                   has_zero: bool = True) -> torch.Tensor:
-    """``cat([c, -c, 0])[index]`` along dim 0 (parts per the flags), with an index_add backward."""
-    return _SignedGather.apply(coeffs, index, has_negative, has_zero)
+    """``cat([c, -c, 0])[index]`` along dim 0 (parts per the flags).
+
+    Large CPU gathers use :class:`_SignedGather` (threaded index_add backward); small ones and other
+    devices use native autograd ops, which cost less per call.
+    """
+    if coeffs.device.type == "cpu" and index.shape[0] >= 2 * _PARALLEL_MIN_ENTRIES:
+        return _SignedGather.apply(coeffs, index, has_negative, has_zero)
+    parts = [coeffs]
+    if has_negative:
+        parts.append(-coeffs)
+    if has_zero:
+        parts.append(coeffs.new_zeros((1,) + tuple(coeffs.shape[1:])))
+    ext = torch.cat(parts) if len(parts) > 1 else coeffs
+    return ext.index_select(0, index)
 
 
 class _EquivariantMap(nn.Module):
@@ -233,18 +245,16 @@ class _EquivariantMap(nn.Module):
             return signed_gather(cb, self.bias_index, *self._bias_layout)
         return self.bias_matrix.to(cb.dtype) @ cb
 
-    def _key(self):
-        key = []
-        for p in (self.coefficients, self.bias_coefficients):
-            if p is not None:
-                key.append((id(p), p._version, p.data_ptr(), p.device, p.dtype))
-        return tuple(key)
+    def _key(self) -> tuple:
+        """Identity, version counter, storage, device and dtype of the coefficient tensors."""
+        c, cb = self.coefficients, self.bias_coefficients
+        key = (id(c), c._version, c.data_ptr(), c.device, c.dtype)
+        return key if cb is None else key + (id(cb), cb._version, cb.data_ptr())
 
     def expanded(self) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(weight, bias) expanded from the coefficients; cached in eval mode when no gradient is needed."""
-        needs_grad = torch.is_grad_enabled() and any(
-            p is not None and p.requires_grad for p in (self.coefficients, self.bias_coefficients))
-        if self.training or needs_grad:
+        c, cb = self.coefficients, self.bias_coefficients
+        if self.training or (torch.is_grad_enabled() and (c.requires_grad or (cb is not None and cb.requires_grad))):
             return self._expand_weight(), self._expand_bias()
         key = self._key()
         if self._cache is None or self._cache_key != key:
@@ -317,7 +327,7 @@ class EquivariantLinear(_EquivariantMap):
 
     def _lift_pays(self, rows: int) -> bool:
         """The lifted product touches N * n * d_out values instead of the m * n weight entries."""
-        return self._lift is not None and rows * self._lift[0] <= LIFT_ROWS_FACTOR * self.out_features
+        return self._lift is not None and 0 < rows * self._lift[0] <= LIFT_ROWS_FACTOR * self.out_features
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 0 or x.shape[-1] != self.in_features:
@@ -327,7 +337,7 @@ class EquivariantLinear(_EquivariantMap):
         rows = x.numel() // max(self.in_features, 1)
         if self._lift is not None and (self.training or torch.is_grad_enabled()) and self._lift_pays(rows):
             c = self.coefficients
-            x2 = x.reshape(rows, self.in_features).to(c.dtype)
+            x2 = x.reshape(rows, self.in_features)
             y = _LiftedLinear.apply(x2, c, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
             b = self._expand_bias()
             if b is not None:
