@@ -192,3 +192,28 @@ def test_augment_errors():
         augment(x, "spec", 0)
     with pytest.raises(ObservableError, match="torch.Generator"):
         augment_random(x, spec, generator=np.random.default_rng(0))
+
+
+def test_augment_npz_same_g_for_every_array(tmp_path):
+    from morphsym.io import load_npz, save_npz
+    from morphsym.observables import augment_npz
+
+    sym = mini_cheetah_like_symmetry()
+    spec = observation(sym, ["q_js", "v_js", "base_lin_acc", "base_ang_vel", "feet_pos", "feet_vel"])
+    states = contact_state_rep(sym.rep_limbs)
+    rng = np.random.default_rng(8)
+    x, y, t = rng.normal(size=(40, 5, 54)), rng.integers(0, 16, 40), np.arange(40.0)
+    save_npz(tmp_path / "d.npz", x=x, y=y, t=t)
+    g = augment_npz(tmp_path / "d.npz", tmp_path / "a.npz", {"x": spec, "y": ("label", states)}, generator=9)
+    out = load_npz(tmp_path / "a.npz")
+    assert np.array_equal(out["g_index"], g) and set(g.tolist()) == {0, 1}
+    assert np.allclose(out["x"], augment(x, spec, g)) and np.array_equal(out["y"], augment_labels(y, states, g))
+    assert np.array_equal(out["t"], t)
+    g1 = augment_npz(tmp_path / "d.npz", tmp_path / "b.npz", {"x": spec}, g="r")
+    assert np.all(g1 == 1) and np.allclose(load_npz(tmp_path / "b.npz")["x"], spec.apply("r", x))
+    with pytest.raises(ObservableError, match="no arrays named"):
+        augment_npz(tmp_path / "d.npz", tmp_path / "c.npz", {"z": spec})
+    with pytest.raises(ObservableError, match="one element index per row"):
+        augment_npz(tmp_path / "d.npz", tmp_path / "c.npz", {"x": spec}, g=np.zeros(3, int))
+    with pytest.raises(FileNotFoundError):
+        augment_npz(tmp_path / "missing.npz", tmp_path / "c.npz", {"x": spec})

@@ -5,7 +5,7 @@
 """
 
 from .augmentation import CPU_CHUNK_ROWS, augment, augment_labels, augment_random, random_elements
-from .data import AugmentedDataset, augment_collate, augment_pair
+from .data import AugmentedDataset, augment_collate, augment_npz, augment_pair
 from .fields import (
     ObservableError,
     contact_state_index,
@@ -32,6 +32,7 @@ __all__ = [
     "augment",
     "augment_collate",
     "augment_labels",
+    "augment_npz",
     "augment_pair",
     "augment_random",
     "contact_state_index",

@@ -7,6 +7,7 @@
 
 A target rep may be ``None`` (invariant target, left unchanged) or ``"label"`` paired with a permutation rep
 via ``y_rep=("label", rep)`` for integer class targets (e.g. the 16 contact states).
+:func:`augment_npz` does the same offline for arrays stored in an NPZ file (one g per row, shared by all keys).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from .augmentation import augment, augment_labels, random_elements
 from .fields import ObservableError
 
-__all__ = ["AugmentedDataset", "augment_collate", "augment_pair"]
+__all__ = ["AugmentedDataset", "augment_collate", "augment_pair", "augment_npz"]
 
 
 def _group_of(rep_or_spec):
@@ -105,3 +106,44 @@ def _torch_default_generator():
     import torch
 
     return torch.default_generator
+
+
+def augment_npz(src, dst, reps: dict, g=None, generator=None, g_key: str = "g_index") -> np.ndarray:
+    """Augment the arrays of an NPZ file row by row with one g per row shared by all keys; write ``dst``.
+
+    ``reps`` maps array names to a Rep / ObservationSpec, ``("label", rep)`` or ``None`` (copied unchanged);
+    arrays not named are copied. ``g``: element indices (rows,) or one element; random (``generator``: a
+    ``np.random.Generator`` or seed) when omitted. The indices are stored under ``g_key``. Returns them.
+    """
+    from ..io import load_npz, save_npz
+
+    arrays = load_npz(src)
+    missing = [k for k in reps if k not in arrays]
+    if missing:
+        raise ObservableError(f"{src}: no arrays named {missing}; it holds {sorted(arrays)}")
+    if g_key in arrays:
+        raise ObservableError(f"{src} already has an array {g_key!r}; choose another g_key")
+    named = [k for k, r in reps.items() if r is not None]
+    if not named:
+        raise ObservableError("give at least one array name with a representation")
+    first = reps[named[0]]
+    for k in named[1:]:
+        _check_groups(first, reps[k])
+    rows = {arrays[k].shape[0] if arrays[k].ndim else None for k in named}
+    if len(rows) != 1 or None in rows:
+        raise ObservableError(f"arrays {named} must share their first (row) axis, got lengths {sorted(map(str, rows))}")
+    n = rows.pop()
+    group = _target_group(first)
+    if g is None:
+        g = random_elements(group, n, generator)
+    elif not isinstance(g, (str, int, np.integer)) and not hasattr(g, "group"):
+        g = np.asarray(g)
+        if g.shape != (n,):
+            raise ObservableError(f"g must have one element index per row ({n},), got shape {g.shape}")
+    out = dict(arrays)
+    for k in named:
+        out[k] = _apply_target(arrays[k], reps[k], g)
+    g_arr = np.broadcast_to(np.asarray(group.index(g) if np.ndim(g) == 0 else g, dtype=np.int64), (n,)).copy()
+    out[g_key] = g_arr
+    save_npz(dst, **out)
+    return g_arr
