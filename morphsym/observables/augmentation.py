@@ -27,7 +27,7 @@ from .spec import ObservationSpec
 __all__ = ["augment", "augment_random", "augment_labels", "random_elements", "CPU_CHUNK_ROWS"]
 
 #: rows per chunk on CPU (the chunk's index rows, CHUNK x dim int64, stay in cache)
-CPU_CHUNK_ROWS = 8192
+CPU_CHUNK_ROWS = 4096
 
 _TABLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -210,6 +210,9 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
         stacked = np.transpose(tab.mats, (2, 0, 1)).reshape(D, tab.order * D).astype(dt)
     step = min(step, max(n, 1))
     offsets = (np.arange(step, dtype=np.int64) * D)[:, None]
+    # chunk buffers reused across chunks ('clip' mode takes write straight into them, unbuffered)
+    idx_buf = np.empty((step, D), dtype=np.int64) if tab.is_perm else None
+    val_buf = np.empty((step, D), dtype=dt) if (signs is not None or bias is not None) else None
     for s in range(0, n, step):
         e = min(n, s + step)
         xc = np.ascontiguousarray(x2[s:e])
@@ -219,16 +222,17 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
             gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
         oc, m = out2[s:e], e - s
         if tab.is_perm:
-            flat = tab.perms[gc]  # the chunk's per-sample index rows
+            # the chunk's per-sample index rows into the flattened chunk: row * dim + perm[g_row]
+            flat = tab.perms.take(gc, axis=0, out=idx_buf[:m], mode="clip")
             flat += offsets[:m]
             np.take(xc.reshape(-1), flat, out=oc, mode="clip")  # indices are in range by construction
             if signs is not None:
-                np.multiply(oc, signs[gc], out=oc)
+                np.multiply(oc, signs.take(gc, axis=0, out=val_buf[:m], mode="clip"), out=oc)
         else:
             blocks = (xc @ stacked).reshape(m, tab.order, D)
             oc[...] = blocks[np.arange(m), gc]
         if bias is not None:
-            np.add(oc, bias[gc], out=oc)
+            np.add(oc, bias.take(gc, axis=0, out=val_buf[:m], mode="clip"), out=oc)
 
 
 def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
