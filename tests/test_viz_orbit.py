@@ -156,3 +156,45 @@ def test_decimate_bounds_faces():
     v, f = decimate(mesh.vertices, mesh.faces, max_faces=500)
     assert 50 < len(f) <= 500 and f.max() < len(v)
     assert np.ptp(v, axis=0).min() > 1.8  # still a unit sphere's extent
+
+
+def _identified(name):
+    robots = pytest.importorskip("morphsym.robots")
+    if not hasattr(robots, "load_robot"):
+        pytest.skip("morphsym.robots.load_robot is not available")
+    return robots
+
+
+def test_show_cli_bundled_robot(tmp_path):
+    from morphsym.cli.main import main
+
+    robots = _identified("solo")
+    out, cay = tmp_path / "solo.png", tmp_path / "cayley.png"
+    assert main(["show", "solo", "--out", str(out), "--cayley", str(cay), "--seed", "4"]) == 0
+    assert 30_000 < out.stat().st_size < 400_000 and 5_000 < cay.stat().st_size < 400_000
+    # the identified symmetry's orbit: Pinocchio's momentum of g.q equals the drawn arrows g.h
+    from morphsym.viz.show import resolve_configuration
+
+    robot = robots.load_robot("solo")
+    q, v = resolve_configuration(robot, "random", seed=4)
+    pic = render_orbit(robot.model, robot.symmetry, q, v)
+    data = robot.model.createData()
+    for c, lin, ang in zip(pic.configurations, pic.linear_momentum, pic.angular_momentum):
+        pin.computeCentroidalMomentum(robot.model, data, c.q, c.v)
+        np.testing.assert_allclose(data.hg.linear, lin, atol=1e-3 * (1 + np.abs(lin).max()))
+        np.testing.assert_allclose(data.hg.angular, ang, atol=1e-3 * (1 + np.abs(ang).max()))
+
+
+def test_show_cli_urdf_path_and_bad_input(tmp_path):
+    from morphsym.cli.main import main
+
+    _identified("bolt")
+    urdf = Path(pin.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots" / \
+        "bolt_description" / "robots" / "bolt.urdf"
+    if not urdf.exists():
+        pytest.skip("example-robot-data's Bolt is not installed")
+    out = tmp_path / "bolt.png"
+    assert main(["show", str(urdf), "--out", str(out), "--config", "neutral"]) == 0
+    assert 10_000 < out.stat().st_size < 400_000
+    assert main(["show", str(tmp_path / "nope.urdf"), "--out", str(out)]) == 2
+    assert main(["show", str(urdf), "--out", str(out), "--config", "not-a-file"]) == 2

@@ -154,11 +154,22 @@ def skeleton(model, data) -> tuple[np.ndarray, np.ndarray]:
     import pinocchio as pin
 
     segs = []
+    mounts = []  # joints attached to the fixed world: drawn as a base plate, not as spokes from the origin
     for j in range(1, model.njoints):
         p = model.parents[j]
         a, b = data.oMi[p].translation, data.oMi[j].translation
-        if p > 0 or np.linalg.norm(a - b) > 1e-9:
+        if p > 0:
             segs.append((a.copy(), b.copy()))
+        elif model.joints[j].nq != 7:
+            mounts.append(b.copy())
+    if len(mounts) >= 2:
+        mounts = np.array(mounts)
+        c = mounts.mean(axis=0)
+        ang = np.arctan2(mounts[:, 1] - c[1], mounts[:, 0] - c[0])
+        ring = mounts[np.argsort(ang)]
+        closed = len(ring) >= 3
+        for k in range(len(ring) if closed else 1):
+            segs.append((ring[k], ring[(k + 1) % len(ring)]))
     for f, frame in enumerate(model.frames):
         if frame.type not in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT, pin.FrameType.OP_FRAME):
             continue

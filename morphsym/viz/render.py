@@ -125,12 +125,17 @@ def render_orbit(model, symmetry, q, v=None, *, geometry=None, path: str | os.Pa
         label = {"plane": "mirror plane", "axis": "rotation axis", "point": "improper", "identity": ""}[kind]
         ax.set_title(f"{g.name}" + (f"  ({label})" if label else ""), fontsize=10, color=colour)
         panels.append((ax, pts, com, gl, gk, extent))
+    # a rotation of order >= 3 about z (e.g. TriFinger's C3) reads best from above
+    vertical_rotation = any(symmetry_elements_geometry(symmetry.rep_E3.matrix(g))[0] == "axis"
+                            and abs(symmetry_elements_geometry(symmetry.rep_E3.matrix(g))[1][2]) > 0.99
+                            and g.order >= 3 for g in symmetry.group.elements)
+    elev = 70 if vertical_rotation else 22
     scale_l = max(np.linalg.norm(p[3]) for p in panels) or 1.0
     scale_k = max(np.linalg.norm(p[4]) for p in panels) or 1.0
     lo = np.min([p[1].min(0) for p in panels], axis=0)
     hi = np.max([p[1].max(0) for p in panels], axis=0)
-    for ax, pts, com, gl, gk, _extent in panels:
-        centre = 0.5 * (pts.min(0) + pts.max(0))
+    for ax, _pts, com, gl, gk, _extent in panels:
+        centre = 0.5 * (lo + hi)  # one frame for all panels, so g's rotation/reflection of the copy shows
         half = 0.5 * float((hi - lo).max())
         for vec, c, scale in ((gl, "#d62728", scale_l), (gk, "#1f77b4", scale_k)):
             if np.linalg.norm(vec) > 1e-12:
@@ -139,12 +144,12 @@ def render_orbit(model, symmetry, q, v=None, *, geometry=None, path: str | os.Pa
         ax.set_xlim(centre[0] - half, centre[0] + half)
         ax.set_ylim(centre[1] - half, centre[1] + half)
         ax.set_zlim(centre[2] - half, centre[2] + half)
-        ax.set_box_aspect((1, 1, 1), zoom=1.45)
-        ax.view_init(elev=22, azim=-60)
+        ax.set_box_aspect((1, 1, 1), zoom=1.3)
+        ax.view_init(elev=elev, azim=-60)
         ax.set_axis_off()
-    fig.suptitle(title or f"{symmetry.robot_name}: orbit G.q, G = {symmetry.group.name} "
-                 "(arrows: CoM linear momentum red, angular momentum blue; each scaled to fit)", fontsize=11)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.9, wspace=0.0, hspace=0.05)
+    fig.suptitle(title or f"{symmetry.robot_name}: orbit G.q, G = {symmetry.group.name}\n"
+                 "CoM linear momentum (red) and angular momentum (blue), transformed by g", fontsize=10)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.84, wspace=0.0, hspace=0.05)
     if path is not None:
         fig.savefig(path, dpi=dpi)
     picture.figure = fig
