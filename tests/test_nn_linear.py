@@ -253,7 +253,7 @@ def test_compact_ext_layouts():
 
 
 @pytest.mark.parametrize("name", ["C2", "K4", "D4", "C3"])
-def test_lifted_product_matches_gather_path(name, monkeypatch):
+def test_lifted_products_match_gather_path(name, monkeypatch):
     import morphsym.nn.linear as lin_mod
 
     monkeypatch.setattr(lin_mod, "LIFT_MIN_ENTRIES", 0)
@@ -261,22 +261,33 @@ def test_lifted_product_matches_gather_path(name, monkeypatch):
     R = reps.regular(G)
     chi = sign_characters(G)[-1]
     signed = reps.tensor(R, sign_rep(G, chi))
-    for in_rep, out_rep in [(R * 3, R * 2), (signed * 2, signed * 3), (reps.tensor(R, R), R)]:
+    for in_rep, out_rep, has_out in [(R * 3, R * 2, True), (signed * 2, signed * 3, True),
+                                     (reps.tensor(R, R), R, False)]:
         layer = EquivariantLinear(in_rep, out_rep)
-        assert layer._lift is not None
+        assert layer._lift is not None and (layer._out_lift is not None) == has_out
         with torch.no_grad():
             layer.bias_coefficients.normal_()
         x = torch.randn(2, 3, in_rep.dim, requires_grad=True)
         outs = []
-        for factor in (1e9, 0.0):  # lifted, then gather
-            monkeypatch.setattr(lin_mod, "LIFT_ROWS_FACTOR", factor)
+        for path in ["gather", "lift"] + (["out_lift"] if has_out else []):
+            monkeypatch.setattr(layer, "_train_path", lambda rows, p=path: p)
             y = layer(x)
             grads = torch.autograd.grad(y.pow(2).sum(), [x, layer.coefficients, layer.bias_coefficients])
             outs.append((y.detach(), *grads))
-        for a, b in zip(*outs):
-            assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
-        assert max(equivariance_errors(layer, in_rep, out_rep, x.detach()[0])) < 1e-5
+            assert max(equivariance_errors(layer, in_rep, out_rep, x.detach()[0])) < 1e-5
+        for other in outs[1:]:
+            for a, b in zip(outs[0], other):
+                assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
     assert EquivariantLinear(R * 2, reps.trivial(G))._lift is None  # not bijective: gather path
+
+
+def test_train_path_cost_model():
+    G = groups.klein4()
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 512, R * 512)
+    assert layer._train_path(256) == "lift"  # N n d_out = 2M values vs 6M for the gather
+    assert layer._train_path(4096) == "gather"
+    assert layer._train_path(0) == "gather"
 
 
 def test_empty_batch_and_leading_dims_in_train_mode():

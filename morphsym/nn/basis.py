@@ -265,6 +265,11 @@ class LiftPlan:
     sigma[h, t]. With Z[n, h, b, t] = sigma[h, t] x[n, b * d_in + J[h, t]] (one gather, ``lift_index``),
     y[n, a * d_out + h] = sum_{b, t} C[a, b, t] Z[n, h, b, t] is ONE matmul with C = c.view(k_out, k_in r),
     and dL/dx = sum_h of the gradient on Z gathered back through ``fold_index``.
+
+    When every orbit also meets each block column once (square blocks, e.g. regular -> regular), the
+    output-side form applies too: V[n, j, t, a] = sum_b x[n, b, j] C[a, b, t] (one matmul), then
+    y[n, a, h] = sum_t sigma[h, t] V[n, J[h, t], t, a] (``out_gather``; its adjoint is ``out_back``).
+    It touches N (n + m d_in) values instead of N n d_out, which pays for narrow outputs.
     """
 
     d_out: int
@@ -275,6 +280,10 @@ class LiftPlan:
     lift_index: np.ndarray  # (d_out * k_in * r,) int32 into x's columns
     fold_index: np.ndarray  # (d_out * n,) int32 into Z's columns
     sigma: np.ndarray | None  # (d_out * k_in * r,) +-1 or None when all +1
+    out_gather: np.ndarray | None = None  # (d_out * r,) int32 into V's (j, t) slabs
+    out_back: np.ndarray | None = None  # (d_in * r,) int32 into y's (h) slabs
+    out_sigma: np.ndarray | None = None  # (d_out * r,) +-1 or None
+    out_sigma_back: np.ndarray | None = None  # (d_in * r,) +-1 or None
 
 
 def lift_plan(in_rep: Rep, out_rep: Rep) -> LiftPlan | None:
@@ -302,5 +311,14 @@ def lift_plan(in_rep: Rep, out_rep: Rep) -> LiftPlan | None:
     sigma = np.broadcast_to(sig[:, None, :], (d_out, k_in, r)).reshape(-1)
     h2, b2, j2 = np.meshgrid(np.arange(d_out), np.arange(k_in), np.arange(d_in), indexing="ij")
     fold = ((h2 * k_in + b2) * r + t[h2, j2]).reshape(-1)
-    return LiftPlan(d_out, d_in, k_out, k_in, r, lift.astype(np.int32), fold.astype(np.int32),
+    plan = LiftPlan(d_out, d_in, k_out, k_in, r, lift.astype(np.int32), fold.astype(np.int32),
                     None if np.all(sigma == 1) else sigma.astype(np.float32))
+    if d_out == d_in and np.all(np.sort(J, axis=0) == np.arange(d_in)[:, None]):
+        H = np.argsort(J, axis=0)  # H[j, t] = the row h with J[h, t] = j
+        tt = np.arange(r)[None, :]
+        plan.out_gather = (J * r + tt).reshape(-1).astype(np.int32)
+        plan.out_back = H.reshape(-1).astype(np.int32)
+        if not np.all(sig == 1):
+            plan.out_sigma = sig.reshape(-1).astype(np.float32)
+            plan.out_sigma_back = np.take_along_axis(sig, H, axis=0).reshape(-1).astype(np.float32)
+    return plan

@@ -38,8 +38,10 @@ class EquivariantShapeError(ValueError):
     """Raised when an input's shape does not match the layer's representation dimensions."""
 
 
-#: train-mode inputs with N rows use the lifted product when N * d_out <= LIFT_ROWS_FACTOR * out_features
+#: train mode takes the cheapest path by a cost model fitted on CPU timings: gather LIFT_ROWS_FACTOR * m n,
+#: input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) (values touched)
 LIFT_ROWS_FACTOR = 1.5
+OUT_LIFT_FACTOR = 2.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
@@ -137,6 +139,45 @@ class _LiftedLinear(torch.autograd.Function):
             if sigma is not None:
                 gz.mul_(sigma)
             gx = gz.index_select(1, fold).view(N, d_out, -1).sum(1)
+        return gx, gc, None, None, None, None, None
+
+
+class _OutputLiftedLinear(torch.autograd.Function):
+    """y = x W^T by the output-side form of a :class:`~morphsym.nn.basis.LiftPlan`, without forming W.
+
+    V = x.view(N d_in, k_in) @ Cm with Cm[b, (t, a)] = C[a, b, t]; y[n, a, h] = sum_t sigma V[n, J[h, t], t, a].
+    """
+
+    @staticmethod
+    def forward(ctx, x, coeffs, gather, back, sigma, sigma_back, dims):
+        d_in, r, k_in, k_out = dims
+        N = x.shape[0]
+        xp = x.view(N, k_in, d_in).transpose(1, 2).reshape(N * d_in, k_in)
+        cm = coeffs.view(k_out, k_in, r).permute(1, 2, 0).reshape(k_in, r * k_out)
+        v = (xp @ cm).view(N, d_in * r, k_out)
+        yg = v.index_select(1, gather)
+        if sigma is not None:
+            yg.mul_(sigma.view(1, -1, 1))
+        y = yg.view(N, d_in, r, k_out).sum(2).transpose(1, 2).reshape(N, k_out * d_in)
+        ctx.save_for_backward(xp, cm, back, sigma_back)
+        ctx.dims = (N, d_in, r, k_in, k_out)
+        return y
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, gy):
+        xp, cm, back, sigma_back = ctx.saved_tensors
+        N, d_in, r, k_in, k_out = ctx.dims
+        gY = gy.reshape(N, k_out, d_in).transpose(1, 2).contiguous()
+        gv = gY.index_select(1, back)
+        if sigma_back is not None:
+            gv.mul_(sigma_back.view(1, -1, 1))
+        gvm = gv.view(N * d_in, r * k_out)
+        gx = gc = None
+        if ctx.needs_input_grad[1]:
+            gc = (xp.t() @ gvm).view(k_in, r, k_out).permute(2, 0, 1).reshape(-1)
+        if ctx.needs_input_grad[0]:
+            gx = (gvm @ cm.t()).view(N, d_in, k_in).transpose(1, 2).reshape(N, k_in * d_in)
         return gx, gc, None, None, None, None, None
 
 
@@ -291,8 +332,8 @@ class _EquivariantMap(nn.Module):
         """Bytes held by the layer's basis buffers (index or dense basis, weight and bias)."""
         total = 0
         for b in (self.basis_index, self.basis_matrix, self.bias_index, self.bias_matrix,
-                  getattr(self, "lift_index", None), getattr(self, "fold_index", None),
-                  getattr(self, "lift_sigma", None)):
+                  *(getattr(self, k, None) for k in ("lift_index", "fold_index", "lift_sigma", "out_gather",
+                                                      "out_back", "out_sigma", "out_sigma_back"))):
             if b is not None:
                 total += b.numel() * b.element_size()
         return total
@@ -320,14 +361,26 @@ class EquivariantLinear(_EquivariantMap):
         big = in_rep.dim * out_rep.dim >= LIFT_MIN_ENTRIES
         plan = lift_plan(in_rep, out_rep) if self._signed and big else None
         self._lift = None if plan is None else (plan.d_out, plan.k_out)
+        self._out_lift = None if plan is None or plan.out_gather is None else (plan.d_in, plan.r, plan.k_in,
+                                                                                plan.k_out)
         for name, arr in (("lift_index", None if plan is None else plan.lift_index),
                           ("fold_index", None if plan is None else plan.fold_index),
-                          ("lift_sigma", None if plan is None else plan.sigma)):
+                          ("lift_sigma", None if plan is None else plan.sigma),
+                          ("out_gather", None if plan is None else plan.out_gather),
+                          ("out_back", None if plan is None else plan.out_back),
+                          ("out_sigma", None if plan is None else plan.out_sigma),
+                          ("out_sigma_back", None if plan is None else plan.out_sigma_back)):
             self.register_buffer(name, None if arr is None else torch.from_numpy(arr.copy()), persistent=False)
 
-    def _lift_pays(self, rows: int) -> bool:
-        """The lifted product touches N * n * d_out values instead of the m * n weight entries."""
-        return self._lift is not None and 0 < rows * self._lift[0] <= LIFT_ROWS_FACTOR * self.out_features
+    def _train_path(self, rows: int) -> str:
+        """"gather", "lift" or "out_lift": the cheapest by values touched (see LIFT_ROWS_FACTOR)."""
+        if self._lift is None or rows <= 0:
+            return "gather"
+        m, n = self.out_features, self.in_features
+        costs = {"gather": LIFT_ROWS_FACTOR * m * n, "lift": rows * n * self._lift[0]}
+        if self._out_lift is not None:
+            costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * self._out_lift[0])
+        return min(costs, key=costs.get)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() == 0 or x.shape[-1] != self.in_features:
@@ -335,10 +388,16 @@ class EquivariantLinear(_EquivariantMap):
                 f"EquivariantLinear expects inputs with last dimension in_rep.dim = {self.in_features}, "
                 f"got shape {tuple(x.shape)}")
         rows = x.numel() // max(self.in_features, 1)
-        if self._lift is not None and (self.training or torch.is_grad_enabled()) and self._lift_pays(rows):
+        path = self._train_path(rows) if self._lift is not None and (
+            self.training or torch.is_grad_enabled()) else "gather"
+        if path != "gather":
             c = self.coefficients
             x2 = x.reshape(rows, self.in_features)
-            y = _LiftedLinear.apply(x2, c, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
+            if path == "lift":
+                y = _LiftedLinear.apply(x2, c, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
+            else:
+                y = _OutputLiftedLinear.apply(x2, c, self.out_gather, self.out_back, self.out_sigma,
+                                              self.out_sigma_back, self._out_lift)
             b = self._expand_bias()
             if b is not None:
                 y = y + b
