@@ -26,3 +26,5 @@ def test_bench_figures_and_reps(capsys):
     assert "ratio matmul_s / gather_s" in capsys.readouterr().out
     assert main(["bench", "augment", "--n", "0"]) == 2
     assert "must be >= 1" in capsys.readouterr().err
+    assert main(["bench", "augment", "--n", "10", "--device", "no-such-device"]) == 2
+    assert "not available" in capsys.readouterr().err

@@ -59,7 +59,11 @@ def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", 
         raise ValueError(f"--n and --repeats must be >= 1, got {n} and {repeats}")
     rep = bench_rep(group, dim)
     G = rep.group
-    dev = torch.device(device)
+    try:
+        dev = torch.device(device)
+        torch.empty(1, device=dev)
+    except (RuntimeError, AssertionError) as exc:
+        raise ValueError(f"torch device {device!r} is not available here: {exc}") from None
     gen = torch.Generator().manual_seed(seed)
     x = torch.randn(int(n), rep.dim, generator=gen).to(dev)
     g = torch.randint(0, len(G), (int(n),), generator=gen).to(dev)

@@ -4,7 +4,7 @@
 >>> x_aug, g = augment_random(x, spec)            # x: (batch, spec.dim) or (batch, time, spec.dim)
 """
 
-from .augmentation import CPU_CHUNK_ROWS, augment, augment_labels, augment_random, random_elements
+from .augmentation import augment, augment_labels, augment_random, random_elements
 from .data import AugmentedDataset, augment_collate, augment_npz, augment_pair
 from .fields import (
     ObservableError,
@@ -23,7 +23,6 @@ from .fields import (
 from .spec import FIELD_NAMES, Field, ObservationSpec, field_rep, observation
 
 __all__ = [
-    "CPU_CHUNK_ROWS",
     "FIELD_NAMES",
     "AugmentedDataset",
     "Field",
