@@ -161,6 +161,8 @@ def test_dataset_wrapper_and_collate_use_the_same_g():
     for i in range(8):
         xa, ya, g = ds[i]
         assert torch.allclose(xa, augment(xs[i], spec, g)) and torch.allclose(ya, augment(ys[i], target, g))
+    xb, yb, gb = next(iter(torch.utils.data.DataLoader(ds, batch_size=8)))  # a map-style dataset for DataLoader
+    assert torch.allclose(xb, augment(xs[:8], spec, gb)) and torch.allclose(yb, augment(ys[:8], target, gb))
     collate = augment_collate(spec, target, generator=torch.Generator().manual_seed(6), return_g=True)
     loader = torch.utils.data.DataLoader(data, batch_size=10, collate_fn=collate)
     seen = set()
