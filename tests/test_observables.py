@@ -16,6 +16,7 @@ from morphsym.observables import (
     limb_stack_rep,
     momentum_rep,
     observation,
+    point_cloud_rep,
     pseudovector_rep,
     quaternion_rep,
     rotation_rep,
@@ -148,6 +149,12 @@ def test_limb_stack_permutes_limbs_and_rotates_each():
         assert np.allclose(rep.apply(g, feet.reshape(-1)), expect.reshape(-1))
     with pytest.raises(ObservableError, match="rep_limbs"):
         limb_stack_rep(None, vector_rep(sym.rep_E3))
+    cloud = np.random.default_rng(5).normal(size=(7, 3))
+    pc = point_cloud_rep(c3_e3(), 7)
+    for g in range(3):
+        assert np.allclose(pc.apply(g, cloud.reshape(-1)).reshape(7, 3), cloud @ c3_e3().matrix(g).T)
+    with pytest.raises(ObservableError, match="at least one point"):
+        point_cloud_rep(sym.rep_E3, 0)
 
 
 def test_height_map_reflects_grid_and_flips_values():

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..reps import Rep, RepError, direct_sum, tensor, trivial
+from ..reps import Rep, RepError, copies, direct_sum, tensor, trivial
 
 __all__ = [
     "ObservableError",
@@ -29,6 +29,7 @@ __all__ = [
     "quaternion_rep",
     "euler_rep",
     "limb_stack_rep",
+    "point_cloud_rep",
     "contact_state_rep",
     "contact_state_index",
     "height_map_rep",
@@ -122,6 +123,18 @@ def limb_stack_rep(rep_limbs: Rep, per_limb: Rep) -> Rep:
                               f"({rep_limbs.group.name} and {per_limb.group.name})")
     out = tensor(rep_limbs, per_limb)
     out.name = f"limbs(x){per_limb.name or 'rep'}"
+    return out
+
+
+def point_cloud_rep(rep_E3: Rep, n_points: int) -> Rep:
+    """A cloud of ``n_points`` points (n_points, 3) flattened point-major: every point maps to R p.
+
+    The point order is kept (a point cloud is a set; re-sort downstream if an order matters).
+    """
+    if int(n_points) < 1:
+        raise ObservableError(f"a point cloud needs at least one point, got {n_points}")
+    out = copies(vector_rep(rep_E3), int(n_points))
+    out.name = "point_cloud"
     return out
 
 
