@@ -115,3 +115,16 @@ def test_docs_worked_example_runs():
     exec(compile(code, "docs/observables.md", "exec"), env)
     rel = np.abs(env["h_of_aug"] - env["h_aug"]).max() / np.abs(env["h"]).max()
     assert rel <= 3 * max(env["robot"].symmetry.residuals["centroidal_momentum"]) + 1e-9
+
+
+def test_cos_sin_joint_field_on_mini_cheetah():
+    rob = load_robot("mini_cheetah")
+    sym = rob.symmetry
+    spec = rob.observation(["q_js_cos_sin"])
+    angles = rob.random_q_js(5, np.random.default_rng(4))
+
+    def cos_sin(a):
+        return np.stack([np.cos(a), np.sin(a)], axis=-1).reshape(a.shape[0], -1)
+
+    for g in range(len(sym.group)):
+        assert np.allclose(augment(cos_sin(angles), spec, g), cos_sin(sym.act_q(g, angles)))
