@@ -221,6 +221,7 @@ class IsotypicDecomposition:
     ``multiplicities[i]`` = k for ``irreps[i]``; ``offsets[i]`` = first column of irrep i in Q (columns
     ``offset + j * k + c``). When rho = copies(sigma, n_copies) (sigma of dim ``period``), ``local`` is
     sigma's decomposition and copy c = c_local * n_copies + copy; Q is then I (x) Q_sigma re-ordered.
+    ``local_Q`` is Q_sigma (period, period), equal to Q itself when period == dim.
     """
 
     rep: Rep
