@@ -187,3 +187,14 @@ def test_bench_json_keys(capsys):
     for r in lines:
         assert set(r) == {"group", "width", "batch", "train_ratio", "fwd_ratio"}
         assert r["width"] == 16 and r["batch"] == 4 and r["train_ratio"] > 0 and r["fwd_ratio"] > 0
+
+
+def test_cli_forwards_to_isotypic_bench(capsys):
+    from morphsym.cli.main import main
+
+    rc = main(["bench", "layers", "--isotypic", "--json", "--groups", "C2xC2xC2", "--widths", "16", "--batches", "2",
+               "--repeats", "1"])
+    assert rc == 0
+    rows = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
+    assert len(rows) == 1 and rows[0]["group"] == "C2xC2xC2"
+    assert main(["bench", "layers", "--isotypic", "--groups", "Q8"]) == 2  # unknown group: one-line error
