@@ -79,3 +79,26 @@ def test_headless_chromium_sees_the_robots(viewer, tmp_path):
     saturation = canvas.max(axis=2) - canvas.min(axis=2)
     tinted = int((saturation > 0.2).sum())  # the copies are tinted; the grid and background are grey/white
     assert tinted > 300, f"only {tinted} tinted pixels: the robots were not drawn"
+
+
+def test_skeleton_viewer_for_a_robot_without_meshes():
+    robots = pytest.importorskip("morphsym.robots")
+    if not hasattr(robots, "load_robot"):
+        pytest.skip("morphsym.robots.load_robot is not available")
+    import pinocchio as pin
+
+    from morphsym.viz.geometry import skeleton
+
+    v = OrbitViewer(robots.load_robot("trifinger"), port=_free_port())
+    try:
+        assert not v.geometry.has_meshes and len(v.symmetry.group) == 3
+        configs = v.set_joint_angles(np.full(len(v.sliders), 0.3))
+        data = v.model.createData()
+        pin.forwardKinematics(v.model, data, configs[1].q)
+        pin.updateFramePlacements(v.model, data)
+        np.testing.assert_allclose(np.asarray(v.skeletons[1].points), skeleton(v.model, data)[0], atol=1e-5)
+        v.show_planes.value = False
+        v.update()
+        assert all(handle is None for _, _, handle in v.planes)
+    finally:
+        v.stop()
