@@ -132,20 +132,22 @@ def test_uniform_fast_path_and_state_dict():
 
 
 def test_init_matches_orbit_rule_variance():
-    """E ||W||_F^2 = m / gamma under the orbit rule (fan_in); the isotypic init reproduces it."""
+    """E ||W||_F^2 = m / gamma (fan_in) or n / gamma (fan_out) under the orbit rule; the isotypic init matches."""
     torch.manual_seed(3)
     G = klein4()
     reg = regular(G)
-    for a, b in [(reg * 32, reg * 32), (direct_sum(reg * 4, trivial(G, 3)), reg * 32)]:
+    cases = [(reg * 32, reg * 16, "fan_in"), (reg * 16, reg * 32, "fan_out"),
+             (direct_sum(reg * 4, trivial(G, 3)), reg * 32, "fan_in")]
+    for a, b, mode in cases:
         norms_iso, norms_orb = [], []
         for _ in range(8):
             lay = IsotypicLinear(a, b)
-            lay.reset_parameters(nonlinearity="relu")
+            lay.reset_parameters(mode=mode, nonlinearity="relu")
             norms_iso.append(float(lay.dense_weight()[0].pow(2).sum()))
             ref = EquivariantLinear(a, b)
-            ref.reset_parameters(nonlinearity="relu")
+            ref.reset_parameters(mode=mode, nonlinearity="relu")
             norms_orb.append(float(ref.weight.detach().pow(2).sum()))
-        expected = b.dim / 0.5
+        expected = (b.dim if mode == "fan_in" else a.dim) / 0.5
         assert abs(np.mean(norms_iso) / expected - 1) < 0.1
         assert abs(np.mean(norms_iso) / np.mean(norms_orb) - 1) < 0.1
 
