@@ -40,8 +40,8 @@ class EquivariantShapeError(ValueError):
 
 #: train mode takes the cheapest path by a cost model fitted on CPU timings: gather LIFT_ROWS_FACTOR * m n,
 #: input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) (values touched)
-LIFT_ROWS_FACTOR = 1.5
-OUT_LIFT_FACTOR = 2.0
+LIFT_ROWS_FACTOR = 2.0
+OUT_LIFT_FACTOR = 1.5
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
