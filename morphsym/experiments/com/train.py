@@ -11,7 +11,7 @@ coordinates), ``lin_cos`` / ``ang_cos`` (mean cosine similarity of predicted vs 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +142,3 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
                               standardizer={"x": sx.to_dict(), "y": sy.to_dict()}, dataset=ds.meta)
     return row
 
-
-def with_overrides(cfg: RunConfig, **kw) -> RunConfig:
-    """A copy of ``cfg`` with some fields replaced (validated again)."""
-    return replace(cfg, **kw)
