@@ -113,14 +113,14 @@ class _LiftedLinear(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x, coeffs, lift, fold, sigma, d_out: int, k_out: int):
+    def forward(ctx, x, coeffs, bias, lift, fold, sigma, d_out: int, k_out: int):
         N = x.shape[0]
         z = x.index_select(1, lift)
         if sigma is not None:
             z.mul_(sigma)
         zv = z.view(N * d_out, -1)
         cm = coeffs.view(k_out, -1)
-        y = (zv @ cm.t()).view(N, d_out, k_out).transpose(1, 2).reshape(N, d_out * k_out)
+        y = _transpose_add((zv @ cm.t()).view(N, d_out, k_out), bias, k_out, d_out)
         ctx.save_for_backward(zv, cm, fold, sigma)
         ctx.dims = (N, d_out, k_out)
         return y
@@ -139,7 +139,19 @@ class _LiftedLinear(torch.autograd.Function):
             if sigma is not None:
                 gz.mul_(sigma)
             gx = gz.index_select(1, fold).view(N, d_out, -1).sum(1)
-        return gx, gc, None, None, None, None, None
+        gb = gy.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gc, gb, None, None, None, None, None
+
+
+def _transpose_add(y: torch.Tensor, bias: torch.Tensor | None, k_out: int, d: int) -> torch.Tensor:
+    """(N, d, k_out) -> (N, k_out * d) in output order (a * d + h), adding the bias in the same pass."""
+    N = y.shape[0]
+    yt = y.transpose(1, 2)
+    if bias is None:
+        return yt.reshape(N, k_out * d)
+    out = y.new_empty((N, k_out, d))
+    torch.add(yt, bias.view(k_out, d), out=out)
+    return out.view(N, k_out * d)
 
 
 class _OutputLiftedLinear(torch.autograd.Function):
@@ -149,7 +161,7 @@ class _OutputLiftedLinear(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x, coeffs, gather, back, sigma, sigma_back, dims):
+    def forward(ctx, x, coeffs, bias, gather, back, sigma, sigma_back, dims):
         d_in, r, k_in, k_out = dims
         N = x.shape[0]
         xp = x.view(N, k_in, d_in).transpose(1, 2).reshape(N * d_in, k_in)
@@ -158,7 +170,7 @@ class _OutputLiftedLinear(torch.autograd.Function):
         yg = v.index_select(1, gather)
         if sigma is not None:
             yg.mul_(sigma.view(1, -1, 1))
-        y = yg.view(N, d_in, r, k_out).sum(2).transpose(1, 2).reshape(N, k_out * d_in)
+        y = _transpose_add(yg.view(N, d_in, r, k_out).sum(2), bias, k_out, d_in)
         ctx.save_for_backward(xp, cm, back, sigma_back)
         ctx.dims = (N, d_in, r, k_in, k_out)
         return y
@@ -178,7 +190,8 @@ class _OutputLiftedLinear(torch.autograd.Function):
             gc = (xp.t() @ gvm).view(k_in, r, k_out).permute(2, 0, 1).reshape(-1)
         if ctx.needs_input_grad[0]:
             gx = (gvm @ cm.t()).view(N, d_in, k_in).transpose(1, 2).reshape(N, k_in * d_in)
-        return gx, gc, None, None, None, None, None
+        gb = gy.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gc, gb, None, None, None, None, None
 
 
 def signed_gather(coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool = True,
@@ -391,16 +404,13 @@ class EquivariantLinear(_EquivariantMap):
         path = self._train_path(rows) if self._lift is not None and (
             self.training or torch.is_grad_enabled()) else "gather"
         if path != "gather":
-            c = self.coefficients
+            c, b = self.coefficients, self._expand_bias()
             x2 = x.reshape(rows, self.in_features)
             if path == "lift":
-                y = _LiftedLinear.apply(x2, c, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
+                y = _LiftedLinear.apply(x2, c, b, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
             else:
-                y = _OutputLiftedLinear.apply(x2, c, self.out_gather, self.out_back, self.out_sigma,
+                y = _OutputLiftedLinear.apply(x2, c, b, self.out_gather, self.out_back, self.out_sigma,
                                               self.out_sigma_back, self._out_lift)
-            b = self._expand_bias()
-            if b is not None:
-                y = y + b
             return y.reshape(x.shape[:-1] + (self.out_features,))
         w, b = self.expanded()
         return F.linear(x, w, b)
