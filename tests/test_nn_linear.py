@@ -320,3 +320,20 @@ def test_custom_gather_matches_native(has_negative, has_zero):
     (gr,) = torch.autograd.grad(ref, c, g)
     assert torch.equal(got, ref)
     assert torch.allclose(gc, gr)
+
+
+def test_eval_mode_with_gradients_and_checkpoint_roundtrip(tmp_path):
+    G = groups.klein4()
+    R = reps.regular(G)
+    layer = EquivariantLinear(R * 4, R * 2).eval()
+    x = torch.randn(3, 16)
+    for _ in range(2):  # no stale graph is reused between backward passes in eval mode
+        layer.zero_grad()
+        layer(x).pow(2).sum().backward()
+        assert layer.coefficients.grad.abs().sum() > 0
+    path = tmp_path / "layer.pt"
+    torch.save(layer.state_dict(), path)
+    other = EquivariantLinear(R * 4, R * 2)
+    other.load_state_dict(torch.load(path, weights_only=True))
+    with torch.no_grad():
+        assert torch.allclose(other(x), layer(x))
