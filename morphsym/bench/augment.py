@@ -75,22 +75,28 @@ def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", 
         if dev.type == "cuda":
             torch.cuda.synchronize(dev)
 
+    def empty(*shape):
+        # on CPU the same allocation as the gather path's output (NumPy memory, huge-page advice)
+        if dev.type == "cpu":
+            return torch.from_numpy(np.empty(shape, dtype=np.float32))
+        return torch.empty(shape, device=dev)
+
     def gather():
         return augment(x, rep, g)
 
     def stacked_full():
-        blocks = (x @ stacked).reshape(-1, len(G), rep.dim)
-        return torch.take_along_dim(blocks, g[:, None, None], dim=1)[:, 0]
+        blocks = torch.matmul(x, stacked, out=empty(x.shape[0], len(G) * rep.dim)).view(-1, len(G), rep.dim)
+        return torch.take_along_dim(blocks, g[:, None, None], dim=1, out=empty(x.shape[0], 1, rep.dim))[:, 0]
 
     def stacked_chunked():
-        out = torch.empty_like(x)
+        out = empty(*x.shape)
         for s in range(0, x.shape[0], chunk_rows):
             blocks = (x[s:s + chunk_rows] @ stacked).reshape(-1, len(G), rep.dim)
             out[s:s + chunk_rows] = torch.take_along_dim(blocks, g[s:s + chunk_rows, None, None], dim=1)[:, 0]
         return out
 
     def masked():
-        out = torch.empty_like(x)
+        out = empty(*x.shape)
         for a, m in enumerate(masks):
             out[m] = x[m] @ mats[a].T
         return out

@@ -155,10 +155,10 @@ def _augment_torch(x, tab: _Tables, g):
     grad = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and not grad and x.dtype in _NUMPY_DTYPES:
         # CPU: the chunked NumPy kernel (single-threaded, cache-resident index rows) on a zero-copy view
-        out = torch.empty(x.shape, dtype=x.dtype)
-        g_np = idx if single else idx.numpy()
-        _rows_kernel(x.detach().numpy(), tab, g_np, single, out.numpy())
-        return out
+        xn = x.detach().numpy()
+        out = np.empty(xn.shape, dtype=xn.dtype)  # NumPy memory: huge-page advice, far fewer page faults
+        _rows_kernel(xn, tab, idx if single else idx.numpy(), single, out)
+        return torch.from_numpy(out)
     t = tab.torch_tables(x.device, x.dtype)
     if single:
         idx = torch.full((), idx, dtype=torch.int64, device=x.device)
