@@ -200,11 +200,16 @@ def plot_init_study(result: InitStudyResult, path: str | os.PathLike, dpi: int =
                        and row["activation"] == activation] for m in ("MLP", "EMLP")}
             ax.set_title(f"{activation} — {INITS[init][0]}\nVar(y) layer 1 -> 10: MLP {var['MLP'][0]:.2g} -> "
                          f"{var['MLP'][-1]:.2g}, EMLP {var['EMLP'][0]:.2g} -> {var['EMLP'][-1]:.2g}", fontsize=8.5)
+            spread = max(max(v) / min(v) for v in var.values() if min(v) > 0)
+            if spread > 1e3:  # vanishing/exploding: a symmetric-log axis keeps every layer visible
+                floor = min(min(v) for v in var.values())
+                ax.set_yscale("symlog", linthresh=float(np.sqrt(floor)))
+                ax.set_ylabel("activation value (symlog)" if c == 0 else "")
             ax.set_xticks(np.arange(1, len(var["MLP"]) + 1))
             ax.tick_params(labelsize=7)
             if r == len(INITS) - 1:
                 ax.set_xlabel("hidden layer")
-            if c == 0:
+            if c == 0 and spread <= 1e3:
                 ax.set_ylabel("activation value")
             if r == 0 and c == 0:
                 ax.legend(fontsize=8, loc="upper right")
