@@ -125,8 +125,7 @@ def _endomorphism_basis(psi: np.ndarray) -> np.ndarray:
     """Orthogonal-matrix basis of {X : psi(g) X = X psi(g)}: E_0 = I, then Gram-Schmidt in <.,.>_F."""
     n, d, _ = psi.shape
     proj = np.einsum("gij,gkl->ikjl", psi, psi).reshape(d * d, d * d) / n  # vec(psi X psi^T), row-major
-    w, v = np.linalg.eigh((proj + proj.T) / 2)
-    cands = [v[:, i].reshape(d, d) for i in np.flatnonzero(w > 0.5)]
+    cands = [proj[:, i].reshape(d, d) for i in range(d * d)]  # columns of the projector: a canonical spanning set
     basis = [np.eye(d)]
     for X in cands:
         for E in basis:
@@ -135,6 +134,26 @@ def _endomorphism_basis(psi: np.ndarray) -> np.ndarray:
         if nrm > 1e-6:
             basis.append(X * (np.sqrt(d) / nrm))
     return np.stack(basis)
+
+
+def _canonical_basis(B: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of span(B) that depends only on the subspace: Gram-Schmidt of the columns of B B^T.
+
+    Eigenvectors of a degenerate eigenvalue are arbitrary (they change with the LAPACK build); the projector is
+    not, so irreps and changes of basis (and the meaning of saved blocks) are reproducible across machines.
+    """
+    P = B @ B.T
+    out: list[np.ndarray] = []
+    for j in range(P.shape[0]):
+        v = P[:, j].copy()
+        for u in out:
+            v -= (u @ v) * u
+        nrm = np.linalg.norm(v)
+        if nrm > 1e-6:
+            out.append(v / nrm)
+            if len(out) == B.shape[1]:
+                break
+    return np.stack(out, axis=1)
 
 
 def _split_irreducible(mats: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
@@ -172,6 +191,7 @@ def real_irreps(G: FiniteGroup) -> tuple[RealIrrep, ...]:
         X2 = rng.standard_normal((n, n))
         A2 = _commutant_average(R, X2 + X2.T)
         for B in _split_irreducible(R, rng):
+            B = _canonical_basis(B)
             psi = np.einsum("ia,gij,jb->gab", B, R, B)
             chi = np.trace(psi, axis1=1, axis2=2)
             T = int(round(character_inner(G, chi, chi)))
@@ -323,15 +343,14 @@ def _block_intertwiners(mats: np.ndarray, ir: RealIrrep, k: int) -> np.ndarray:
     d = ir.dim
     psi = ir.matrices
     proj = np.einsum("gij,gkl->ikjl", mats, psi).reshape(b * d, b * d) / n  # vec(rho T psi^T), row-major
-    proj = (proj + proj.T) / 2
-    w, v = np.linalg.eigh(proj)
-    cands = [v[:, i].reshape(b, d) for i in np.flatnonzero(w > 0.5)[::-1]]
+    # the projector's columns, in order, span Hom_G(psi, rho): a canonical (basis-choice free) spanning set
+    cands = (proj[:, i].reshape(b, d) for i in range(b * d))
     Ts: list[np.ndarray] = []
     for H in cands:
         for T in Ts:
             H = H - T @ (T.T @ H)
         lam = float(np.sum(H * H)) / d
-        if lam > 1e-8:
+        if lam > 1e-6:
             Ts.append(H / np.sqrt(lam))
         if len(Ts) == k:
             break

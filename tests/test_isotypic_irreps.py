@@ -125,3 +125,16 @@ def test_bad_input():
         real_irreps("K4")
     with pytest.raises(IrrepError, match="Rep"):
         isotypic_decomposition(np.eye(3))
+
+
+def test_canonical_basis_does_not_depend_on_the_eigenvector_choice():
+    """Saved blocks keep their meaning across machines: bases come from projectors, not from eigenvectors."""
+    from morphsym.irreps import _canonical_basis
+
+    rng = np.random.default_rng(0)
+    B, _ = np.linalg.qr(rng.standard_normal((8, 3)))
+    R, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    np.testing.assert_allclose(_canonical_basis(B), _canonical_basis(B @ R), atol=1e-12)
+    # D4's 2-d irrep comes out as the rotations / reflections of the square
+    E = [ir for ir in real_irreps(dihedral(4)) if ir.dim == 2][0]
+    np.testing.assert_allclose(E.matrices[1], [[0.0, -1.0], [1.0, 0.0]], atol=1e-12)
