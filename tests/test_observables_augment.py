@@ -192,6 +192,12 @@ def test_augment_errors():
         augment(x, spec, "zz")
     with pytest.raises(ObservableError, match="Rep or an ObservationSpec"):
         augment(x, "spec", 0)
+    with pytest.raises(ObservableError, match="dtype float64"):
+        augment(np.zeros((4, spec.dim), np.float32), spec, 0, out=np.zeros((4, spec.dim)))
+    with pytest.raises(ObservableError, match="C-contiguous"):
+        augment(np.zeros((4, spec.dim)), spec, 0, out=np.zeros((spec.dim, 4)).T)
+    with pytest.raises(ObservableError, match="only supported for NumPy"):
+        augment(x, spec, 0, out=np.zeros((4, spec.dim)))
     with pytest.raises(ObservableError, match="torch.Generator"):
         augment_random(x, spec, generator=np.random.default_rng(0))
 

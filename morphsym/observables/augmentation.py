@@ -4,7 +4,8 @@ For a signed-permutation rep this is one gather with per-sample index rows ``per
 ``signs[g_n]`` (plus a per-element bias ``x0 - rho(g) x0`` for affine fields); dense reps fall back to one
 stacked matrix product. On CPU (NumPy arrays, and torch CPU tensors through a zero-copy NumPy view) the rows
 are processed in cache-sized chunks, each chunk one gather + one multiply: the per-sample index rows stay in
-cache and no multi-threaded small ops contend for the cores. Torch tensors on other devices (or that need
+cache, no multi-threaded small ops contend for the cores, and the output is NumPy-allocated (huge-page
+advice, few page faults) and returned as a tensor sharing that memory. Torch tensors on other devices (or that need
 gradients) take one torch gather over the whole batch. NumPy arrays may be memory-mapped from disk and
 written chunk by chunk into ``out``.
 
@@ -196,7 +197,7 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
     D = tab.dim
     x2 = x.reshape(-1, D)
     out2 = out.reshape(-1, D)
-    if not np.shares_memory(out2, out) and out.size:
+    if out.size and not np.may_share_memory(out2, out):
         raise ObservableError("'out' must be a C-contiguous array")
     n = x2.shape[0]
     lead = x.shape[:-1]
@@ -245,6 +246,8 @@ def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
         raise ObservableError(f"'out' has shape {tuple(out.shape)}, data has shape {tuple(x.shape)}")
     elif not out.flags.c_contiguous:
         raise ObservableError("'out' must be a C-contiguous array")
+    elif out.dtype != x.dtype:
+        raise ObservableError(f"'out' has dtype {out.dtype}, data has dtype {x.dtype}")
     _rows_kernel(x, tab, idx, single, out)
     return out
 
