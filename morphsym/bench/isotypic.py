@@ -10,12 +10,15 @@ isotypic are interleaved and the minima compared: ratio = isotypic time / dense 
 
 ``--json`` prints one object per line with keys ``group``, ``width``, ``batch``, ``train_ratio``, ``fwd_ratio``.
 ``--sweep`` also times the orbit-basis EMLP over widths (where the isotypic path starts to pay).
+On CPU, when the load average exceeds the number of cores, timing uses 1 thread unless ``--threads`` is given
+(a note goes to stderr).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -86,7 +89,7 @@ def compare(models: dict[str, nn.Module], x: torch.Tensor, repeats: int, device:
 
 
 def bench_case(group_name: str, width: int, batch: int, repeats: int, device: torch.device,
-               num_layers: int = 3, with_orbit: bool = False) -> dict:
+               num_layers: int = 3, with_orbit: bool = False) -> tuple[dict, dict]:
     """Times of the dense MLP, the isotypic EMLP (and optionally the orbit EMLP) for one configuration."""
     from ..nn.isotypic import IsotypicEMLP
     from ..reps import regular
@@ -110,6 +113,13 @@ def bench_case(group_name: str, width: int, batch: int, repeats: int, device: to
     return row, t
 
 
+def _oversubscribed() -> bool:
+    try:
+        return os.getloadavg()[0] > (os.cpu_count() or 1)
+    except OSError:  # no load average on this platform
+        return False
+
+
 def _fmt_ms(s: float) -> str:
     return f"{1e3 * s:9.2f}"
 
@@ -122,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--groups", nargs="+", default=list(GROUPS), help="groups to time (default: K4 C2 C2xC2xC2)")
     ap.add_argument("--widths", nargs="+", type=int, default=None, help="hidden widths (default 2048)")
     ap.add_argument("--batches", nargs="+", type=int, default=None, help="batch sizes (default 256 4096)")
-    ap.add_argument("--repeats", type=int, default=None, help="timed trials per model (median)")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    ap.add_argument("--repeats", type=int, default=None, help="timed trials per model (the minimum is reported)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch CPU threads (default: torch's choice, or 1 when the load average exceeds the cores)")
     ap.add_argument("--sweep", action="store_true", help="widths 64..2048 at batch 256, with the orbit EMLP too")
     args = ap.parse_args(argv)
     device = torch.device(args.device)
@@ -135,10 +146,24 @@ def main(argv: list[str] | None = None) -> int:
         widths, batches = args.widths or [256], args.batches or [64]
     else:
         widths, batches = args.widths or [2048], args.batches or [256, 4096]
+    prev_threads = torch.get_num_threads()
+    try:
+        return _run(args, device, widths, batches)
+    finally:
+        torch.set_num_threads(prev_threads)
+
+
+def _run(args, device: torch.device, widths: list[int], batches: list[int]) -> int:
     if args.threads is not None:
         if args.threads < 1:
             raise ValueError(f"--threads must be >= 1, got {args.threads}")
         torch.set_num_threads(args.threads)
+    elif device.type == "cpu" and _oversubscribed():
+        # with other jobs holding the cores every parallel region can wait a scheduler quantum, which
+        # penalizes the path with more (smaller) kernels; one thread measures the work instead
+        print(f"morphsym bench: load average {os.getloadavg()[0]:.1f} exceeds {os.cpu_count()} cores; timing "
+              "with 1 thread (pass --threads N to override)", file=sys.stderr)
+        torch.set_num_threads(1)
     torch.manual_seed(0)
     if not args.json:
         cols = ("group       width  batch  dense_fwd_ms  iso_fwd_ms  dense_train_ms  iso_train_ms  fwd_ratio  "
