@@ -116,11 +116,6 @@ def _lru_put(cache: OrderedDict, key, value) -> None:
 
 
 # --------------------------------------------------------------------------------------------- irreps
-def _commutant_average(mats: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """(1/|G|) sum_g M_g X M_g^T: a matrix commuting with every M_g."""
-    return np.einsum("gij,jk,glk->il", mats, X, mats, optimize=True) / mats.shape[0]
-
-
 def _endomorphism_basis(psi: np.ndarray) -> np.ndarray:
     """Orthogonal-matrix basis of {X : psi(g) X = X psi(g)}: E_0 = I, then Gram-Schmidt in <.,.>_F."""
     n, d, _ = psi.shape
@@ -156,11 +151,19 @@ def _canonical_basis(B: np.ndarray) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
-def _split_irreducible(mats: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
-    """Orthonormal bases of irreducible invariant subspaces that together span R^dim."""
-    dim = mats.shape[1]
+def _perm_commutant_average(perms: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """(1/|G|) sum_g R(g) X R(g)^T for permutation matrices, (R X R^T)[i, j] = X[p[i], p[j]]: O(|G| n^2)."""
+    out = np.zeros_like(X)
+    for p in perms:
+        out += X[np.ix_(p, p)]
+    return out / len(perms)
+
+
+def _split_irreducible(perms: np.ndarray, rng: np.random.Generator) -> list[np.ndarray]:
+    """Orthonormal bases of irreducible invariant subspaces (of a permutation rep) that together span R^dim."""
+    dim = perms.shape[1]
     X = rng.standard_normal((dim, dim))
-    A = _commutant_average(mats, X + X.T)
+    A = _perm_commutant_average(perms, X + X.T)
     w, V = np.linalg.eigh((A + A.T) / 2)
     tol = 1e-7 * max(1.0, float(np.abs(w).max()))
     groups, start = [], 0
@@ -182,17 +185,17 @@ def real_irreps(G: FiniteGroup) -> tuple[RealIrrep, ...]:
     hit = _lru_get(_IRREP_CACHE, key)
     if hit is not None and hit[0] is G:
         return hit[1]
-    R = regular(G).matrices()
+    P = regular(G).perms
     n = len(G)
     for attempt in range(8):
         rng = np.random.default_rng(1234 + attempt)
         found: dict[tuple, tuple[np.ndarray, int, int]] = {}
         ok = True
         X2 = rng.standard_normal((n, n))
-        A2 = _commutant_average(R, X2 + X2.T)
-        for B in _split_irreducible(R, rng):
+        A2 = _perm_commutant_average(P, X2 + X2.T)
+        for B in _split_irreducible(P, rng):
             B = _canonical_basis(B)
-            psi = np.einsum("ia,gij,jb->gab", B, R, B)
+            psi = np.einsum("ia,gib->gab", B, B[P])  # psi(g) = B^T R(g) B with (R(g) B)[i] = B[p_g[i]]
             chi = np.trace(psi, axis1=1, axis2=2)
             T = int(round(character_inner(G, chi, chi)))
             d = B.shape[1]
@@ -359,13 +362,25 @@ def _block_intertwiners(mats: np.ndarray, ir: RealIrrep, k: int) -> np.ndarray:
     return np.stack(Ts, axis=2).reshape(b, d * k)
 
 
-def _decompose_dense(mats: np.ndarray, irreps: tuple[RealIrrep, ...], G: FiniteGroup, blocks: list[np.ndarray]):
+def _block_matrices(rep: Rep, rows: np.ndarray, mats: np.ndarray | None) -> np.ndarray:
+    """rho(g) restricted to the invariant coordinate block ``rows``, (|G|, b, b)."""
+    if mats is not None:
+        return mats[:, rows[:, None], rows[None, :]]
+    local = -np.ones(rep.dim, np.int64)
+    local[rows] = np.arange(len(rows))
+    n, b = len(rep.group), len(rows)
+    out = np.zeros((n, b, b))
+    out[np.arange(n)[:, None], np.arange(b)[None, :], local[rep.perms[:, rows]]] = rep.signs[:, rows]
+    return out
+
+
+def _decompose_blocks(rep: Rep, irreps: tuple[RealIrrep, ...], blocks: list[np.ndarray], mats: np.ndarray | None):
     """Q (dim, dim), multiplicities, offsets from per-block intertwiners; copies enumerated block-major."""
-    dim = mats.shape[1]
+    G, dim = rep.group, rep.dim
     parts: list[list[tuple[np.ndarray, np.ndarray, int]]] = [[] for _ in irreps]  # (rows, Q_block, k)
     local_cache: dict[bytes, list[tuple[np.ndarray, int]]] = {}
     for rows in blocks:
-        sub = mats[:, rows[:, None], rows[None, :]]
+        sub = _block_matrices(rep, rows, mats)
         key = np.round(sub, 9).tobytes() + bytes(str(sub.shape), "ascii")
         if key not in local_cache:
             chi = np.trace(sub, axis1=1, axis2=2)
@@ -439,10 +454,12 @@ def isotypic_decomposition(rep: Rep) -> IsotypicDecomposition:
         offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         out = IsotypicDecomposition(rep, irreps, mult, offsets, p, kc, loc.local_Q, loc)
     else:
-        mats = rep.matrices()
-        blocks = _signed_perm_orbits(rep.perms) if rep.is_signed_perm else _connected_blocks(
-            np.abs(mats) > 1e-12)
-        Q, mult, offsets = _decompose_dense(mats, irreps, G, blocks)
+        if rep.is_signed_perm:
+            mats, blocks = None, _signed_perm_orbits(rep.perms)
+        else:
+            mats = rep.matrices()
+            blocks = _connected_blocks(np.abs(mats) > 1e-12)
+        Q, mult, offsets = _decompose_blocks(rep, irreps, blocks, mats)
         out = IsotypicDecomposition(rep, irreps, mult, offsets, rep.dim, 1, Q)
     _lru_put(_DECOMP_CACHE, key, out)
     return out
