@@ -200,3 +200,20 @@ def test_cli_forwards_to_isotypic_bench(capsys):
     rows = [json.loads(s) for s in capsys.readouterr().out.strip().splitlines()]
     assert len(rows) == 1 and rows[0]["group"] == "C2xC2xC2"
     assert main(["bench", "layers", "--isotypic", "--groups", "Q8"]) == 2  # unknown group: one-line error
+
+
+def test_dense_reps_beyond_the_orbit_layer_guard():
+    """A wide non-permutation rep: the orbit layer refuses it (dense fallback guard), the isotypic one works."""
+    from morphsym.irreps import real_irreps
+    from morphsym.reps import Rep, copies
+
+    G = dihedral(4)
+    E = [ir for ir in real_irreps(G) if ir.dim == 2][0]
+    R, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((2, 2)))
+    rot = Rep(G, matrices=np.einsum("ij,gjk,lk->gil", R, E.matrices, R))  # not a signed permutation
+    a, b = copies(rot, 40), regular(G) * 8
+    with pytest.raises(ValueError, match="dense-fallback limit"):
+        EquivariantLinear(a, b)
+    lay = IsotypicLinear(a, b)
+    assert lay.num_params == hom_dim(a, b) == 40 * 8 * 2
+    assert _rel_equiv_error(lay, a, b, torch.randn(4, a.dim)) < 1e-5
