@@ -18,8 +18,8 @@ def test_bench_augment_json_keys_exactly(capsys):
 
 def test_bench_figures_and_reps(capsys):
     res = run_augment_benchmark(n=2000, dim=60, group="k4", repeats=1)
-    assert res["dim"] == 60 and res["group"] == "K4" and set(res["baselines"]) == {"stacked", "stacked_chunked",
-                                                                                    "masked"}
+    assert res["dim"] == 60 and res["group"] == "K4"
+    assert {k.split("/")[0] for k in res["baselines"]} == {"stacked", "masked"} and "masked/1t" in res["baselines"]
     assert res["matmul_s"] == min(res["baselines"].values())
     assert bench_rep("c2", 54).is_signed_perm and not bench_rep("c2", 54).is_permutation
     assert main(["bench", "augment", "--n", "500", "--repeats", "1"]) == 0

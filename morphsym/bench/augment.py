@@ -3,9 +3,9 @@
 Gather path: :func:`morphsym.observables.augment` (one gather with per-sample index rows ``perm[g_n]`` and one
 sign multiply, in cache-sized chunks on CPU). Dense baselines (the strongest of which is reported as
 ``matmul_s``): (a) the paper's E.1 - stack all |G| matrices, one matrix-matrix product x @ [M_0^T | ... ],
-then pick each sample's block; (b) the same in cache-sized chunks; (c) a per-element masked matmul
-``out[g == a] = x[g == a] @ M_a^T``. All paths are timed in the same run (best of ``repeats``) and checked
-against each other.
+then pick each sample's block; (b) a per-element masked matmul ``out[g == a] = x[g == a] @ M_a^T``; each at
+torch's default thread count and single-threaded. All paths are timed in the same run (best of ``repeats``),
+write to the same kind of output memory, and are checked against each other.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def _best(fn, repeats: int, sync) -> tuple[float, object]:
 
 
 def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", repeats: int = 3,
-                          device: str = "cpu", seed: int = 0, chunk_rows: int = 16384) -> dict:
+                          device: str = "cpu", seed: int = 0) -> dict:
     """Time gather vs dense-matmul augmentation; returns figures (seconds) and ``ratio = matmul_s / gather_s``."""
     import torch
 
@@ -88,13 +88,6 @@ def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", 
         blocks = torch.matmul(x, stacked, out=empty(x.shape[0], len(G) * rep.dim)).view(-1, len(G), rep.dim)
         return torch.take_along_dim(blocks, g[:, None, None], dim=1, out=empty(x.shape[0], 1, rep.dim))[:, 0]
 
-    def stacked_chunked():
-        out = empty(*x.shape)
-        for s in range(0, x.shape[0], chunk_rows):
-            blocks = (x[s:s + chunk_rows] @ stacked).reshape(-1, len(G), rep.dim)
-            out[s:s + chunk_rows] = torch.take_along_dim(blocks, g[s:s + chunk_rows, None, None], dim=1)[:, 0]
-        return out
-
     def masked():
         out = empty(*x.shape)
         for a, m in enumerate(masks):
@@ -105,14 +98,21 @@ def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", 
         gather()  # warm-up (table caches, allocator)
         gather_s, ref = _best(gather, repeats, sync)
         baselines = {}
-        for name, fn in (("stacked", stacked_full), ("stacked_chunked", stacked_chunked), ("masked", masked)):
-            fn()
-            t, out = _best(fn, repeats, sync)
-            err = float((out - ref).abs().max())
-            if err > 1e-5:
-                raise RuntimeError(f"dense baseline {name!r} disagrees with the gather path (max error {err})")
-            baselines[name] = t
-            del out
+        threads = torch.get_num_threads()
+        try:  # every dense baseline at the default thread count and single-threaded: keep the strongest
+            for nt in dict.fromkeys([threads, 1]):
+                torch.set_num_threads(nt)
+                for name, fn in (("stacked", stacked_full), ("masked", masked)):
+                    fn()
+                    t, out = _best(fn, repeats, sync)
+                    err = float((out - ref).abs().max())
+                    if err > 1e-5:
+                        raise RuntimeError(f"dense baseline {name!r} disagrees with the gather path (max error "
+                                           f"{err})")
+                    baselines[f"{name}/{nt}t"] = t
+                    del out
+        finally:
+            torch.set_num_threads(threads)
     best_name = min(baselines, key=baselines.get)
     matmul_s = baselines[best_name]
     return {"gather_s": gather_s, "matmul_s": matmul_s, "ratio": matmul_s / gather_s, "baselines": baselines,
