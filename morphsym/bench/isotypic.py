@@ -24,6 +24,7 @@ import time
 
 import torch
 from torch import nn
+from tqdm import tqdm
 
 GROUPS = ("K4", "C2", "C2xC2xC2")
 
@@ -170,21 +171,20 @@ def _run(args, device: torch.device, widths: list[int], batches: list[int]) -> i
                 "train_ratio")
         print(f"device={device} threads={torch.get_num_threads()} torch={torch.__version__}")
         print(cols + ("  orbit_train_ms  iso/orbit_train" if args.sweep else ""))
-    for group in args.groups:
-        for width in widths:
-            for batch in batches:
-                reps = args.repeats or (3 if batch * width >= 4096 * 2048 else 5 if not args.quick else 3)
-                row, t = bench_case(group, width, batch, reps, device, with_orbit=args.sweep)
-                if args.json:
-                    print(json.dumps(row), flush=True)
-                    continue
-                line = (f"{row['group']:<10} {width:6d} {batch:6d} {_fmt_ms(t['dense']['fwd'])}    "
-                        f"{_fmt_ms(t['isotypic']['fwd'])}  {_fmt_ms(t['dense']['train'])}      "
-                        f"{_fmt_ms(t['isotypic']['train'])}   {row['fwd_ratio']:8.3f}  {row['train_ratio']:10.3f}")
-                if args.sweep:
-                    line += (f"  {_fmt_ms(t['orbit']['train'])}      "
-                             f"{t['isotypic']['train'] / t['orbit']['train']:8.3f}")
-                print(line, flush=True)
+    cases = [(g, w, b) for g in args.groups for w in widths for b in batches]
+    for group, width, batch in tqdm(cases, desc="isotypic bench", leave=False, disable=None):
+        reps = args.repeats or (3 if batch * width >= 4096 * 2048 else 5 if not args.quick else 3)
+        row, t = bench_case(group, width, batch, reps, device, with_orbit=args.sweep)
+        if args.json:
+            print(json.dumps(row), flush=True)
+            continue
+        line = (f"{row['group']:<10} {width:6d} {batch:6d} {_fmt_ms(t['dense']['fwd'])}    "
+                f"{_fmt_ms(t['isotypic']['fwd'])}  {_fmt_ms(t['dense']['train'])}      "
+                f"{_fmt_ms(t['isotypic']['train'])}   {row['fwd_ratio']:8.3f}  {row['train_ratio']:10.3f}")
+        if args.sweep:
+            line += (f"  {_fmt_ms(t['orbit']['train'])}      "
+                     f"{t['isotypic']['train'] / t['orbit']['train']:8.3f}")
+        print(line, flush=True)
     return 0
 
 
