@@ -9,7 +9,8 @@ perceptrons) plus the 2048 x 2048 target row, and for C2 and K4 with in/out reps
   ``rho_W`` (|G| (mn)^2 * 4 bytes) and dense ``B`` (mn * r * 4 bytes) of supp. table 1;
 - ``params`` (trainable weight coefficients, all taps) versus ``dense_params`` (in * out * taps);
 - ``train_ratio``: forward + backward time / nn module's, ``eval_ratio``: eval forward (no_grad) time /
-  nn module's; trials are interleaved and medians compared (batch 256 by default).
+  nn module's; trials are interleaved and medians compared (batch 256 by default; at least ``--repeats``
+  trials, more for layers whose calls take under ~30 ms, up to 200).
 
     python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9]
     morphsym bench layers [...]
@@ -77,11 +78,21 @@ def rep_of_dim(G, dim: int):
     return direct_sum(*parts) if len(parts) > 1 else parts[0]
 
 
-def _median_times(fns: dict, repeats: int) -> dict[str, float]:
-    for f in fns.values():  # warm-up
+def _median_times(fns: dict, repeats: int, min_seconds: float = 0.3, max_repeats: int = 200) -> dict[str, float]:
+    """Median seconds per call of each function, trials interleaved; fast calls get more trials.
+
+    The trial count is ``repeats``, raised so that each function runs for about ``min_seconds`` in total
+    (at most ``max_repeats`` trials), which keeps sub-millisecond layers robust on a busy machine.
+    """
+    once = {}
+    for k, f in fns.items():  # warm-up, and a first estimate of the cost of one call
         f()
+        t0 = time.perf_counter()
+        f()
+        once[k] = time.perf_counter() - t0
+    trials = max(repeats, min(max_repeats, int(min_seconds / max(min(once.values()), 1e-6))))
     times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeats):
+    for _ in range(trials):
         for k, f in fns.items():
             t0 = time.perf_counter()
             f()
@@ -202,8 +213,8 @@ def run(args) -> int:
             print(json.dumps(row), flush=True)
     if not args.json:
         print(f"equivariant layers vs torch.nn (same run), device {args.device}, batch {batch}, "
-              f"{torch.get_num_threads()} torch threads, median of {repeats} interleaved trials; "
-              f"ratios = equivariant / nn")
+              f"{torch.get_num_threads()} torch threads, median of >= {repeats} interleaved trials "
+              f"(more for fast layers); ratios = equivariant / nn")
         _print_table(rows)
     return 0
 
