@@ -225,3 +225,17 @@ def test_augment_npz_same_g_for_every_array(tmp_path):
         augment_npz(tmp_path / "d.npz", tmp_path / "c.npz", {"x": spec}, g=np.zeros(3, int))
     with pytest.raises(FileNotFoundError):
         augment_npz(tmp_path / "missing.npz", tmp_path / "c.npz", {"x": spec})
+
+
+def test_dataset_workers_draw_different_elements():
+    sym = mini_cheetah_like_symmetry()
+    spec = observation(sym, ["v_js"])
+    data = [(torch.randn(12), torch.zeros(1)) for _ in range(64)]
+    ds = AugmentedDataset(data, spec, None, generator=0, return_g=True)
+    loader = torch.utils.data.DataLoader(ds, batch_size=16, num_workers=2,
+                                         generator=torch.Generator().manual_seed(0))
+    per_batch = []
+    for b, (xb, _, gb) in enumerate(loader):
+        assert torch.allclose(xb, augment(torch.stack([d[0] for d in data[16 * b:16 * b + 16]]), spec, gb))
+        per_batch.append(tuple(gb.tolist()))
+    assert len(set(per_batch)) == len(per_batch), "two workers produced the same element sequence"

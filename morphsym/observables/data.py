@@ -12,6 +12,8 @@ via ``y_rep=("label", rep)`` for integer class targets (e.g. the 16 contact stat
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from .augmentation import augment, augment_labels, random_elements
@@ -56,7 +58,8 @@ def augment_pair(x, y, x_rep, y_rep, g):
 class AugmentedDataset:
     """A ``torch.utils.data.Dataset`` of ``(rho_x(g) x, rho_y(g) y)`` with an independent random g per item.
 
-    ``generator``: a ``np.random.Generator`` or seed (per-item draws are cheap and picklable for workers).
+    ``generator``: a ``np.random.Generator`` or seed. In ``DataLoader`` workers each worker reseeds from its own
+    torch worker seed, so workers (and epochs) do not repeat the same elements.
     Set ``return_g=True`` to also return the element index.
     """
 
@@ -67,17 +70,28 @@ class AugmentedDataset:
         self.y_rep = y_rep
         self.group = _group_of(x_rep)
         self.rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
+        self._seed_entropy = int(self.rng.integers(0, 2 ** 63 - 1))
+        self._worker_id = None
         self.return_g = return_g
 
     def __len__(self) -> int:
         return len(self.dataset)
+
+    def _worker_rng(self) -> np.random.Generator:
+        """In a DataLoader worker, a generator seeded from that worker's torch seed (workers must not repeat g)."""
+        torch = sys.modules.get("torch")
+        info = torch.utils.data.get_worker_info() if torch is not None else None
+        if info is not None and self._worker_id != info.id:
+            self._worker_id = info.id
+            self.rng = np.random.default_rng([self._seed_entropy, info.seed])
+        return self.rng
 
     def __getitem__(self, i):
         item = self.dataset[i]
         if not (isinstance(item, (tuple, list)) and len(item) == 2):
             raise ObservableError(f"AugmentedDataset expects (x, y) items, got {type(item).__name__}")
         x, y = item
-        g = int(self.rng.integers(0, len(self.group)))
+        g = int(self._worker_rng().integers(0, len(self.group)))
         xa, ya = augment(x, self.x_rep, g), _apply_target(y, self.y_rep, g)
         return (xa, ya, g) if self.return_g else (xa, ya)
 
