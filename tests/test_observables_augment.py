@@ -239,3 +239,7 @@ def test_dataset_workers_draw_different_elements():
         assert torch.allclose(xb, augment(torch.stack([d[0] for d in data[16 * b:16 * b + 16]]), spec, gb))
         per_batch.append(tuple(gb.tolist()))
     assert len(set(per_batch)) == len(per_batch), "two workers produced the same element sequence"
+    collate = augment_collate(spec, None, generator=torch.Generator().manual_seed(1), return_g=True)
+    loader = torch.utils.data.DataLoader(data, batch_size=16, num_workers=2, collate_fn=collate)
+    per_batch = [tuple(gb.tolist()) for _, _, gb in loader]
+    assert len(set(per_batch)) == len(per_batch), "two workers' collate drew the same elements"

@@ -99,27 +99,33 @@ class AugmentedDataset:
 def augment_collate(x_rep, y_rep=None, generator=None, return_g: bool = False, base_collate=None):
     """A ``collate_fn``: stack the batch, then augment x and y with one shared random g per batch row.
 
-    ``generator``: a ``torch.Generator`` (CPU). ``base_collate`` defaults to ``default_collate``.
+    ``generator``: a ``torch.Generator`` (CPU); in ``DataLoader`` workers each worker derives its own from it and
+    its worker seed. ``base_collate`` defaults to ``default_collate``.
     """
     _check_groups(x_rep, y_rep)
     group = _group_of(x_rep)
+    state = {"worker": None, "gen": generator}
+
+    def _generator():
+        import torch
+
+        info = torch.utils.data.get_worker_info()
+        if info is None:
+            return generator if generator is not None else torch.default_generator
+        if state["worker"] != info.id:  # a worker process: its own stream, not a copy of the parent's
+            base = generator.initial_seed() if generator is not None else 0
+            state["worker"], state["gen"] = info.id, torch.Generator().manual_seed((base + info.seed) % 2 ** 63)
+        return state["gen"]
 
     def collate(batch):
         from torch.utils.data import default_collate
 
         xb, yb = (base_collate or default_collate)(batch)[:2]
-        g = random_elements(group, xb.shape[0], generator=generator, device=xb.device) if generator is not None \
-            else random_elements(group, xb.shape[0], generator=_torch_default_generator(), device=xb.device)
+        g = random_elements(group, xb.shape[0], generator=_generator(), device=xb.device)
         xa, ya = augment(xb, x_rep, g), _apply_target(yb, y_rep, g)
         return (xa, ya, g) if return_g else (xa, ya)
 
     return collate
-
-
-def _torch_default_generator():
-    import torch
-
-    return torch.default_generator
 
 
 def augment_npz(src, dst, reps: dict, g=None, generator=None, g_key: str = "g_index") -> np.ndarray:
