@@ -154,7 +154,7 @@ def _augment_torch(x, tab: _Tables, g):
     lead = tuple(x.shape[:-1])
     idx, single = _element_indices(g, tab.rep.group, lead, torch_device=x.device)
     grad = torch.is_grad_enabled() and x.requires_grad
-    if x.device.type == "cpu" and not grad and x.dtype in _NUMPY_DTYPES:
+    if x.device.type == "cpu" and not grad and x.dtype in (torch.float32, torch.float64, torch.float16):
         # CPU: the chunked NumPy kernel (single-threaded, cache-resident index rows) on a zero-copy view
         xn = x.detach().numpy()
         out = np.empty(xn.shape, dtype=xn.dtype)  # NumPy memory: huge-page advice, far fewer page faults
@@ -175,17 +175,6 @@ def _augment_torch(x, tab: _Tables, g):
     if "bias" in t:
         y = y + t["bias"][rows_g]
     return y.reshape(x.shape)
-
-
-def _torch_numpy_dtypes():
-    try:
-        import torch
-    except ImportError:  # pragma: no cover
-        return ()
-    return (torch.float32, torch.float64, torch.float16)
-
-
-_NUMPY_DTYPES = _torch_numpy_dtypes()
 
 
 def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray) -> None:
