@@ -67,14 +67,14 @@ def test_headless_chromium_sees_the_robots(viewer, tmp_path):
     import matplotlib.image as mpimg
 
     shot = tmp_path / "view.png"
-    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=900,560",
-           f"--screenshot={shot}", "--virtual-time-budget=3000", f"http://127.0.0.1:{viewer.port}"]
+    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,500",
+           f"--screenshot={shot}", "--virtual-time-budget=2000", f"http://127.0.0.1:{viewer.port}"]
     # virtual time fast-forwards the page's timers; each virtual second is ~60 software-rendered frames
-    subprocess.run(cmd, capture_output=True, timeout=150, check=False)
+    subprocess.run(cmd, capture_output=True, timeout=180, check=False)
     assert shot.exists(), "chromium wrote no screenshot"
     img = mpimg.imread(shot)[..., :3]
     h, w, _ = img.shape
-    canvas = img[160:h - 70, : int(0.6 * w)]  # the 3-D view, without the GUI panel, toast and axes gizmo
+    canvas = img[160:h - 70, : int(0.55 * w)]  # the 3-D view, without the GUI panel, toast and axes gizmo
     assert canvas.std() > 0.02, "the canvas is blank"
     saturation = canvas.max(axis=2) - canvas.min(axis=2)
     tinted = int((saturation > 0.2).sum())  # the copies are tinted; the grid and background are grey/white

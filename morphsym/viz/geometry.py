@@ -78,7 +78,7 @@ def primitive_mesh(geometry) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
-def _load_mesh(path: str, scale) -> tuple[np.ndarray, np.ndarray] | None:
+def _load_mesh(path: str, scale, max_faces: int = MAX_FACES_PER_PART) -> tuple[np.ndarray, np.ndarray] | None:
     import trimesh
 
     if not path or not os.path.isfile(path):
@@ -89,7 +89,8 @@ def _load_mesh(path: str, scale) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
         return None
-    v, f = decimate(np.asarray(mesh.vertices) * np.asarray(scale, dtype=np.float64), np.asarray(mesh.faces))
+    v, f = decimate(np.asarray(mesh.vertices) * np.asarray(scale, dtype=np.float64), np.asarray(mesh.faces),
+                    max_faces)
     return v, f
 
 
@@ -113,13 +114,13 @@ class RobotGeometry:
         return out
 
 
-def load_geometry(model, visual_model=None) -> RobotGeometry:
+def load_geometry(model, visual_model=None, max_faces: int = MAX_FACES_PER_PART) -> RobotGeometry:
     """Mesh parts from a Pinocchio ``GeometryModel`` (mesh files via trimesh, primitives built); empty if None."""
     parts: list[MeshPart] = []
     if visual_model is not None:
         for obj in visual_model.geometryObjects:
             path = getattr(obj, "meshPath", "")
-            mesh = _load_mesh(path, getattr(obj, "meshScale", np.ones(3))) if path else None
+            mesh = _load_mesh(path, getattr(obj, "meshScale", np.ones(3)), max_faces) if path else None
             if mesh is None:
                 mesh = primitive_mesh(obj.geometry)
             if mesh is None:

@@ -26,14 +26,14 @@ class ShowResult:
     seconds: float
 
 
-def robot_geometry(robot):
+def robot_geometry(robot, max_faces: int | None = None):
     """The robot's visual meshes when its URDF's mesh files exist, else an empty geometry (skeleton)."""
-    from .geometry import load_geometry, visual_model_from_urdf
+    from .geometry import MAX_FACES_PER_PART, load_geometry, visual_model_from_urdf
 
     visual = getattr(robot, "visual_model", None)
     if visual is None and getattr(robot, "urdf_path", None) is not None:
         visual = visual_model_from_urdf(robot.model, robot.urdf_path)
-    return load_geometry(robot.model, visual)
+    return load_geometry(robot.model, visual, max_faces or MAX_FACES_PER_PART)
 
 
 def _full_from_joints(model, nq_base: int, q_js: np.ndarray) -> np.ndarray:

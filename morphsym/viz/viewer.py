@@ -48,11 +48,12 @@ def angles_to_q(model, nq_base: int, angles: np.ndarray, base_q: np.ndarray | No
 class OrbitViewer:
     """A viser server drawing the orbit of ``robot`` (``.name``, ``.model``, ``.symmetry``, ``.urdf_path``).
 
-    ``host``/``port``: where to serve (``port=0`` asks viser for its default search from 8080). ``update()``
+    ``host``/``port``: where to serve (viser moves to the next free port if it is taken). ``update()``
     redraws and returns the orbit configurations drawn; ``stop()`` shuts the server down.
     """
 
-    def __init__(self, robot, host: str = "127.0.0.1", port: int = 8080, seed: int = 0):
+    def __init__(self, robot, host: str = "127.0.0.1", port: int = 8080, seed: int = 0,
+                 max_faces_per_part: int = 600):
         import pinocchio as pin
         import viser
 
@@ -63,7 +64,7 @@ class OrbitViewer:
         self.symmetry = robot.symmetry
         self.data = self.model.createData()
         self.nq_base, self.nv_base = base_slices(self.model, self.symmetry)
-        self.geometry = robot_geometry(robot)
+        self.geometry = robot_geometry(robot, max_faces_per_part)  # coarse: the browser redraws every frame
         rng = np.random.default_rng(seed)
         self.velocity = 0.5 * rng.standard_normal(self.model.nv)
         self.base_q = pin.neutral(self.model)[:self.nq_base] if self.nq_base else None
