@@ -128,3 +128,12 @@ def test_cos_sin_joint_field_on_mini_cheetah():
 
     for g in range(len(sym.group)):
         assert np.allclose(augment(cos_sin(angles), spec, g), cos_sin(sym.act_q(g, angles)))
+
+
+def test_hand_built_examples_match_the_identified_robots():
+    from morphsym.bench.augment import bench_rep
+
+    for group in ("c2", "k4"):
+        real, hand = bench_rep(group, 54), bench_rep(group, 54, robot=False)
+        assert real.group.name == hand.group.name
+        assert sorted(real.characters()) == sorted(hand.characters())  # equivalent reps of the same group

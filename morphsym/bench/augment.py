@@ -23,16 +23,23 @@ __all__ = ["bench_rep", "run_augment_benchmark"]
 CONTACT_FIELDS = ["q_js", "v_js", "base_lin_acc", "base_ang_vel", "feet_pos", "feet_vel"]
 
 
-def bench_rep(group: str = "c2", dim: int = 54) -> Rep:
-    """The contact experiment's 54-dim input rep (C2 Mini-Cheetah-style, or K4 Solo-style), tiled to ``dim``.
+def bench_rep(group: str = "c2", dim: int = 54, robot: bool = True) -> Rep:
+    """The contact experiment's 54-dim input rep, tiled to ``dim``: C2 of the Mini-Cheetah or K4 of Solo.
 
+    ``robot=True`` identifies the bundled URDF (``load_robot("mini_cheetah")`` / ``load_robot("solo")``);
+    ``robot=False`` uses the hand-built equivalents of :mod:`morphsym.observables.examples`.
     ``dim = 54 k + r``: k copies of the 54-dim rep, then r invariant coordinates.
     """
     if group not in ("c2", "k4"):
         raise ValueError(f"unknown benchmark group {group!r}; choose 'c2' or 'k4'")
     if int(dim) < 1:
         raise ValueError(f"--dim must be >= 1, got {dim}")
-    sym = mini_cheetah_like_symmetry() if group == "c2" else solo_like_symmetry()
+    if robot:
+        from ..robots import load_robot
+
+        sym = load_robot("mini_cheetah" if group == "c2" else "solo").symmetry
+    else:
+        sym = mini_cheetah_like_symmetry() if group == "c2" else solo_like_symmetry()
     base = observation(sym, CONTACT_FIELDS).rep
     k, r = divmod(int(dim), base.dim)
     parts = ([copies(base, k)] if k else []) + ([trivial(sym.group, r)] if r else [])

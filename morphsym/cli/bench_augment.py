@@ -11,7 +11,7 @@ def register(cli) -> None:
     p.add_argument("--n", type=int, default=1_000_000, help="number of samples (default 1,000,000)")
     p.add_argument("--dim", type=int, default=54, help="sample dimension (default 54, the contact input)")
     p.add_argument("--group", choices=["c2", "k4"], default="c2",
-                   help="c2: Mini-Cheetah-style contact input rep (default); k4: Solo-style")
+                   help="c2: the Mini-Cheetah's contact input rep (default); k4: the same 54 fields on Solo")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--repeats", type=int, default=3, help="timed repeats; the best is reported (default 3)")
     p.add_argument("--seed", type=int, default=0)
