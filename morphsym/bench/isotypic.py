@@ -189,4 +189,8 @@ def _run(args, device: torch.device, widths: list[int], batches: list[int]) -> i
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except ValueError as exc:
+        print(f"morphsym.bench.isotypic: error: {exc}", file=sys.stderr)
+        sys.exit(2)
