@@ -12,7 +12,7 @@ perceptrons) plus the 2048 x 2048 target row, and for C2 and K4 with in/out reps
   nn module's; trials are interleaved and medians compared (batch 256 by default; at least ``--repeats``
   trials, more for layers whose calls take under ~30 ms, up to 200).
 
-    python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9]
+    python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9] [--threads N]
     morphsym bench layers [...]
 """
 
@@ -189,6 +189,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=None, help="batch size (default 256; 64 with --quick)")
     p.add_argument("--repeats", type=int, default=None, help="timed trials per module (default 9; 3 with --quick)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch intra-op threads (default: torch's); 1 gives steadier ratios on a busy machine")
     p.add_argument("--no-timing", action="store_true", help="only build times, storage and parameter counts")
 
 
@@ -201,6 +203,10 @@ def run(args) -> int:
     repeats = args.repeats or (3 if args.quick else 9)
     if batch < 1 or repeats < 1:
         raise ValueError(f"--batch and --repeats must be positive, got {batch} and {repeats}")
+    if args.threads is not None:
+        if args.threads < 1:
+            raise ValueError(f"--threads must be positive, got {args.threads}")
+        torch.set_num_threads(args.threads)
     groups = [make_group(g.strip()) for g in args.groups.split(",") if g.strip()]
     if not groups:
         raise ValueError("--groups is empty")
