@@ -173,6 +173,8 @@ def test_dataset_wrapper_and_collate_use_the_same_g():
     assert len(seen) > 1
     with pytest.raises(ObservableError, match="different groups"):
         AugmentedDataset(data, spec, observation(mini_cheetah_like_symmetry(), ["com_momentum"]))
+    with pytest.raises(ObservableError, match="Rep or an ObservationSpec"):
+        augment_collate("q_js")
 
 
 def test_augment_errors():

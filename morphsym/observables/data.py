@@ -23,7 +23,10 @@ __all__ = ["AugmentedDataset", "augment_collate", "augment_pair", "augment_npz"]
 
 
 def _group_of(rep_or_spec):
-    return rep_or_spec.group if hasattr(rep_or_spec, "group") else rep_or_spec.rep.group
+    group = getattr(rep_or_spec, "group", None)
+    if group is None:
+        raise ObservableError(f"expected a Rep or an ObservationSpec, got {type(rep_or_spec).__name__}")
+    return group
 
 
 def _apply_target(y, y_rep, g):
