@@ -47,7 +47,9 @@ class InitStudyConfig:
 
 @dataclass
 class InitStudyResult:
-    rows: list[dict]  #: model, activation, init, layer, variance, grad_variance, mean, std, saturated
+    #: model, activation, init, layer, variance, grad_variance, mean, std, saturated (fraction of tanh units with
+    #: |y| > 0.99; 0 for ReLU)
+    rows: list[dict]
     samples: dict  #: (model, activation, init) -> (layers, max_points) activations for the plot
     reps_source: str
     seconds: float
@@ -159,7 +161,8 @@ def run_init_study(config: InitStudyConfig | None = None, *, reps=None, progress
                     with_grad = d < max(1, config.draws // 4)  # gradients fluctuate less than activations
                     acts, grads = layer_activations(model, x, config.seed + d if with_grad else None)
                     stats.append([(float(y.double().var()), float(y.double().mean()),
-                                   float((y.abs() > 0.99).double().mean())) for y in acts])
+                                   float((y.abs() > 0.99).double().mean()) if activation == "tanh" else 0.0)
+                                  for y in acts])
                     if grads is not None:
                         grad_stats.append([float(g.double().var()) for g in grads])
                     if d == 0:  # the plotted distribution: first draw
