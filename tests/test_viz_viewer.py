@@ -62,22 +62,89 @@ def test_element_toggle_hides_its_copy(viewer):
     assert viewer.copies[1][0].visible is True
 
 
-@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
-def test_headless_chromium_sees_the_robots(viewer, tmp_path):
+def _tinted_pixels(png: bytes) -> tuple[float, int]:
+    """(std, number of saturated pixels) of the 3-D view, without the GUI panel, toast and axes gizmo."""
+    import io
+
     import matplotlib.image as mpimg
 
-    shot = tmp_path / "view.png"
-    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,500",
-           f"--screenshot={shot}", "--virtual-time-budget=2000", f"http://127.0.0.1:{viewer.port}"]
-    # virtual time fast-forwards the page's timers; each virtual second is ~60 software-rendered frames
-    subprocess.run(cmd, capture_output=True, timeout=180, check=False)
-    assert shot.exists(), "chromium wrote no screenshot"
-    img = mpimg.imread(shot)[..., :3]
+    img = mpimg.imread(io.BytesIO(png), format="png")[..., :3]
     h, w, _ = img.shape
-    canvas = img[160:h - 70, : int(0.55 * w)]  # the 3-D view, without the GUI panel, toast and axes gizmo
-    assert canvas.std() > 0.02, "the canvas is blank"
+    canvas = img[160:h - 70, : int(0.55 * w)]
     saturation = canvas.max(axis=2) - canvas.min(axis=2)
-    tinted = int((saturation > 0.2).sum())  # the copies are tinted; the grid and background are grey/white
+    return float(canvas.std()), int((saturation > 0.2).sum())  # copies are tinted; grid/background are grey
+
+
+class _DevTools:
+    """Minimal Chrome DevTools Protocol client over viser's websockets dependency."""
+
+    def __init__(self, ws_url: str):
+        from websockets.sync.client import connect
+
+        self.ws = connect(ws_url, max_size=2**26, open_timeout=30)
+        self._id = 0
+
+    def call(self, method: str, timeout: float = 60.0, **params):
+        import json
+
+        self._id += 1
+        self.ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=timeout))
+            if msg.get("id") == self._id:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def close(self):
+        self.ws.close()
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
+def test_headless_chromium_sees_the_robots(viewer, tmp_path):
+    """Open the page in headless Chromium (software WebGL) and poll screenshots until the copies are drawn."""
+    import base64
+    import json
+    import re
+    import time
+    import urllib.request
+
+    cmd = ["chromium", *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,500",
+           "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0", "about:blank"]
+    log = tmp_path / "chromium.log"  # a file, not a pipe: chromium's GL warnings must never block it
+    with log.open("w") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        port, deadline = None, time.monotonic() + 60
+        while port is None and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", log.read_text(errors="replace"))
+            port = int(m.group(1)) if m else None
+        assert port is not None, "chromium did not start its DevTools endpoint"
+        pages = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=30).read())
+        page = next(p for p in pages if p.get("type") == "page")
+        tools = _DevTools(page["webSocketDebuggerUrl"])
+        try:
+            tools.call("Page.enable")
+            tools.call("Page.navigate", url=f"http://127.0.0.1:{viewer.port}")
+            std, tinted, deadline = 0.0, 0, time.monotonic() + 150
+            while time.monotonic() < deadline:
+                time.sleep(1.0)
+                png = base64.b64decode(tools.call("Page.captureScreenshot", format="png")["data"])
+                std, tinted = _tinted_pixels(png)
+                if std > 0.02 and tinted > 300:
+                    break
+            (tmp_path / "view.png").write_bytes(png)
+        finally:
+            tools.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=20)
+    assert std > 0.02, "the canvas is blank"
     assert tinted > 300, f"only {tinted} tinted pixels: the robots were not drawn"
 
 
