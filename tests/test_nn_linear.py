@@ -286,7 +286,8 @@ def test_train_path_cost_model():
     R = reps.regular(G)
     layer = EquivariantLinear(R * 512, R * 512)
     assert layer._train_path(256) == "lift"  # N n d_out = 2M values vs 8M for the gather
-    assert EquivariantLinear(R * 512, R * 128)._train_path(256) == "out_lift"  # narrow output
+    assert EquivariantLinear(R * 512, R * 128)._train_path(256) == "lift"  # tie with the gather
+    assert EquivariantLinear(R * 512, R * 8)._train_path(256) == "gather"  # narrow output
     assert layer._train_path(4096) == "gather"
     assert layer._train_path(0) == "gather"
 

@@ -38,10 +38,12 @@ class EquivariantShapeError(ValueError):
     """Raised when an input's shape does not match the layer's representation dimensions."""
 
 
-#: train mode takes the cheapest path by a cost model fitted on CPU timings: gather LIFT_ROWS_FACTOR * m n,
-#: input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) (values touched)
+#: train mode takes the cheapest path by a cost model fitted on CPU timings (2 cores): gather
+#: LIFT_ROWS_FACTOR * m n, input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) values
+#: touched; ties go to the input-side lift. The output-side lift scales poorly over threads (1.86x nn.Linear
+#: at K4 2048 -> 512 on 2 threads against 1.1x on one), hence its large factor.
 LIFT_ROWS_FACTOR = 2.0
-OUT_LIFT_FACTOR = 1.5
+OUT_LIFT_FACTOR = 4.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
@@ -390,7 +392,7 @@ class EquivariantLinear(_EquivariantMap):
         if self._lift is None or rows <= 0:
             return "gather"
         m, n = self.out_features, self.in_features
-        costs = {"gather": LIFT_ROWS_FACTOR * m * n, "lift": rows * n * self._lift[0]}
+        costs = {"lift": rows * n * self._lift[0], "gather": LIFT_ROWS_FACTOR * m * n}
         if self._out_lift is not None:
             costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * self._out_lift[0])
         return min(costs, key=costs.get)
