@@ -134,9 +134,18 @@ def _init(model, name: str) -> None:
 def run_init_study(config: InitStudyConfig | None = None, *, reps=None, progress: bool = True) -> InitStudyResult:
     """Push one N(0, 1) batch through every (model, activation, init) and record per-layer statistics
     (activation variance and backward-gradient variance, averaged over ``config.draws`` initializations)."""
+    config = config or InitStudyConfig()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # 256-wide layers: intra-op threading only adds overhead (4x slower on 2 cores)
+    try:
+        return _run(config, reps, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run(config: InitStudyConfig, reps, progress: bool) -> InitStudyResult:
     from tqdm import tqdm
 
-    config = config or InitStudyConfig()
     t0 = time.perf_counter()
     if reps is None:
         try:
