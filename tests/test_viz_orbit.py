@@ -198,3 +198,17 @@ def test_show_cli_urdf_path_and_bad_input(tmp_path):
     assert 10_000 < out.stat().st_size < 400_000
     assert main(["show", str(tmp_path / "nope.urdf"), "--out", str(out)]) == 2
     assert main(["show", str(urdf), "--out", str(out), "--config", "not-a-file"]) == 2
+
+
+def test_dae_meshes_load_through_pinocchio_without_pycollada():
+    robots = _identified("ur5")
+    from morphsym.viz.show import robot_geometry
+
+    robot = robots.load_robot("ur5")  # its visual meshes are COLLADA (.dae) files
+    geometry = robot_geometry(robot, max_faces=300)
+    assert len(geometry.parts) >= 6
+    assert all(0 < len(p.faces) <= 300 and p.faces.max() < len(p.vertices) for p in geometry.parts)
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, pin.neutral(robot.model))
+    pts = np.concatenate([v for v, _ in geometry.world_meshes(data)])
+    assert 0.5 < np.ptp(pts, axis=0).max() < 2.0  # a UR5 is about a metre long at rest

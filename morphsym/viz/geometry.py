@@ -78,6 +78,16 @@ def primitive_mesh(geometry) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(m.vertices), np.asarray(m.faces)
 
 
+def _coal_mesh(geometry, max_faces: int = MAX_FACES_PER_PART) -> tuple[np.ndarray, np.ndarray] | None:
+    """Triangles of a coal BVH model (the mesh Pinocchio itself loaded, scale applied): DAE without pycollada."""
+    if not (hasattr(geometry, "vertices") and hasattr(geometry, "num_tris")) or geometry.num_tris == 0:
+        return None
+    v = np.asarray(geometry.vertices(), dtype=np.float64).reshape(-1, 3)
+    tris = (geometry.tri_indices(i) for i in range(geometry.num_tris))
+    f = np.array([[t[0], t[1], t[2]] for t in tris], dtype=np.int64)
+    return decimate(v, f, max_faces)
+
+
 def _load_mesh(path: str, scale, max_faces: int = MAX_FACES_PER_PART) -> tuple[np.ndarray, np.ndarray] | None:
     import trimesh
 
@@ -115,14 +125,15 @@ class RobotGeometry:
 
 
 def load_geometry(model, visual_model=None, max_faces: int = MAX_FACES_PER_PART) -> RobotGeometry:
-    """Mesh parts from a Pinocchio ``GeometryModel`` (mesh files via trimesh, primitives built); empty if None."""
+    """Mesh parts from a Pinocchio ``GeometryModel``: mesh files via trimesh, else the BVH Pinocchio loaded (e.g.
+    DAE), else coal primitives (box, sphere, cylinder, capsule); no parts when ``visual_model`` is None."""
     parts: list[MeshPart] = []
     if visual_model is not None:
         for obj in visual_model.geometryObjects:
             path = getattr(obj, "meshPath", "")
             mesh = _load_mesh(path, getattr(obj, "meshScale", np.ones(3)), max_faces) if path else None
             if mesh is None:
-                mesh = primitive_mesh(obj.geometry)
+                mesh = _coal_mesh(obj.geometry, max_faces) or primitive_mesh(obj.geometry)
             if mesh is None:
                 continue
             parts.append(MeshPart(obj.name, int(obj.parentJoint), np.asarray(obj.placement.homogeneous),
