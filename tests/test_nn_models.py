@@ -114,3 +114,22 @@ def test_forward_rule_keeps_activation_variance():
     model.reset_parameters(std=0.05)
     with torch.no_grad():
         assert float(model(x).var()) < 1e-3 * variances[-1]
+
+
+def test_build_model_routes_basis_to_isotypic():
+    from morphsym.groups import klein4
+    from morphsym.nn import EMLP, IsotypicEMLP, ModelError, build_model
+    from morphsym.reps import hom_dim, regular
+
+    G = klein4()
+    rep = regular(G) * 2
+    orbit = build_model("emlp", rep, rep, 64, 2, basis="orbit")
+    iso = build_model("emlp", rep, rep, 64, 2, basis="isotypic")
+    assert isinstance(orbit, EMLP) and isinstance(iso, IsotypicEMLP)
+    n_orbit = sum(p.numel() for p in orbit.parameters())
+    assert n_orbit == sum(p.numel() for p in iso.parameters())
+    assert orbit.layers[0].num_params == hom_dim(rep, regular(G) * 16)
+    with pytest.raises(ModelError, match="make_emlp"):
+        EMLP(rep, rep, 4, 2, basis="isotypic")
+    with pytest.raises(ModelError, match="unknown basis"):
+        build_model("emlp", rep, rep, 64, 2, basis="fourier")

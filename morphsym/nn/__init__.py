@@ -3,6 +3,7 @@
 from .basis import BasisError, dense_hom_basis, orbit_basis
 from .conv import EquivariantConv1d
 from .init import GAMMA, InitError, equivariant_std, gamma
+from .isotypic import IsotypicEMLP, IsotypicLinear, choose_basis, make_emlp
 from .linear import EquivariantLinear, EquivariantShapeError
 from .models import EMLP, MLP, MODEL_REGISTRY, ModelError, build_model, register_model
 
@@ -11,6 +12,10 @@ __all__ = [
     "EquivariantConv1d",
     "EMLP",
     "MLP",
+    "IsotypicLinear",
+    "IsotypicEMLP",
+    "make_emlp",
+    "choose_basis",
     "build_model",
     "register_model",
     "MODEL_REGISTRY",

@@ -106,8 +106,9 @@ class _Perceptron(nn.Module):
 class EMLP(_Perceptron):
     """G-equivariant MLP: in_rep -> (regular(G) * hidden_copies, pointwise sigma) x num_layers -> out_rep.
 
-    ``num_layers`` is the number of hidden layers (0 gives a single equivariant linear map). ``basis``:
-    only "orbit" for now.
+    ``num_layers`` is the number of hidden layers (0 gives a single equivariant linear map). The same network
+    computed block-diagonally in the isotypic basis is :class:`~morphsym.nn.isotypic.IsotypicEMLP`
+    (``make_emlp(..., basis="isotypic" | "auto")``).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
@@ -115,7 +116,9 @@ class EMLP(_Perceptron):
         super().__init__()
         check_same_group(in_rep, out_rep)
         if basis not in BASES:
-            raise ModelError(f"basis={basis!r} is not available; supported: {list(BASES)}")
+            raise ModelError(f"EMLP computes in the orbit basis only (got basis={basis!r}); for the block-diagonal "
+                             "isotypic fast path use morphsym.nn.make_emlp(..., basis='isotypic' or 'auto') or "
+                             "build_model('emlp', ..., basis=...)")
         self.basis = basis
         hidden_copies = check_positive_int("hidden_copies", hidden_copies)
         num_layers = _check_layers(num_layers)
@@ -160,7 +163,11 @@ def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="o
     hidden = check_positive_int("hidden", hidden)
     if hidden < order:
         raise ModelError(f"emlp hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
-    return EMLP(in_rep, out_rep, hidden // order, num_layers, activation, basis=basis)
+    if basis == "orbit":
+        return EMLP(in_rep, out_rep, hidden // order, num_layers, activation)
+    from .isotypic import make_emlp  # the isotypic module builds on this one
+
+    return make_emlp(in_rep, out_rep, hidden // order, num_layers, activation, basis=basis)
 
 
 MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp, "emlp": _build_emlp}
@@ -173,7 +180,10 @@ def register_model(name: str, builder: Callable[..., nn.Module]) -> None:
 
 def build_model(name: str, in_rep, out_rep, hidden: int, num_layers: int, activation: str = "relu",
                 **kwargs) -> nn.Module:
-    """Build a registered model: "mlp" (hidden neurons) or "emlp" (hidden // |G| regular copies)."""
+    """Build a registered model: "mlp" (hidden neurons) or "emlp" (hidden // |G| regular copies).
+
+    "emlp" takes ``basis="orbit"`` (default), ``"isotypic"`` or ``"auto"`` (the faster one for the width).
+    """
     try:
         builder = MODEL_REGISTRY[str(name).lower()]
     except KeyError:
