@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-QUICK = {"epochs": 2, "max_train_windows": 900, "max_eval_windows": 900}
+QUICK = {"epochs": 2, "seeds": 1, "max_train_windows": 600, "max_eval_windows": 300}
 
 
 def register(cli) -> None:
@@ -22,7 +22,7 @@ def register(cli) -> None:
     p.add_argument("--sim-recordings", default=None,
                    help="comma list of simulated recordings to use (default: all; see docs/experiment_contact.md)")
     p.add_argument("--models", default="cnn,cnn-aug,ecnn", help="comma list of cnn, cnn-aug, ecnn")
-    p.add_argument("--seeds", type=int, default=3, help="number of seeds 0..N-1")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds 0..N-1 (default 3, --quick 1)")
     p.add_argument("--fractions", default="1.0", help="comma list of training fractions in (0, 1]")
     p.add_argument("--out", default="runs/contact", help="output folder (results.csv, plots)")
     p.add_argument("--epochs", type=int, default=None, help="max epochs (default 60, --quick 2)")
@@ -36,7 +36,8 @@ def register(cli) -> None:
                    help="score at most this many validation / test windows (strided subsample)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, mps")
     p.add_argument("--quick", action="store_true",
-                   help=f"small run: {QUICK['epochs']} epochs, <= {QUICK['max_train_windows']} training windows")
+                   help=f"small run: {QUICK['epochs']} epochs, {QUICK['seeds']} seed, <= {QUICK['max_train_windows']} "
+                        f"training and {QUICK['max_eval_windows']} val/test windows")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -58,9 +59,10 @@ def run(args) -> int:
     from morphsym.experiments.contact.symmetry import contact_symmetry
     from morphsym.experiments.contact.train import PAPER_LR, ContactRunConfig, run_experiment
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     quick = QUICK if args.quick else {}
+    seeds = args.seeds if args.seeds is not None else quick.get("seeds", 3)
+    if seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {seeds}")
     if args.sim:
         configs = DEFAULT_SIM_RECORDINGS
         if args.sim_recordings:
@@ -80,7 +82,7 @@ def run(args) -> int:
     sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
     lr = dict(PAPER_LR, **{"cnn": args.lr_cnn, "cnn-aug": args.lr_cnn, "ecnn": args.lr_ecnn})
     cfg = ContactRunConfig(
-        models=[m.strip() for m in args.models.split(",") if m.strip()], seeds=list(range(args.seeds)),
+        models=[m.strip() for m in args.models.split(",") if m.strip()], seeds=list(range(seeds)),
         fractions=_floats(args.fractions, "--fractions"),
         epochs=args.epochs if args.epochs is not None else quick.get("epochs", 60), batch_size=args.batch_size,
         lr=lr, patience=args.patience,
