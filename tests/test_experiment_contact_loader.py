@@ -18,7 +18,10 @@ from morphsym.experiments.contact.loader import (
     zscore_windows,
 )
 
-LCM = Path("/work/shared/data/umich_contact/lcm_sample")
+# shared/ lies beside the repository (CI: beside the clone); fall back to the development machine's copy
+LCM = next((p for p in (Path(__file__).resolve().parents[2] / "shared/data/umich_contact/lcm_sample",
+                        Path("/work/shared/data/umich_contact/lcm_sample")) if p.is_dir()),
+           Path("/work/shared/data/umich_contact/lcm_sample"))
 KEYS = {"q": 12, "qd": 12, "p": 12, "v": 12, "imu_acc": 3, "imu_omega": 3}
 
 

@@ -7,7 +7,10 @@ import pytest
 
 from morphsym.experiments.contact.symmetry import contact_symmetry, state_bits, state_index
 
-LCM = Path("/work/shared/data/umich_contact/lcm_sample")
+# shared/ lies beside the repository (CI: beside the clone); fall back to the development machine's copy
+LCM = next((p for p in (Path(__file__).resolve().parents[2] / "shared/data/umich_contact/lcm_sample",
+                        Path("/work/shared/data/umich_contact/lcm_sample")) if p.is_dir()),
+           Path("/work/shared/data/umich_contact/lcm_sample"))
 # Paper supp. table 3: column g.y for y = 0..15 (legs RF, LF, RH, LH; y = 8 RF + 4 LF + 2 RH + LH)
 TABLE3_GY = [0, 2, 1, 3, 8, 10, 9, 11, 4, 6, 5, 7, 12, 14, 13, 15]
 
