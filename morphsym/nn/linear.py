@@ -81,6 +81,16 @@ def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tenso
     return out
 
 
+def _extended(coeffs: torch.Tensor, has_negative: bool, has_zero: bool) -> torch.Tensor:
+    """ext = cat([c, -c, 0]) along dim 0, leaving out the parts a layout does not use."""
+    parts = [coeffs]
+    if has_negative:
+        parts.append(-coeffs)
+    if has_zero:
+        parts.append(coeffs.new_zeros((1,) + tuple(coeffs.shape[1:])))
+    return torch.cat(parts) if len(parts) > 1 else coeffs
+
+
 class _SignedGather(torch.autograd.Function):
     """out[e] = ext[index[e]] with ext = [c, -c, 0] (unused parts left out) along dim 0."""
 
@@ -88,13 +98,7 @@ class _SignedGather(torch.autograd.Function):
     def forward(ctx, coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool, has_zero: bool):
         ctx.save_for_backward(index)
         ctx.layout = (coeffs.shape[0], has_negative, has_zero)
-        parts = [coeffs]
-        if has_negative:
-            parts.append(-coeffs)
-        if has_zero:
-            parts.append(coeffs.new_zeros((1,) + tuple(coeffs.shape[1:])))
-        ext = torch.cat(parts) if len(parts) > 1 else coeffs
-        return ext.index_select(0, index)
+        return _extended(coeffs, has_negative, has_zero).index_select(0, index)
 
     @staticmethod
     @once_differentiable
@@ -205,13 +209,7 @@ def signed_gather(coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool 
     """
     if coeffs.device.type == "cpu" and index.shape[0] >= 2 * _PARALLEL_MIN_ENTRIES:
         return _SignedGather.apply(coeffs, index, has_negative, has_zero)
-    parts = [coeffs]
-    if has_negative:
-        parts.append(-coeffs)
-    if has_zero:
-        parts.append(coeffs.new_zeros((1,) + tuple(coeffs.shape[1:])))
-    ext = torch.cat(parts) if len(parts) > 1 else coeffs
-    return ext.index_select(0, index)
+    return _extended(coeffs, has_negative, has_zero).index_select(0, index)
 
 
 class _EquivariantMap(nn.Module):
