@@ -22,6 +22,10 @@ def run(args) -> int:
 
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise NotADirectoryError(f"--out {args.out} exists and is not a directory")
+    try:  # fail before the study runs, not after
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NotADirectoryError(f"cannot create --out {args.out}: {exc.strerror}") from None
     if args.width < 4 or args.layers < 1:
         raise ValueError(f"--width must be >= 4 and --layers >= 1, got {args.width} and {args.layers}")
     config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
