@@ -228,7 +228,9 @@ def plot_init_study(result: InitStudyResult, path: str | os.PathLike, dpi: int =
     fig.suptitle(f"Per-layer activation distributions at initialization (K4-EMLP on {result.reps_source}; "
                  "cf. supp. fig. 8)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
+    from ..io import save_figure
+
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
     return Path(path)
 

@@ -123,5 +123,7 @@ def draw_cayley(G: FiniteGroup, path: str | os.PathLike | None = None, *, title:
     ax.axis("off")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+        from ..io import save_figure
+
+        save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     return fig

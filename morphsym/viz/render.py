@@ -151,6 +151,8 @@ def render_orbit(model, symmetry, q, v=None, *, geometry=None, path: str | os.Pa
                  "CoM linear momentum (red) and angular momentum (blue), transformed by g", fontsize=10)
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.84, wspace=0.0, hspace=0.05)
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        from ..io import save_figure
+
+        save_figure(fig, path, dpi=dpi)
     picture.figure = fig
     return picture

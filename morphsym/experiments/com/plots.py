@@ -76,10 +76,8 @@ def plot_sample_efficiency(rows: Sequence[dict], path: str | Path, title: str | 
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2 if len(lines) > 6 else 1)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    from ...io import save_figure
+
+    path = save_figure(fig, path)
     plt.close(fig)
-    tmp.replace(path)
     return path

@@ -24,13 +24,9 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    import io
+    from ...io import save_figure
 
-    from ...io import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    return atomic_write_bytes(path, buf.getvalue())
+    return save_figure(fig, path, dpi=120, bbox_inches="tight")
 
 
 def plot_metric_bars(rows: Sequence[Mapping], path: str | Path, fraction: float | None = None) -> Path:
