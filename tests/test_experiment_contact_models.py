@@ -34,14 +34,9 @@ def ecnn(sym):
     return ContactECNN(sym.rep_x, sym.rep_y).eval()
 
 
-@pytest.mark.parametrize("prefer_library", [True, False])
-def test_ecnn_equivariant(sym, ecnn, prefer_library):
-    if prefer_library:  # the paper's widths, layers from morphsym.nn
-        m = ecnn
-        assert m.flat_dim == 4736
-    else:  # the projection adapter, small widths
-        m = ContactECNN(sym.rep_x, sym.rep_y, channels=(8, 8, 16, 16), fc=(32, 16), prefer_library=False).eval()
-        assert m.layer_source == "adapter"
+def test_ecnn_equivariant(sym, ecnn):
+    m = ecnn  # the paper's widths
+    assert m.flat_dim == 4736
     x = torch.randn(3, 54, 150)
     with torch.no_grad():
         y = m(x)

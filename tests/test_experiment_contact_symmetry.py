@@ -34,9 +34,9 @@ def _expected_x_action():
     return np.array(perm) + np.array(offsets), np.array(signs)
 
 
-@pytest.fixture(scope="module", params=["robots", "adapter"])
-def sym(request):
-    return contact_symmetry("mini_cheetah", use_adapter=request.param == "adapter")
+@pytest.fixture(scope="module")
+def sym():
+    return contact_symmetry("mini_cheetah")
 
 
 def test_group_is_c2(sym):

@@ -12,9 +12,8 @@ and joints (abduction, hip, knee) per leg. Given a robot's :class:`~morphsym.rob
 The joint-space offset ``q0`` drops out of the per-window z-score, so the linear part of the action is the
 whole action on normalised windows.
 
-The reps come from ``morphsym.observables`` / ``morphsym.robots`` when those are importable; otherwise a small,
-clearly marked adapter (:func:`_adapter_mini_cheetah_symmetry`, :func:`_adapter_contact_state_rep`) builds
-them from the robot facts. Tests compare both against the facts of the paper.
+The robot's symmetry comes from ``morphsym.robots`` (load_robot + identify) and the field reps from
+``morphsym.observables``; tests compare them against the facts of the paper.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...groups import FiniteGroup, cyclic
-from ...reps import Rep, direct_sum, signed_perm, tensor
+from ...groups import FiniteGroup
+from ...reps import Rep, direct_sum
 
 __all__ = [
     "LEG_NAMES",
@@ -94,46 +93,12 @@ def reindex(rep: Rep, order) -> Rep:
     return Rep(rep.group, perms=inv[rep.perms[:, order]], signs=rep.signs[:, order], name=rep.name)
 
 
-def _adapter_contact_state_rep(leg_rep: Rep) -> Rep:
-    """ADAPTER (until ``morphsym.observables.contact_state_rep`` lands): legs perm rep -> 2^L state perm rep.
-
-    g maps contacts c to ``c' = rho_legs(g) c``; the state rep sends one-hot(y(c)) to one-hot(y(c')).
-    """
-    if not leg_rep.is_permutation:
-        raise ContactSymmetryError("the contact-state rep needs an unsigned permutation rep on the legs")
-    L = leg_rep.dim
-    states = np.arange(2 ** L)
-    bits = state_bits(states, L)
-    perms = np.empty((len(leg_rep.group), 2 ** L), np.int64)
-    for g in range(len(leg_rep.group)):
-        moved = state_index(bits[:, leg_rep.perms[g]])  # y(g.c) for every c
-        perms[g, moved] = states  # (rho x)[y(g.c)] = x[y(c)]
-    return Rep(leg_rep.group, perms=perms, name="contact_state")
-
-
-def _observables_module():
-    try:
-        from ... import observables  # noqa: F401
-
-        return observables
-    except ImportError:
-        return None
-
-
 def _field_reps(rep_e3: Rep, rep_legs: Rep):
-    """(vector, pseudo-vector, feet stack, contact-state) reps and their source (observables or adapter)."""
-    obs = _observables_module()
-    if obs is not None and all(hasattr(obs, n) for n in ("vector_rep", "pseudovector_rep", "limb_stack_rep",
-                                                         "contact_state_rep")):
-        vec = obs.vector_rep(rep_e3)
-        return (vec, obs.pseudovector_rep(rep_e3), obs.limb_stack_rep(rep_legs, vec),
-                obs.contact_state_rep(rep_legs), "observables")
-    return rep_e3, _pseudo(rep_e3), tensor(rep_legs, rep_e3), _adapter_contact_state_rep(rep_legs), "adapter"
+    """(vector, pseudo-vector, feet stack, contact-state) reps from morphsym.observables."""
+    from ... import observables as obs
 
-
-def _pseudo(rep_e3: Rep) -> Rep:
-    mats = rep_e3.matrices()
-    return Rep(rep_e3.group, matrices=np.linalg.det(mats)[:, None, None] * mats, name="pseudo_vector")
+    vec = obs.vector_rep(rep_e3)
+    return vec, obs.pseudovector_rep(rep_e3), obs.limb_stack_rep(rep_legs, vec), obs.contact_state_rep(rep_legs)
 
 
 def _name_order(names: list[str], wanted: list[str], what: str) -> list[int]:
@@ -169,62 +134,13 @@ def contact_symmetry_from_robot(sym, robot_source: str = "morphsym.robots") -> C
         raise ContactSymmetryError(f"{sym.robot_name}: the symmetry has no limb permutation (rep_limbs)")
     l_order = _name_order(list(sym.limb_names), [_URDF_LEG_PREFIX[leg] for leg in LEG_NAMES], "limb")
     rep_legs = reindex(sym.rep_limbs, l_order)
-    vec, pseudo, feet, rep_y, src = _field_reps(sym.rep_E3, rep_legs)
+    vec, pseudo, feet, rep_y = _field_reps(sym.rep_E3, rep_legs)
     rep_x = direct_sum(rep_q, rep_qd, vec, pseudo, feet, feet, name="contact_x")
-    return ContactSymmetry(sym.group, rep_x, rep_y, rep_legs, source=f"robot={robot_source}, fields={src}")
+    return ContactSymmetry(sym.group, rep_x, rep_y, rep_legs, source=f"robot={robot_source}, fields=observables")
 
 
-def _adapter_mini_cheetah_symmetry():
-    """ADAPTER (until ``morphsym.robots`` lands): the Mini-Cheetah's C2 from its morphology facts.
+def contact_symmetry(robot: str = "mini_cheetah") -> ContactSymmetry:
+    """The contact reps of ``robot`` (a bundled name or URDF path for ``morphsym.robots.load_robot``)."""
+    from ...robots import load_robot
 
-    Sagittal reflection: legs FR<->FL, RR<->RL, abduction joints change sign, hip/knee keep it, R = diag(1,-1,1).
-    """
-    from ...robots.symmetry import RobotSymmetry
-
-    G = cyclic(2)
-    legs = ["RL", "FL", "RR", "FR"]  # Pinocchio order of the mini-cheetah URDF
-    mirror = {"RL": "RR", "RR": "RL", "FL": "FR", "FR": "FL"}
-    joint_names = [f"{leg}_{s}_joint" for leg in legs for s in ("hip", "thigh", "calf")]
-    perm = np.array([3 * legs.index(mirror[leg]) + k for leg in legs for k in range(3)])
-    signs = np.tile([-1, 1, 1], 4)
-    rep_q = signed_perm(G, {"r": (perm, signs)}, name="Q_J")
-    rep_e3 = signed_perm(G, {"r": (np.arange(3), np.array([1, -1, 1]))}, name="E3")
-    rep_limbs = signed_perm(G, {"r": np.array([legs.index(mirror[leg]) for leg in legs])}, name="limbs")
-    return RobotSymmetry("mini_cheetah", G, joint_names, rep_q, rep_q, rep_e3, np.zeros(12), True,
-                         [f"{leg}_foot" for leg in legs], rep_limbs)
-
-
-def _robot_symmetry(robot: str):
-    """The robot's RobotSymmetry from ``morphsym.robots`` (load_robot + identify), or None if not available."""
-    try:
-        from ... import robots
-    except ImportError:
-        return None
-    load, ident = getattr(robots, "load_robot", None), getattr(robots, "identify", None)
-    if load is None:
-        return None
-    obj = load(robot)
-    if hasattr(obj, "rep_Q"):
-        return obj
-    for attr in ("symmetry", "sym"):
-        if hasattr(obj, attr) and hasattr(getattr(obj, attr), "rep_Q"):
-            return getattr(obj, attr)
-    return ident(obj) if ident is not None else None
-
-
-def contact_symmetry(robot: str = "mini_cheetah", use_adapter: bool | None = None) -> ContactSymmetry:
-    """The contact reps of ``robot`` (a name or URDF path for ``morphsym.robots.load_robot``).
-
-    ``use_adapter=True`` forces the built-in Mini-Cheetah adapter; ``None`` uses the robots API when present.
-    """
-    sym = None
-    if not use_adapter:
-        try:
-            sym = _robot_symmetry(robot)
-        except (ImportError, AttributeError, NotImplementedError):
-            sym = None
-        if sym is None and use_adapter is False:
-            raise ContactSymmetryError("morphsym.robots.load_robot/identify is not available")
-    if sym is None:
-        return contact_symmetry_from_robot(_adapter_mini_cheetah_symmetry(), robot_source="adapter")
-    return contact_symmetry_from_robot(sym)
+    return contact_symmetry_from_robot(load_robot(robot).symmetry)
