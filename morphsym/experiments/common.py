@@ -36,7 +36,6 @@ __all__ = [
     "choose_device",
     "coordinate_blocks",
     "EquivariantStandardizer",
-    "rep_tensors",
     "act",
     "orbit",
     "RandomGroupAugment",
@@ -191,41 +190,23 @@ def _to_numpy(x) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- group actions on torch batches
-def rep_tensors(rep: Rep, device=None, dtype=torch.float32) -> dict[str, torch.Tensor]:
-    """``{"perms", "signs"}`` (signed permutations) or ``{"matrices"}`` (dense) as tensors on ``device``."""
-    if rep.is_signed_perm:
-        return {"perms": torch.as_tensor(rep.perms, dtype=torch.long, device=device),
-                "signs": torch.as_tensor(rep.signs, dtype=dtype, device=device)}
-    return {"matrices": torch.as_tensor(rep.matrices(), dtype=dtype, device=device)}
+def act(rep: Rep, g, x: torch.Tensor) -> torch.Tensor:
+    """rho(g) x along axis 1 (features of (B, C) or channels of (B, C, T)); ``g`` an int or a (B,) LongTensor.
 
+    A thin axis-1 view of :func:`morphsym.observables.augment`, which acts on the last axis.
+    """
+    from ..observables import augment
 
-def act(rep: Rep | Mapping[str, torch.Tensor], g, x: torch.Tensor) -> torch.Tensor:
-    """rho(g) x along axis 1; ``g`` an int (one element for all) or a LongTensor (B,) of per-sample indices."""
-    t = rep_tensors(rep, x.device, x.dtype) if isinstance(rep, Rep) else rep
-    per_sample = isinstance(g, torch.Tensor) and g.ndim == 1
-    if not per_sample:
+    if not isinstance(g, torch.Tensor) or g.ndim == 0:
         g = int(g)
-    extra = (1,) * (x.ndim - 2)
-    if "perms" in t:
-        d = t["perms"].shape[1]
-        if x.shape[1] != d:
-            raise RepError(f"batch has {x.shape[1]} features on axis 1, the rep has dim {d}")
-        if not per_sample:
-            return x[:, t["perms"][g]] * t["signs"][g].reshape((1, d) + extra).to(x.dtype)
-        idx = t["perms"][g].reshape(g.shape[0], d, *extra).expand_as(x)
-        return torch.gather(x, 1, idx) * t["signs"][g].reshape(g.shape[0], d, *extra).to(x.dtype)
-    m = t["matrices"].to(x.dtype)
-    if x.shape[1] != m.shape[1]:
-        raise RepError(f"batch has {x.shape[1]} features on axis 1, the rep has dim {m.shape[1]}")
-    if not per_sample:
-        return torch.einsum("ij,bj...->bi...", m[g], x)
-    return torch.einsum("bij,bj...->bi...", m[g], x)
+    if x.ndim < 2 or x.shape[1] != rep.dim:
+        raise RepError(f"batch has shape {tuple(x.shape)}; axis 1 must match the rep's dim {rep.dim}")
+    return augment(x.movedim(1, -1), rep, g).movedim(-1, 1)
 
 
 def orbit(rep: Rep, x: torch.Tensor) -> torch.Tensor:
     """The orbit of a batch: ``(|G|, N, ...)`` with entry g equal to rho(g) x."""
-    t = rep_tensors(rep, x.device, x.dtype)
-    return torch.stack([act(t, g, x) for g in range(len(rep.group))])
+    return torch.stack([act(rep, g, x) for g in range(len(rep.group))])
 
 
 class RandomGroupAugment:
@@ -240,29 +221,16 @@ class RandomGroupAugment:
             raise RepError("input and output reps must be of the same group object")
         self.order = len(in_rep.group)
         self.in_rep, self.out = in_rep, out
-        self._cache: dict = {}
-
-    def _tensors(self, device, dtype):
-        key = (str(device), dtype)
-        if key not in self._cache:
-            out = self.out
-            if isinstance(out, Rep):
-                out_t = rep_tensors(out, device, dtype)
-            elif out is not None:
-                out_t = torch.as_tensor(np.asarray(out), dtype=torch.long, device=device)
-            else:
-                out_t = None
-            self._cache[key] = (rep_tensors(self.in_rep, device, dtype), out_t)
-        return self._cache[key]
+        self._labels = None if (out is None or isinstance(out, Rep)) else torch.as_tensor(np.asarray(out),
+                                                                                          dtype=torch.long)
 
     def __call__(self, x: torch.Tensor, y: torch.Tensor, generator: torch.Generator | None = None):
         g = torch.randint(self.order, (x.shape[0],), generator=generator).to(x.device)
-        in_t, out_t = self._tensors(x.device, x.dtype)
-        x = act(in_t, g, x)
-        if isinstance(out_t, dict):
-            y = act(out_t, g, y)
-        elif out_t is not None:
-            y = out_t[g, y]
+        x = act(self.in_rep, g, x)
+        if isinstance(self.out, Rep):
+            y = act(self.out, g, y)
+        elif self._labels is not None:
+            y = self._labels.to(y.device)[g, y]
         return x, y
 
 
@@ -274,10 +242,9 @@ def equivariance_error(model: torch.nn.Module, x: torch.Tensor, in_rep: Rep, out
     model.eval()
     y = predict(model, x, batch_size)
     num, den = 0.0, 0.0
-    tin, tout = rep_tensors(in_rep, x.device, x.dtype), rep_tensors(out_rep, y.device, y.dtype)
     for g in range(len(in_rep.group)):
-        yg = predict(model, act(tin, g, x), batch_size)
-        num += float(((yg - act(tout, g, y)) ** 2).sum())
+        yg = predict(model, act(in_rep, g, x), batch_size)
+        num += float(((yg - act(out_rep, g, y)) ** 2).sum())
         den += float((y ** 2).sum())
     model.train(was_training)
     return math.sqrt(num / den) if den > 0 else 0.0
