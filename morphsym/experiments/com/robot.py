@@ -87,26 +87,14 @@ def select_group(sym: RobotSymmetry, group: str) -> RobotSymmetry:
 
 def load_momentum_robot(name: str, group: str | None = None, symmetrized: bool = True) -> MomentumRobot:
     """The robot ``name`` (bundled name or URDF path) with its symmetry restricted to ``group``."""
-    load_robot, symmetrize = _robots_api()
+    from ...robots import load_robot, symmetrize
+
     robot = load_robot(name)
     full = robot.symmetry
     backend = "pinocchio"
     if symmetrized:
         robot = symmetrize(robot, full)
-        full = robot.symmetry if getattr(robot, "symmetry", None) is not None else full
+        full = robot.symmetry
         backend = "pinocchio (symmetrized model)"
     sym = select_group(full, group or full.group.name)
     return MomentumRobot(name=str(name), symmetry=sym, full_symmetry=full, robot=robot, backend=backend)
-
-
-def _robots_api():
-    """(load_robot, symmetrize) from :mod:`morphsym.robots` (or its submodules if not re-exported)."""
-    try:
-        from ...robots import load_robot, symmetrize
-    except ImportError:
-        try:
-            from ...robots.robot import load_robot
-            from ...robots.verify import symmetrize
-        except ImportError as exc:
-            raise ValueError(f"morphsym.robots.load_robot/symmetrize are unavailable ({exc})") from None
-    return load_robot, symmetrize
