@@ -65,9 +65,12 @@ def test_label_permutation_is_table3(sym):
     assert state_index(bits[:, [1, 0, 3, 2]]).tolist() == TABLE3_GY
 
 
-def test_robots_api_is_used_when_present():
-    s = contact_symmetry("mini_cheetah")
-    assert s.source.startswith("robot=morphsym.robots")
+def test_legs_come_from_the_identified_robot(sym):
+    # the identified Mini-Cheetah's sagittal element swaps RF<->LF and RH<->LH in the data's leg order
+    assert sym.rep_legs.perms[1].tolist() == [1, 0, 3, 2]
+    assert sym.source.startswith("robot=morphsym.robots")
+    with pytest.raises(ValueError, match="no morphological symmetry"):
+        contact_symmetry("ur5")
 
 
 @pytest.mark.skipif(not (LCM / "test_lcm.npy").is_file(), reason="lcm sample not available")
