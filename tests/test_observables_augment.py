@@ -47,10 +47,12 @@ def _specs():
     }
 
 
+@pytest.mark.parametrize("threads", [1, 3])
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("name", ["c2-contact", "k4-affine", "c2-dense"])
-def test_batch_equals_elementwise(name, device, monkeypatch):
+def test_batch_equals_elementwise(name, device, threads, monkeypatch):
     monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 7)  # exercise several chunks and a ragged last one
+    monkeypatch.setattr(aug_mod, "CPU_THREADS", threads)  # inline, and chunks split over worker threads
     spec = _specs()[name]
     gen = torch.Generator().manual_seed(0)
     x = torch.randn(50, spec.dim, generator=gen, dtype=torch.float64).to(device)
@@ -65,7 +67,10 @@ def test_batch_equals_elementwise(name, device, monkeypatch):
     assert out32.dtype == torch.float32 and torch.allclose(out32.double(), out, atol=1e-5)
 
 
-def test_time_series_shares_g_over_time_and_single_element():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_time_series_shares_g_over_time_and_single_element(threads, monkeypatch):
+    monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 4)  # rows of one batch item span chunks and threads
+    monkeypatch.setattr(aug_mod, "CPU_THREADS", threads)
     spec = _specs()["k4-affine"]
     x = torch.randn(6, 5, spec.dim, dtype=torch.float64)
     g = torch.tensor([0, 1, 2, 3, 1, 2])
@@ -112,6 +117,34 @@ def test_gradient_path_matches_and_flows(name):
     for b in range(4):  # d/dx |M x + c|^2 = 2 M^T (M x + c), row-wise 2 y M
         M = torch.as_tensor(spec.rep.matrix(int(g[b])))
         assert torch.allclose(x.grad[b], 2 * y[b].detach() @ M, atol=1e-12)
+
+
+def test_cpu_threads_default_and_worker_pool_after_fork(monkeypatch):
+    """Default threads follow torch's intra-op count; a forked child (no pool threads) builds its own pool."""
+    import multiprocessing as mp
+
+    monkeypatch.setattr(aug_mod, "CPU_THREADS", None)
+    assert aug_mod.cpu_threads() == torch.get_num_threads()
+    monkeypatch.setattr(aug_mod, "CPU_THREADS", 2)
+    monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 8)
+    spec = _specs()["c2-contact"]
+    x = np.random.default_rng(5).normal(size=(64, spec.dim))
+    g = np.random.default_rng(6).integers(0, 2, 64)
+    expected = augment(x, spec, g)  # the parent's pool now exists
+    assert np.allclose(expected, _reference(x, spec, g), atol=1e-12)
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_augment_in_child, args=(queue, x, spec, g))
+    child.start()
+    child.join(timeout=30)
+    if child.is_alive():
+        child.kill()
+        pytest.fail("augment in a forked child hung (it reused the parent's thread pool)")
+    assert child.exitcode == 0 and np.array_equal(queue.get(timeout=5), expected)
+
+
+def _augment_in_child(queue, x, spec, g):
+    queue.put(augment(x, spec, g))
 
 
 def test_numpy_memmap_streamed_into_out(tmp_path, monkeypatch):

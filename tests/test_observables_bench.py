@@ -21,9 +21,11 @@ def test_bench_figures_and_reps(capsys):
     assert res["dim"] == 60 and res["group"] == "K4"
     assert {k.split("/")[0] for k in res["baselines"]} == {"stacked", "masked"} and "masked/1t" in res["baselines"]
     assert res["matmul_s"] == min(res["baselines"].values())
+    assert res["gather_1t_s"] > 0 and res["gather_threads"] >= 1  # the gather's single-threaded time, same run
     assert bench_rep("c2", 54).is_signed_perm and not bench_rep("c2", 54).is_permutation
     assert main(["bench", "augment", "--n", "500", "--repeats", "1"]) == 0
-    assert "ratio matmul_s / gather_s" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "ratio matmul_s / gather_s" in printed and "gather, single-threaded" in printed
     assert main(["bench", "augment", "--n", "0"]) == 2
     assert "must be >= 1" in capsys.readouterr().err
     assert main(["bench", "augment", "--n", "10", "--device", "no-such-device"]) == 2

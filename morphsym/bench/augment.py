@@ -1,11 +1,13 @@
 """Benchmark: batched augmentation of N x dim float32 samples with random g, gather path vs dense-matmul path.
 
 Gather path: :func:`morphsym.observables.augment` (one gather with per-sample index rows ``perm[g_n]`` and one
-sign multiply, in cache-sized chunks on CPU). Dense baselines (the strongest of which is reported as
+sign multiply, in cache-sized chunks on CPU split over as many worker threads as torch uses; its single-threaded
+time is reported too, as ``gather_1t_s``). Dense baselines (the strongest of which is reported as
 ``matmul_s``): (a) the paper's E.1 - stack all |G| matrices, one matrix-matrix product x @ [M_0^T | ... ],
 then pick each sample's block; (b) a per-element masked matmul ``out[g == a] = x[g == a] @ M_a^T``; each at
-torch's default thread count and single-threaded. All paths are timed in the same run (best of ``repeats``),
-write to the same kind of output memory, and are checked against each other.
+torch's default thread count and single-threaded. All paths are timed in the same run, interleaved (each
+repeat times every path once; the best of ``repeats`` is reported), write to the same kind of output memory,
+and are checked against each other.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import time
 
 import numpy as np
 
-from ..observables import augment, observation
+from ..observables import augment, augmentation, observation
 from ..observables.examples import mini_cheetah_like_symmetry, solo_like_symmetry
 from ..reps import Rep, copies, direct_sum, trivial
 
@@ -101,28 +103,40 @@ def run_augment_benchmark(n: int = 1_000_000, dim: int = 54, group: str = "c2", 
             out[m] = x[m] @ mats[a].T
         return out
 
-    with torch.inference_mode():
-        gather()  # warm-up (table caches, allocator)
-        gather_s, ref = _best(gather, repeats, sync)
-        baselines = {}
-        threads = torch.get_num_threads()
-        try:  # every dense baseline at the default thread count and single-threaded: keep the strongest
-            for nt in dict.fromkeys([threads, 1]):
+    threads = torch.get_num_threads()
+    gather_threads = augmentation.cpu_threads() if dev.type == "cpu" else None
+    # (name, function, torch threads, gather threads); "gather_1t" only on CPU, where the gather has threads
+    paths = [("gather", gather, threads, None)]
+    if dev.type == "cpu":
+        paths.append(("gather_1t", gather, threads, 1))
+    for nt in dict.fromkeys([threads, 1]):  # every dense baseline at the default thread count and single-threaded
+        paths += [(f"stacked/{nt}t", stacked_full, nt, None), (f"masked/{nt}t", masked, nt, None)]
+    best = {name: float("inf") for name, *_ in paths}
+    saved = augmentation.CPU_THREADS
+    try:
+        with torch.inference_mode():
+            ref = gather()  # warm-up (table caches, allocator, worker threads)
+            for name, fn, nt, _gt in paths:  # warm every path once and check it against the gather
                 torch.set_num_threads(nt)
-                for name, fn in (("stacked", stacked_full), ("masked", masked)):
-                    fn()
-                    t, out = _best(fn, repeats, sync)
-                    err = float((out - ref).abs().max())
-                    if err > 1e-5:
-                        raise RuntimeError(f"dense baseline {name!r} disagrees with the gather path (max error "
-                                           f"{err})")
-                    baselines[f"{name}/{nt}t"] = t
-                    del out
-        finally:
-            torch.set_num_threads(threads)
+                out = fn()
+                err = float((out - ref).abs().max())
+                if err > 1e-5:
+                    raise RuntimeError(f"augmentation path {name!r} disagrees with the gather path (max error {err})")
+                del out
+            for _ in range(int(repeats)):  # interleaved: every path sees the same machine state
+                for name, fn, nt, gt in paths:
+                    torch.set_num_threads(nt)
+                    augmentation.CPU_THREADS = gt if gt is not None else saved
+                    best[name] = min(best[name], _best(fn, 1, sync)[0])
+    finally:
+        torch.set_num_threads(threads)
+        augmentation.CPU_THREADS = saved
+    gather_s, gather_1t_s = best.pop("gather"), best.pop("gather_1t", None)
+    baselines = best
     best_name = min(baselines, key=baselines.get)
     matmul_s = baselines[best_name]
     return {"gather_s": gather_s, "matmul_s": matmul_s, "ratio": matmul_s / gather_s, "baselines": baselines,
-            "matmul_baseline": best_name, "n": int(n), "dim": rep.dim, "group": G.name, "device": str(dev),
+            "matmul_baseline": best_name, "gather_threads": gather_threads, "gather_1t_s": gather_1t_s,
+            "n": int(n), "dim": rep.dim, "group": G.name, "device": str(dev),
             "repeats": int(repeats), "torch_threads": torch.get_num_threads(),
             "bytes": int(np.prod(x.shape)) * 4}

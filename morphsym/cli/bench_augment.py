@@ -29,7 +29,10 @@ def run(args) -> int:
         return 0
     print(f"augment {res['n']:,} x {res['dim']} float32 ({res['bytes'] / 2**20:.0f} MiB), G = {res['group']}, "
           f"device {res['device']}, {res['torch_threads']} torch threads, best of {res['repeats']}")
-    print(f"  gather + sign multiply   : {res['gather_s'] * 1e3:9.1f} ms")
+    threads = f" ({res['gather_threads']} threads)" if res["gather_threads"] else ""
+    print(f"  gather + sign multiply   : {res['gather_s'] * 1e3:9.1f} ms{threads}")
+    if res["gather_1t_s"] is not None:
+        print(f"  gather, single-threaded  : {res['gather_1t_s'] * 1e3:9.1f} ms")
     for name, t in res["baselines"].items():
         print(f"  dense matmul ({name:10s}): {t * 1e3:9.1f} ms")
     print(f"  ratio matmul_s / gather_s = {res['ratio']:.2f}  (strongest dense baseline: {res['matmul_baseline']})")

@@ -3,11 +3,11 @@
 For a signed-permutation rep this is one gather with per-sample index rows ``perm[g_n]`` and one multiply by
 ``signs[g_n]`` (plus a per-element bias ``x0 - rho(g) x0`` for affine fields); dense reps fall back to one
 stacked matrix product. On CPU (NumPy arrays, and torch CPU tensors through a zero-copy NumPy view) the rows
-are processed in cache-sized chunks, each chunk one gather + one multiply: the per-sample index rows stay in
-cache, no multi-threaded small ops contend for the cores, and the output is NumPy-allocated (huge-page
-advice, few page faults) and returned as a tensor sharing that memory. Torch tensors on other devices (or that need
-gradients) take one torch gather over the whole batch. NumPy arrays may be memory-mapped from disk and
-written chunk by chunk into ``out``.
+are processed in cache-sized chunks, each chunk one gather + one multiply (the per-sample index rows stay in
+cache), the chunks split over a few worker threads (NumPy releases the GIL in its takes; see ``CPU_THREADS``),
+and the output is NumPy-allocated (huge-page advice, few page faults) and returned as a tensor sharing that
+memory. Torch tensors on other devices (or that need gradients) take one torch gather over the whole batch.
+NumPy arrays may be memory-mapped from disk and written chunk by chunk into ``out``.
 
 Shapes: ``x`` is ``(..., dim)``; ``g`` is one element (name, index or GroupElement) or an integer array of
 element indices whose shape is a prefix of ``x.shape[:-1]`` (e.g. ``(batch,)`` for ``(batch, time, dim)``:
@@ -16,7 +16,11 @@ one g per batch row, shared over time).
 
 from __future__ import annotations
 
+import os
+import sys
+import threading
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -25,10 +29,43 @@ from ..reps import Rep
 from .fields import ObservableError
 from .spec import ObservationSpec
 
-__all__ = ["augment", "augment_random", "augment_labels", "random_elements", "CPU_CHUNK_ROWS"]
+__all__ = ["augment", "augment_random", "augment_labels", "random_elements", "cpu_threads", "CPU_CHUNK_ROWS",
+           "CPU_THREADS"]
 
-#: rows per chunk on CPU (the chunk's index rows, CHUNK x dim int64, stay in cache)
+#: rows per chunk on CPU (a chunk and its scratch buffers stay in cache)
 CPU_CHUNK_ROWS = 4096
+#: worker threads for the CPU kernel; None: torch's intra-op thread count if torch is imported (1 inside
+#: DataLoader workers), else the CPUs this process may use
+CPU_THREADS: int | None = None
+
+_POOL: tuple[ThreadPoolExecutor, int, int] | None = None  # (executor, workers, pid that made it)
+_POOL_LOCK = threading.Lock()
+
+
+def cpu_threads() -> int:
+    """Worker threads the CPU augmentation kernel uses (see ``CPU_THREADS``)."""
+    if CPU_THREADS is not None:
+        return max(1, int(CPU_THREADS))
+    torch = sys.modules.get("torch")
+    if torch is not None and hasattr(torch, "get_num_threads"):
+        return max(1, int(torch.get_num_threads()))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A shared executor with at least ``workers`` threads (a new one after a fork: threads do not survive it)."""
+    global _POOL
+    with _POOL_LOCK:
+        pid = os.getpid()
+        if _POOL is None or _POOL[1] < workers or _POOL[2] != pid:
+            old = _POOL
+            _POOL = (ThreadPoolExecutor(max_workers=workers, thread_name_prefix="morphsym-augment"), workers, pid)
+            if old is not None and old[2] == pid:
+                old[0].shutdown(wait=False)
+        return _POOL[0]
 
 _TABLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -52,6 +89,13 @@ class _Tables:
             rho_x0 = np.stack([rep.apply(a, offset) for a in range(self.order)])
             self.bias = offset[None, :] - rho_x0  # rho(x - x0) + x0 = rho x + (x0 - rho x0)
         self._torch: dict = {}
+        self._plans: dict = {}
+
+    def cpu_plan(self, dtype) -> _CpuPlan:
+        key = np.dtype(dtype)
+        if key not in self._plans:
+            self._plans[key] = _CpuPlan(self, key)
+        return self._plans[key]
 
     def torch_tables(self, device, dtype):
         key = (str(device), dtype)
@@ -152,14 +196,16 @@ def _augment_torch(x, tab: _Tables, g):
     if not x.dtype.is_floating_point:
         x = x.to(torch.get_default_dtype())
     lead = tuple(x.shape[:-1])
-    idx, single = _element_indices(g, tab.rep.group, lead, torch_device=x.device)
     grad = torch.is_grad_enabled() and x.requires_grad
     if x.device.type == "cpu" and not grad and x.dtype in (torch.float32, torch.float64, torch.float16):
-        # CPU: the chunked NumPy kernel (single-threaded, cache-resident index rows) on a zero-copy view
+        # CPU: the chunked NumPy kernel (cache-resident index rows, worker threads) on a zero-copy view; the
+        # element indices are checked in NumPy too (no torch parallel region left spinning on the cores)
+        idx, single = _element_indices(g, tab.rep.group, lead)
         xn = x.detach().numpy()
         out = np.empty(xn.shape, dtype=xn.dtype)  # NumPy memory: huge-page advice, far fewer page faults
-        _rows_kernel(xn, tab, idx if single else idx.numpy(), single, out)
+        _rows_kernel(xn, tab, idx, single, out)
         return torch.from_numpy(out)
+    idx, single = _element_indices(g, tab.rep.group, lead, torch_device=x.device)
     t = tab.torch_tables(x.device, x.dtype)
     if single:
         idx = torch.full((), idx, dtype=torch.int64, device=x.device)
@@ -180,8 +226,8 @@ def _augment_torch(x, tab: _Tables, g):
 def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray) -> None:
     """out = rho(g_row) x_row (+ bias) over rows of the flattened (rows, dim) view, CPU_CHUNK_ROWS at a time.
 
-    Per chunk: flat index rows ``row * dim + perm[g_row]``, one take, one sign multiply (signed perms), or one
-    stacked matmul and a block pick (dense). ``idx`` has the shape of a prefix of the leading axes.
+    Chunks are handed to up to :func:`cpu_threads` threads (NumPy releases the GIL in its takes).
+    ``idx`` has the shape of a prefix of the leading axes.
     """
     D = tab.dim
     x2 = x.reshape(-1, D)
@@ -192,37 +238,87 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
     lead = x.shape[:-1]
     idx_flat = None if single else np.ascontiguousarray(idx, dtype=np.int64).reshape(-1)
     inner = 1 if single else int(np.prod(lead[np.ndim(idx):], dtype=np.int64))
-    step = max(1, int(CPU_CHUNK_ROWS))
-    dt = x.dtype
-    signs = None if (not tab.is_perm or tab.unsigned) else tab.signs.astype(dt)
-    bias = None if tab.bias is None else tab.bias.astype(dt)
-    if not tab.is_perm:
-        stacked = np.transpose(tab.mats, (2, 0, 1)).reshape(D, tab.order * D).astype(dt)
-    step = min(step, max(n, 1))
-    offsets = (np.arange(step, dtype=np.int64) * D)[:, None]
-    # chunk buffers reused across chunks ('clip' mode takes write straight into them, unbuffered)
-    idx_buf = np.empty((step, D), dtype=np.int64) if tab.is_perm else None
-    val_buf = np.empty((step, D), dtype=dt) if (signs is not None or bias is not None) else None
-    for s in range(0, n, step):
-        e = min(n, s + step)
-        xc = np.ascontiguousarray(x2[s:e])
-        if single:
-            gc = np.full(e - s, int(idx), dtype=np.int64)
-        else:
-            gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
-        oc, m = out2[s:e], e - s
+    step = max(1, min(int(CPU_CHUNK_ROWS), n))
+    plan = tab.cpu_plan(x.dtype)
+
+    starts = iter(range(0, n, step))  # shared by the workers: each takes the next chunk (CPython: atomic)
+
+    def work() -> None:
+        bufs = plan.buffers(step)
+        for s in starts:
+            e = min(n, s + step)
+            if single:
+                gc = int(idx)
+            else:
+                gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
+            plan.apply(x2[s:e], gc, out2[s:e], bufs)
+
+    n_chunks = -(-n // step) if n else 0
+    workers = 1 if not plan.threadable else max(1, min(cpu_threads(), n_chunks))
+    # the caller works too; chunks are handed out dynamically, so a descheduled core only slows its own chunks
+    futures = [_pool(workers - 1).submit(work) for _ in range(workers - 1)] if workers > 1 else []
+    try:
+        work()
+    finally:
+        for f in futures:
+            f.result()  # waits for the helpers; re-raises a worker's error
+
+
+class _CpuPlan:
+    """How one chunk is augmented on CPU, for one rep and one dtype.
+
+    Signed perms: one take with flat per-entry indices ``row * dim + perm[g_row]`` and one sign multiply (one
+    column take when all rows share g). Dense reps: one stacked matmul and a block pick (single-threaded:
+    BLAS has its own threads).
+    """
+
+    def __init__(self, tab: _Tables, dt):
+        self.tab, self.dt = tab, np.dtype(dt)
+        self.is_perm = self.threadable = tab.is_perm
+        self.signs = None if (not tab.is_perm or tab.unsigned) else tab.signs.astype(dt)
+        self.bias = None if tab.bias is None else tab.bias.astype(dt)
         if tab.is_perm:
-            # the chunk's per-sample index rows into the flattened chunk: row * dim + perm[g_row]
-            flat = tab.perms.take(gc, axis=0, out=idx_buf[:m], mode="clip")
-            flat += offsets[:m]
-            np.take(xc.reshape(-1), flat, out=oc, mode="clip")  # indices are in range by construction
-            if signs is not None:
-                np.multiply(oc, signs.take(gc, axis=0, out=val_buf[:m], mode="clip"), out=oc)
+            ident = np.arange(tab.dim)
+            self.trivial = [np.array_equal(p, ident) and (self.signs is None or bool(np.all(self.signs[a] == 1)))
+                            for a, p in enumerate(tab.perms)]
         else:
-            blocks = (xc @ stacked).reshape(m, tab.order, D)
-            oc[...] = blocks[np.arange(m), gc]
-        if bias is not None:
-            np.add(oc, bias.take(gc, axis=0, out=val_buf[:m], mode="clip"), out=oc)
+            self.stacked = np.transpose(tab.mats, (2, 0, 1)).reshape(tab.dim, tab.order * tab.dim).astype(dt)
+
+    def buffers(self, step: int) -> dict:
+        """Per-thread scratch buffers, reused across chunks ('clip' takes write straight into them)."""
+        D, b = self.tab.dim, {}
+        if self.is_perm:
+            b["idx"] = np.empty((step, D), dtype=np.int64)
+            b["off"] = (np.arange(step, dtype=np.int64) * D)[:, None]
+        if self.signs is not None or self.bias is not None:
+            b["val"] = np.empty((step, D), dtype=self.dt)
+        return b
+
+    def apply(self, xc: np.ndarray, gc, oc: np.ndarray, bufs: dict) -> None:
+        """oc = rho(g_row) xc_row (+ bias) for one chunk; ``gc`` is one element index (int) or one per row."""
+        m = xc.shape[0]
+        single = isinstance(gc, int)
+        if not self.is_perm:
+            blocks = (xc @ self.stacked).reshape(m, self.tab.order, self.tab.dim)
+            oc[...] = blocks[:, gc] if single else blocks[np.arange(m), gc]
+        elif single:
+            if self.trivial[gc]:
+                np.copyto(oc, xc)
+            else:
+                np.take(xc, self.tab.perms[gc], axis=1, out=oc)
+                if self.signs is not None:
+                    np.multiply(oc, self.signs[gc], out=oc)
+        else:
+            flat = self.tab.perms.take(gc, axis=0, out=bufs["idx"][:m], mode="clip")
+            flat += bufs["off"][:m]
+            np.take(np.ascontiguousarray(xc).reshape(-1), flat, out=oc, mode="clip")  # in range by construction
+            if self.signs is not None:
+                np.multiply(oc, self.signs.take(gc, axis=0, out=bufs["val"][:m], mode="clip"), out=oc)
+        if self.bias is not None:
+            if single:
+                np.add(oc, self.bias[gc], out=oc)
+            else:
+                np.add(oc, self.bias.take(gc, axis=0, out=bufs["val"][:m], mode="clip"), out=oc)
 
 
 def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
