@@ -5,16 +5,13 @@ from __future__ import annotations
 import json
 import struct
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 pin = pytest.importorskip("pinocchio")
 
-from morphsym.groups import cyclic, dihedral, from_generators, klein4  # noqa: E402
-from morphsym.reps import Rep, signed_perm  # noqa: E402
-from morphsym.robots.symmetry import RobotSymmetry  # noqa: E402
+from morphsym.groups import cyclic, dihedral, klein4  # noqa: E402
 from morphsym.viz.cayley import cayley_edges, cayley_layout, draw_cayley  # noqa: E402
 from morphsym.viz.geometry import decimate, load_geometry, visual_model_from_urdf  # noqa: E402
 from morphsym.viz.orbit import OrbitError, orbit_configurations, sample_configuration, symmetry_elements_geometry  # noqa: E402
@@ -22,30 +19,9 @@ from morphsym.viz.render import render_orbit  # noqa: E402
 from morphsym.viz.show import ConfigError, resolve_configuration  # noqa: E402
 
 
-def _erd_solo() -> Path:
-    share = Path(pin.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots"
-    path = share / "solo_description" / "robots" / "solo12.urdf"
-    if not path.exists():
-        pytest.skip("example-robot-data's Solo12 is not installed")
-    return path
-
-
-def make_solo():
-    """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
-    urdf = _erd_solo()
-    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-    G = from_generators([np.diag([1.0, -1, 1]), np.diag([-1.0, 1, 1])], names=["g_s", "g_t"], name="K4")
-    rep_e3 = Rep(G, matrices=G.realization)
-    rep_q = signed_perm(G, {"g_s": (np.array([3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8]), np.array([-1, 1, 1] * 4)),
-                            "g_t": (np.array([6, 7, 8, 9, 10, 11, 0, 1, 2, 3, 4, 5]), np.array([1, -1, -1] * 4))})
-    names = [model.names[j] for j in range(2, model.njoints)]
-    sym = RobotSymmetry("solo", G, names, rep_q, rep_q, rep_e3, np.zeros(12))
-    return SimpleNamespace(name="solo", model=model, urdf_path=urdf, symmetry=sym, floating_base=True)
-
-
 @pytest.fixture(scope="module")
-def solo():
-    return make_solo()
+def solo(hand_made_solo):
+    return hand_made_solo
 
 
 def _joint_positions(model, q):

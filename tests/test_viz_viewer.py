@@ -12,7 +12,6 @@ import pytest
 pytest.importorskip("viser")
 pytest.importorskip("pinocchio")
 
-from test_viz_orbit import make_solo  # noqa: E402
 
 from morphsym.viz.viewer import OrbitViewer  # noqa: E402
 
@@ -28,8 +27,8 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def viewer():
-    v = OrbitViewer(make_solo(), host="127.0.0.1", port=_free_port())
+def viewer(hand_made_solo):
+    v = OrbitViewer(hand_made_solo, host="127.0.0.1", port=_free_port())
     yield v
     v.stop()
 

@@ -1,0 +1,36 @@
+"""Shared fixtures: a Solo12 whose K4 symmetry is written by hand (independent of identification)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+
+def _erd_solo(pin) -> Path:
+    share = Path(pin.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots"
+    path = share / "solo_description" / "robots" / "solo12.urdf"
+    if not path.exists():
+        pytest.skip("example-robot-data's Solo12 is not installed")
+    return path
+
+
+@pytest.fixture(scope="session")
+def hand_made_solo():
+    """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
+    pin = pytest.importorskip("pinocchio")
+    from morphsym.groups import from_generators
+    from morphsym.reps import Rep, signed_perm
+    from morphsym.robots.symmetry import RobotSymmetry
+
+    urdf = _erd_solo(pin)
+    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+    G = from_generators([np.diag([1.0, -1, 1]), np.diag([-1.0, 1, 1])], names=["g_s", "g_t"], name="K4")
+    rep_e3 = Rep(G, matrices=G.realization)
+    rep_q = signed_perm(G, {"g_s": (np.array([3, 4, 5, 0, 1, 2, 9, 10, 11, 6, 7, 8]), np.array([-1, 1, 1] * 4)),
+                            "g_t": (np.array([6, 7, 8, 9, 10, 11, 0, 1, 2, 3, 4, 5]), np.array([1, -1, -1] * 4))})
+    names = [model.names[j] for j in range(2, model.njoints)]
+    sym = RobotSymmetry("solo", G, names, rep_q, rep_q, rep_e3, np.zeros(12))
+    return SimpleNamespace(name="solo", model=model, urdf_path=urdf, symmetry=sym, floating_base=True)
