@@ -147,6 +147,22 @@ def _augment_in_child(queue, x, spec, g):
     queue.put(augment(x, spec, g))
 
 
+@pytest.mark.parametrize("name", ["c2-contact", "k4-affine"])
+def test_in_place_and_overlapping_out(name, monkeypatch):
+    monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 5)
+    monkeypatch.setattr(aug_mod, "CPU_THREADS", 2)
+    spec = _specs()[name]
+    x = np.random.default_rng(7).normal(size=(40, spec.dim))
+    g = np.random.default_rng(8).integers(0, len(spec.group), 40)
+    expected = _reference(x, spec, g)
+    y = x.copy()
+    assert augment(y, spec, g, out=y) is y and np.allclose(y, expected, atol=1e-12)
+    buf = np.zeros((41, spec.dim))
+    buf[1:] = x
+    with pytest.raises(ObservableError, match="overlaps the input"):
+        augment(buf[1:], spec, g, out=buf[:-1])
+
+
 def test_numpy_memmap_streamed_into_out(tmp_path, monkeypatch):
     monkeypatch.setattr(aug_mod, "CPU_CHUNK_ROWS", 16)
     spec = _specs()["k4-affine"]

@@ -176,7 +176,8 @@ def augment(x, rep_or_spec, g, out=None):
     """rho(g) (x - x0) + x0 along the last axis of ``x`` (torch tensor or NumPy array).
 
     ``g``: one element, or integer indices of shape a prefix of ``x.shape[:-1]`` (one element per sample).
-    ``out``: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path.
+    ``out``: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path; ``out=x``
+    augments in place.
     """
     tab = _tables(rep_or_spec)
     shape = tuple(x.shape)
@@ -240,6 +241,12 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
     inner = 1 if single else int(np.prod(lead[np.ndim(idx):], dtype=np.int64))
     step = max(1, min(int(CPU_CHUNK_ROWS), n))
     plan = tab.cpu_plan(x.dtype)
+    # out may be x itself (in place): each chunk is copied before it is overwritten; other overlaps would race
+    in_place = bool(x2.size) and np.may_share_memory(x2, out2)
+    if in_place and not (x2.__array_interface__["data"][0] == out2.__array_interface__["data"][0]
+                         and x2.strides == out2.strides):
+        raise ObservableError("'out' overlaps the input without being the same array; pass out=x (in place) "
+                              "or a separate array")
 
     starts = iter(range(0, n, step))  # shared by the workers: each takes the next chunk (CPython: atomic)
 
@@ -251,7 +258,7 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
                 gc = int(idx)
             else:
                 gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
-            plan.apply(x2[s:e], gc, out2[s:e], bufs)
+            plan.apply(x2[s:e].copy() if in_place else x2[s:e], gc, out2[s:e], bufs)
 
     n_chunks = -(-n // step) if n else 0
     workers = 1 if not plan.threadable else max(1, min(cpu_threads(), n_chunks))
