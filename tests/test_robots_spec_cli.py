@@ -169,3 +169,18 @@ def test_spec_of_a_urdf_path_loads_back(tmp_path, capsys):
     capsys.readouterr()
     assert yaml.safe_load(spec.read_text())["robot"] == str(urdf.resolve())
     assert load_spec(spec).group.name == "K4"
+
+
+def test_cli_limits_rejection_points_to_ignore_limits(tmp_path, capsys):
+    """A URDF whose only asymmetry is one joint limit: the error names the way out, which then finds C2."""
+    from morphsym.robots import synthetic
+
+    text = synthetic.biped()
+    head, sep, tail = text.rpartition('upper="2.4"')  # the right knee's limit (the right leg is written last)
+    assert sep, "the synthetic biped's knee limit changed; update this test"
+    urdf = synthetic.write(head + 'upper="1.2"' + tail, tmp_path / "limits.urdf")
+    assert main(["identify", str(urdf)]) == 2
+    err = capsys.readouterr().err
+    assert "joint limits" in err and "--ignore-limits" in err
+    assert main(["identify", str(urdf), "--ignore-limits", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["group"] == "C2"

@@ -91,6 +91,8 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
     if rejected:
         lines.append("rejected candidates:")
         lines += [f"  {c['name']}: {c['reason']}" for c in rejected]
+        if any(c["reason"].startswith("joint limits") for c in rejected):
+            lines.append("  (--ignore-limits judges the candidates rejected by joint limits on the dynamics only)")
     if sym.kinetic_only:
         kin = ", ".join(f"{c['name']} (residual {max(c['residuals'].values()):.1e})" for c in sym.kinetic_only)
         lines.append(f"kinetic-energy symmetries broken by gravity (not in G): {kin}")

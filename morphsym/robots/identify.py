@@ -373,6 +373,10 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
             best = next((c for c in cands if c.matched), None)
             hint = (f"best candidate {best.name}: residual {best.residual:.2e} > threshold {threshold:g}" if best
                     else f"no candidate matched the kinematic tree ({cands[0].name}: {cands[0].reason})")
+            limits = [c.name for c in cands if c.reason.startswith("joint limits")]
+            if limits:
+                hint += (f"; joint limits alone rejected {', '.join(limits)}: `morphsym identify --ignore-limits` "
+                         f"(identify(..., check_limits=False)) judges those on the dynamics only")
             raise NoSymmetryError(f"{robot.name}: no morphological symmetry found ({hint})")
         G = from_generators([np.eye(3 + nv)], ["g1"])
     real = G.realization
