@@ -1,0 +1,53 @@
+"""Every URDF that example-robot-data ships either identifies or fails with a one-line, named error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+from morphsym.robots import NoSymmetryError, identify, load_robot  # noqa: E402
+from morphsym.robots.robot import URDFError  # noqa: E402
+
+ERD = Path(pin.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots"
+URDFS = sorted(ERD.rglob("*.urdf")) if ERD.is_dir() else []
+
+#: groups expected of well-known models (relative path -> group name)
+EXPECTED = {
+    "solo_description/robots/solo12.urdf": "K4",
+    "anymal_b_simple_description/robots/anymal.urdf": "K4",
+    "hyq_description/robots/hyq_no_sensors.urdf": "K4",
+    "a1_description/urdf/a1.urdf": "C2",  # K4 is broken by the thigh limits (not front/back mirrored)
+    "talos_data/robots/talos_reduced.urdf": "C2",
+    "g1_description/urdf/g1_29dof_rev_1_0.urdf": "C2",
+    "panda_description/urdf/panda.urdf": None,  # no symmetry
+}
+
+
+def _outcome(path: Path) -> str | None:
+    """The identified group's name, or None for a clean 'no symmetry'; other URDF problems raise URDFError."""
+    try:
+        return identify(load_robot(path), n_samples=4).group.name
+    except NoSymmetryError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and "no morphological symmetry found" in msg
+        return None
+
+
+@pytest.mark.skipif(not URDFS, reason="example-robot-data is not installed")
+def test_every_shipped_urdf_identifies_or_fails_cleanly():
+    outcomes, errors = {}, {}
+    for path in URDFS:
+        rel = path.relative_to(ERD).as_posix()
+        try:
+            outcomes[rel] = _outcome(path)
+        except URDFError as exc:  # e.g. a file without a robot name, or without movable joints
+            assert "\n" not in str(exc).strip() and str(exc)
+            errors[rel] = str(exc)
+    assert len(outcomes) + len(errors) == len(URDFS)
+    assert len(outcomes) >= 0.8 * len(URDFS), f"too many unreadable URDFs: {sorted(errors)}"
+    for rel, group in EXPECTED.items():
+        if rel in outcomes or rel in errors:
+            assert rel in outcomes and outcomes[rel] == group, f"{rel}: {outcomes.get(rel, errors.get(rel))}"
