@@ -285,8 +285,10 @@ def test_train_path_cost_model():
     G = groups.klein4()
     R = reps.regular(G)
     layer = EquivariantLinear(R * 512, R * 512)
-    assert layer._train_path(256) == "lift"  # N n d_out = 2M values vs 8M for the gather
-    assert EquivariantLinear(R * 512, R * 128)._train_path(256) == "lift"  # tie with the gather
+    assert layer._train_path(256) == "lift"  # N n d_out = 2M values vs 4M for the gather
+    assert EquivariantLinear(R * 512, R * 128)._train_path(256) == "gather"  # 1M values vs 2M for the lift
+    assert EquivariantLinear(R * 128, R * 512)._train_path(256) == "lift"  # 0.5M vs 1M
+    assert EquivariantLinear(R * 256, R * 256)._train_path(256) == "lift"  # a tie goes to the lift
     assert EquivariantLinear(R * 512, R * 8)._train_path(256) == "gather"  # narrow output
     assert layer._train_path(4096) == "gather"
     assert layer._train_path(0) == "gather"

@@ -40,9 +40,11 @@ class EquivariantShapeError(ValueError):
 
 #: train mode takes the cheapest path by a cost model fitted on CPU timings (2 cores): gather
 #: LIFT_ROWS_FACTOR * m n, input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) values
-#: touched; ties go to the input-side lift. The output-side lift scales poorly over threads (1.86x nn.Linear
-#: at K4 2048 -> 512 on 2 threads against 1.1x on one), hence its large factor.
-LIFT_ROWS_FACTOR = 2.0
+#: touched; ties go to the input-side lift. Refitted on an idle machine (fwd+bwd, median of interleaved trials):
+#: the gather's and the lift's overheads over nn.Linear per value are about equal (K4 1024 x 1024 at N = 256:
+#: 3.2 vs 3.0 ms; K4 512 x 512: gather 4.2 ms, lift 5.5 ms, so a factor of 2 picked the slower path). The
+#: output-side lift scaled poorly over threads when first measured under load, hence its large factor.
+LIFT_ROWS_FACTOR = 1.0
 OUT_LIFT_FACTOR = 4.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
