@@ -63,6 +63,8 @@ def run(args) -> int:
 
 
 def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = False) -> str:
+    from morphsym.robots.identify import LIMITS_REASON
+
     G = sym.group
     names = sym.joint_names
     base = "floating base" if robot.floating_base else "fixed base"
@@ -91,7 +93,7 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
     if rejected:
         lines.append("rejected candidates:")
         lines += [f"  {c['name']}: {c['reason']}" for c in rejected]
-        if any(c["reason"].startswith("joint limits") for c in rejected):
+        if any(c["reason"].startswith(LIMITS_REASON) for c in rejected):
             lines.append("  (--ignore-limits judges the candidates rejected by joint limits on the dynamics only)")
     if sym.kinetic_only:
         kin = ", ".join(f"{c['name']} (residual {max(c['residuals'].values()):.1e})" for c in sym.kinetic_only)

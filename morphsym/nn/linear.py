@@ -10,9 +10,6 @@ permutations use a dense orthonormal basis with a size guard.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -20,6 +17,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from ..reps import Rep, hom_dim
+from ..workers import worker_pool
 from . import init as _init
 from .basis import (
     BasisError,
@@ -49,17 +47,7 @@ OUT_LIFT_FACTOR = 4.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
-_POOL: tuple[int, ThreadPoolExecutor] | None = None
 _PARALLEL_MIN_ENTRIES = 1 << 18
-
-
-def _pool() -> ThreadPoolExecutor:
-    """A process-local worker pool (re-created after fork, whose child has no worker threads)."""
-    global _POOL
-    if _POOL is None or _POOL[0] != os.getpid():
-        _POOL = (os.getpid(), ThreadPoolExecutor(max_workers=max(1, min(torch.get_num_threads(), 8) - 1),
-                                                 thread_name_prefix="morphsym-index-add"))
-    return _POOL[1]
 
 
 def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
@@ -75,7 +63,8 @@ def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tenso
         return src.new_zeros(shape).index_add_(0, index, src)
     bounds = [n * k // chunks for k in range(chunks + 1)]
     bufs = [src.new_zeros(shape) for _ in range(chunks)]
-    futs = [_pool().submit(bufs[k].index_add_, 0, index[bounds[k]:bounds[k + 1]], src[bounds[k]:bounds[k + 1]])
+    pool = worker_pool(chunks - 1)
+    futs = [pool.submit(bufs[k].index_add_, 0, index[bounds[k]:bounds[k + 1]], src[bounds[k]:bounds[k + 1]])
             for k in range(1, chunks)]
     out = bufs[0].index_add_(0, index[:bounds[1]], src[:bounds[1]])
     for f in futs:

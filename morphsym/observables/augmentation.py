@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import os
 import sys
-import threading
 import weakref
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..groups import GroupElement, GroupError
 from ..reps import Rep
+from ..workers import worker_pool
 from .fields import ObservableError
 from .spec import ObservationSpec
 
@@ -37,10 +36,6 @@ CPU_CHUNK_ROWS = 4096
 #: worker threads for the CPU kernel; None: torch's intra-op thread count if torch is imported (1 inside
 #: DataLoader workers), else the CPUs this process may use
 CPU_THREADS: int | None = None
-
-_POOL: tuple[ThreadPoolExecutor, int, int] | None = None  # (executor, workers, pid that made it)
-_POOL_LOCK = threading.Lock()
-
 
 def cpu_threads() -> int:
     """Worker threads the CPU augmentation kernel uses (see ``CPU_THREADS``)."""
@@ -54,18 +49,6 @@ def cpu_threads() -> int:
     except (AttributeError, OSError):
         return max(1, os.cpu_count() or 1)
 
-
-def _pool(workers: int) -> ThreadPoolExecutor:
-    """A shared executor with at least ``workers`` threads (a new one after a fork: threads do not survive it)."""
-    global _POOL
-    with _POOL_LOCK:
-        pid = os.getpid()
-        if _POOL is None or _POOL[1] < workers or _POOL[2] != pid:
-            old = _POOL
-            _POOL = (ThreadPoolExecutor(max_workers=workers, thread_name_prefix="morphsym-augment"), workers, pid)
-            if old is not None and old[2] == pid:
-                old[0].shutdown(wait=False)
-        return _POOL[0]
 
 _TABLE_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -263,7 +246,7 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
     n_chunks = -(-n // step) if n else 0
     workers = 1 if not plan.threadable else max(1, min(cpu_threads(), n_chunks))
     # the caller works too; chunks are handed out dynamically, so a descheduled core only slows its own chunks
-    futures = [_pool(workers - 1).submit(work) for _ in range(workers - 1)] if workers > 1 else []
+    futures = [worker_pool(workers - 1).submit(work) for _ in range(workers - 1)] if workers > 1 else []
     try:
         work()
     finally:

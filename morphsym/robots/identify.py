@@ -41,6 +41,8 @@ DEFAULT_THRESHOLD = 0.2
 MATCH_TOL = {"position": 0.03, "axis": 0.02, "com": 0.06, "mass": 0.25, "inertia": 0.6, "limits": 0.2,
              "base_com": 0.5}
 ROTATION_ORDERS = (2, 3, 4, 5, 6, 8)
+#: how a candidate's ``reason`` starts when only its joint limits failed (``check_limits=False`` skips that test)
+LIMITS_REASON = "joint limits"
 
 
 class NoSymmetryError(ValueError):
@@ -262,11 +264,11 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
             a, b = min(a, b), max(a, b)
             if not (np.isfinite(a) and np.isfinite(b) and np.isfinite(lo[i]) and np.isfinite(hi[i])):
                 if np.isfinite(a) != np.isfinite(lo[i]) or np.isfinite(b) != np.isfinite(hi[i]):
-                    return None, None, f"joint limits of joint {i} do not map onto those of joint {k}"
+                    return None, None, f"{LIMITS_REASON} of joint {i} do not map onto those of joint {k}"
                 continue
             rng = max(hi[i] - lo[i], 1e-6)
             if max(abs(a - lo[i]), abs(b - hi[i])) / rng > tol["limits"]:
-                return None, None, (f"joint limits of joint {i} [{lo[i]:.3g}, {hi[i]:.3g}] are not the image "
+                return None, None, (f"{LIMITS_REASON} of joint {i} [{lo[i]:.3g}, {hi[i]:.3g}] are not the image "
                                     f"[{a:.3g}, {b:.3g}] of those of joint {k}")
     return perm, signs, ""
 
@@ -373,7 +375,7 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
             best = next((c for c in cands if c.matched), None)
             hint = (f"best candidate {best.name}: residual {best.residual:.2e} > threshold {threshold:g}" if best
                     else f"no candidate matched the kinematic tree ({cands[0].name}: {cands[0].reason})")
-            limits = [c.name for c in cands if c.reason.startswith("joint limits")]
+            limits = [c.name for c in cands if c.reason.startswith(LIMITS_REASON)]
             if limits:
                 hint += (f"; joint limits alone rejected {', '.join(limits)}: `morphsym identify --ignore-limits` "
                          f"(identify(..., check_limits=False)) judges those on the dynamics only")
