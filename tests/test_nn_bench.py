@@ -35,3 +35,21 @@ def test_cli_bad_group_and_isotypic_flag(capsys):
     with pytest.raises(SystemExit):
         cli_main(["bench", "layers", "--help"])
     assert "--isotypic" in capsys.readouterr().out
+
+
+def test_train_paths_benchmark_small_case_and_bad_input():
+    from morphsym.bench.train_paths import bench_paths, main
+
+    r = bench_paths("C2", 256, 256, 32, repeats=1)
+    assert r["chosen"] in r["ratio_to_linear"] and r["fastest"] in r["ratio_to_linear"]
+    assert r["chosen_is_fastest"] == (r["chosen"] == r["fastest"])
+    assert set(r["seconds"]) == set(r["ratio_to_linear"]) | {"dense"} and min(r["seconds"].values()) > 0
+    assert r["ratio_to_linear"]["gather"] == pytest.approx(r["seconds"]["gather"] / r["seconds"]["dense"])
+    with pytest.raises(ValueError, match="unknown group"):
+        bench_paths("D4", 256, 256, 8)
+    with pytest.raises(ValueError, match="multiples of"):
+        bench_paths("K4", 258, 256, 8)
+    with pytest.raises(ValueError, match="no lift path"):
+        bench_paths("C2", 64, 64, 8)
+    with pytest.raises(SystemExit):
+        main(["--repeats", "0"])
