@@ -157,10 +157,12 @@ def test_in_place_and_overlapping_out(name, monkeypatch):
     expected = _reference(x, spec, g)
     y = x.copy()
     assert augment(y, spec, g, out=y) is y and np.allclose(y, expected, atol=1e-12)
+    y = x.copy()
+    assert np.allclose(augment(y, spec, 1, out=y), _reference(x, spec, [1] * 40), atol=1e-12)  # one element
     buf = np.zeros((41, spec.dim))
-    buf[1:] = x
-    with pytest.raises(ObservableError, match="overlaps the input"):
-        augment(buf[1:], spec, g, out=buf[:-1])
+    for x_rows, out_rows in ((slice(1, None), slice(None, -1)), (slice(None, -1), slice(1, None))):
+        with pytest.raises(ObservableError, match="overlaps the input"):  # shifted by one row, either way
+            augment(buf[x_rows], spec, g, out=buf[out_rows])
 
 
 def test_numpy_memmap_streamed_into_out(tmp_path, monkeypatch):

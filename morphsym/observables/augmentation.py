@@ -224,10 +224,10 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
     inner = 1 if single else int(np.prod(lead[np.ndim(idx):], dtype=np.int64))
     step = max(1, min(int(CPU_CHUNK_ROWS), n))
     plan = tab.cpu_plan(x.dtype)
-    # out may be x itself (in place): each chunk is copied before it is overwritten; other overlaps would race
-    in_place = bool(x2.size) and np.may_share_memory(x2, out2)
-    if in_place and not (x2.__array_interface__["data"][0] == out2.__array_interface__["data"][0]
-                         and x2.strides == out2.strides):
+    # out may be x itself (in place: each chunk's take buffers its overlapping output); any other overlap would let
+    # one chunk overwrite rows another chunk (possibly on another thread) has yet to read
+    if x2.size and np.may_share_memory(x2, out2) and not (
+            x2.__array_interface__["data"][0] == out2.__array_interface__["data"][0] and x2.strides == out2.strides):
         raise ObservableError("'out' overlaps the input without being the same array; pass out=x (in place) "
                               "or a separate array")
 
@@ -241,7 +241,7 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
                 gc = int(idx)
             else:
                 gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
-            plan.apply(x2[s:e].copy() if in_place else x2[s:e], gc, out2[s:e], bufs)
+            plan.apply(x2[s:e], gc, out2[s:e], bufs)
 
     n_chunks = -(-n // step) if n else 0
     workers = 1 if not plan.threadable else max(1, min(cpu_threads(), n_chunks))
