@@ -160,3 +160,19 @@ def test_sweep_in_two_spawned_worker_processes(tmp_path):
     serial = [run_one(c) for c in cfgs]  # the same runs in this process: seeded, so identical
     assert [r["test_mse"] for r in rows] == pytest.approx([r["test_mse"] for r in serial], rel=1e-6)
     assert len(list((tmp_path / "jobs" / "runs").glob("*.json"))) == 2
+
+
+def test_step_budget_scales_cap_and_patience_with_the_fraction(tmp_path):
+    """--budget steps: max_epochs / patience count full-data epochs, so every fraction gets equal optimizer steps."""
+    cfg = RunConfig(fraction=0.25, max_epochs=600, patience=120, budget="steps")
+    assert (cfg.epoch_cap, cfg.patience_epochs) == (2400, 480)
+    assert RunConfig(fraction=0.3, max_epochs=600, budget="steps").epoch_cap == 2000  # ceil(600 / 0.3), no round-up
+    assert (RunConfig(fraction=0.25, max_epochs=600, patience=120).epoch_cap, RunConfig().patience_epochs) == (600, 50)
+    with pytest.raises(ValueError, match="unknown budget 'step'"):
+        RunConfig(budget="step")
+    with pytest.raises(ValueError, match="max_epochs must be an integer >= 1"):
+        RunConfig(max_epochs=0)
+    base = _solo_config(tmp_path / "cache", 400, hidden=8, max_epochs=1, patience=1, fraction=0.5)
+    row = run_one(RunConfig(**{**base.__dict__, "model": "mlp", "budget": "steps"}))
+    assert (row["max_epochs"], row["patience"], row["budget"]) == (2, 2, "steps")
+    assert row["epochs"] == 2  # 1 full-data epoch of steps = 2 epochs of the half set

@@ -48,6 +48,11 @@ def register(cli) -> None:
                    help=f"epoch cap (default {FULL['max_epochs']}; --quick {QUICK['max_epochs']})")
     p.add_argument("--patience", type=positive_int, default=None,
                    help=f"early-stopping patience in epochs (default {FULL['patience']}; --quick {QUICK['patience']})")
+    p.add_argument("--budget", type=str.lower, choices=("epochs", "steps"), default="epochs",
+                   help="epochs (default): --max-epochs and --patience are epochs at every fraction; steps: they "
+                        "count full-data epochs, so a run at fraction f trains up to max-epochs / f epochs with "
+                        "patience / f, the same optimizer steps at every fraction (the paper's code: "
+                        "--budget steps --max-epochs 600 --patience 120)")
     p.add_argument("--lr", type=positive_float, default=None,
                    help="Adam learning rate of every model (default: the paper's table 2, Solo 2.4e-3, Atlas 1.5e-3)")
     p.add_argument("--lr-search", action="store_true",
@@ -129,7 +134,7 @@ def run(args) -> int:
         samples = DEFAULT_SAMPLES.get(robot, 100_000) if samples is None else samples
         return RunConfig(robot=robot, group=group or "full", samples=int(samples), data_seed=args.data_seed,
                          symmetrize=args.symmetrize, lr=args.lr, batch_size=args.batch_size,
-                         max_epochs=int(pick("max_epochs")), patience=int(pick("patience")),
+                         max_epochs=int(pick("max_epochs")), patience=int(pick("patience")), budget=args.budget,
                          num_layers=args.num_layers, activation=args.activation, device=args.device,
                          cache_dir=cache, floating_base=args.floating_base)
 

@@ -65,7 +65,7 @@ def _plain(cfg: RunConfig | dict) -> dict:
     return json.loads(json.dumps(asdict(cfg) if isinstance(cfg, RunConfig) else cfg))
 
 
-_DEFAULTS = {"aug": "random", "floating_base": None}
+_DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs"}
 
 
 def _setting(cfg: RunConfig | dict) -> dict:
@@ -155,7 +155,7 @@ class SweepProgress:
         partial = 0.0
         remaining = 0.0
         for rid, c in self.remaining.items():
-            epochs = max(1.0, ratio * c.max_epochs)
+            epochs = max(1.0, ratio * c.epoch_cap)
             if self.current is not None and run_id(self.current[0]) == rid:
                 partial = self.cost(c) * self.current[1]
                 epochs = max(epochs, self.current[1] + 1.0) - self.current[1]
@@ -168,7 +168,7 @@ class SweepProgress:
         self.current = (cfg, int(row["epoch"]), best)
         if self.bar is not None:
             self.bar.set_postfix_str(f"{cfg.model} h{cfg.hidden} f{cfg.fraction:g} s{cfg.seed}: epoch "
-                                     f"{row['epoch']}/{cfg.max_epochs} loss {row['train_loss']:.3g} best val "
+                                     f"{row['epoch']}/{cfg.epoch_cap} loss {row['train_loss']:.3g} best val "
                                      f"{best:.3g}; sweep ETA {_fmt_duration(self.eta())}")
 
     def start(self, cfg: RunConfig) -> None:
@@ -176,9 +176,9 @@ class SweepProgress:
 
     def finish(self, cfg: RunConfig, row: dict) -> None:
         self.remaining.pop(run_id(cfg), None)
-        epochs = int(row.get("epochs", cfg.max_epochs))
+        epochs = int(row.get("epochs", cfg.epoch_cap))
         self.work_done += self.cost(cfg) * epochs
-        self.cap_fractions.append(epochs / max(1, int(cfg.max_epochs)))
+        self.cap_fractions.append(epochs / max(1, int(cfg.epoch_cap)))
         self.current = None
         self.done += 1
         eta = _fmt_duration(self.eta()) if self.remaining else "0m00s"
@@ -189,7 +189,7 @@ class SweepProgress:
         else:
             stop = " (stopped early)" if row.get("stopped_early") else " (hit the epoch cap)"
             self.log(f"[{self.done}/{self.total}] {run_id(cfg)}: test_mse {row['test_mse']:.4g} val_mse "
-                     f"{row.get('val_mse', float('nan')):.4g}, {epochs}/{cfg.max_epochs} epochs{stop}, "
+                     f"{row.get('val_mse', float('nan')):.4g}, {epochs}/{cfg.epoch_cap} epochs{stop}, "
                      f"{row.get('seconds', 0.0):.1f} s; sweep ETA {eta}")
 
     def close(self) -> None:

@@ -26,7 +26,7 @@ from .. import common
 from .dataset import DEFAULT_CACHE, ComDataset, DatasetSpec, load_dataset, split_indices
 
 __all__ = ["RunConfig", "MODELS", "AUG_MODES", "RESULT_COLUMNS", "DEFAULT_LR", "run_one", "build_com_model",
-           "run_id", "PerBatchGroupAugment"]
+           "run_id", "PerBatchGroupAugment", "BUDGETS"]
 
 MODELS = ("mlp", "mlp-aug", "emlp", "rpp")
 RESULT_COLUMNS = ["model", "group", "hidden", "fraction", "n_train", "seed", "test_mse", "lin_cos", "ang_cos",
@@ -35,6 +35,9 @@ DEFAULT_LR = {"solo": 2.4e-3, "atlas": 1.5e-3}  # paper supp. table 2
 RPP_PRIOR_TIMES_N = 30.0  # rpp: L2 strength on the free path = this / n_train (MAP of the summed loss; HyQ val)
 #: how ``mlp-aug`` augments: per-sample random g, per-batch random g (the paper's code), or the whole orbit
 AUG_MODES = ("random", "batch", "orbit")
+#: ``epochs``: max_epochs and patience are epochs at every fraction; ``steps``: they count full-data epochs, so a
+#: run at fraction f gets ceil(max_epochs / f) epochs and ceil(patience / f) patience (equal optimizer steps)
+BUDGETS = ("epochs", "steps")
 
 
 @dataclass(frozen=True)
@@ -62,8 +65,15 @@ class RunConfig:
     model_hash: str | None = None  # the robot model's fingerprint (dataset.model_fingerprint); None: computed
     floating_base: bool | None = None  # None: as load_robot decides (bundled entry / URDF root link)
     aug: str = "random"  # mlp-aug only: one of AUG_MODES
+    budget: str = "epochs"  # one of BUDGETS: how max_epochs / patience scale with the training fraction
 
     def __post_init__(self):
+        if self.budget not in BUDGETS:
+            raise ValueError(f"unknown budget {self.budget!r}; choose from {', '.join(BUDGETS)}")
+        for name in ("max_epochs", "patience"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or int(v) < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         if self.aug not in AUG_MODES:
             raise ValueError(f"unknown augmentation {self.aug!r}; choose from {', '.join(AUG_MODES)}")
         if self.model != "mlp-aug" and self.aug != "random":
@@ -78,6 +88,17 @@ class RunConfig:
             raise ValueError(f"hidden width must be >= 1, got {self.hidden}")
 
     @property
+    def epoch_cap(self) -> int:
+        """Epochs this run may train: ``max_epochs``, or under ``budget="steps"`` ceil(max_epochs / fraction),
+        the same number of optimizer steps at every fraction (the paper's code: 600 full-data epochs' worth)."""
+        return _scaled(self.max_epochs, self)
+
+    @property
+    def patience_epochs(self) -> int:
+        """Early-stopping patience in epochs: ``patience``, or ceil(patience / fraction) under ``budget="steps"``."""
+        return _scaled(self.patience, self)
+
+    @property
     def learning_rate(self) -> float:
         return float(self.lr) if self.lr is not None else DEFAULT_LR.get(self.robot, 1e-3)
 
@@ -85,6 +106,12 @@ class RunConfig:
     def dataset_spec(self) -> DatasetSpec:
         return DatasetSpec(self.robot, self.group, int(self.samples), int(self.data_seed), self.symmetrize,
                            self.model_hash, floating_base=self.floating_base)
+
+
+def _scaled(epochs: int, cfg: RunConfig) -> int:
+    if cfg.budget == "epochs":
+        return int(epochs)
+    return int(math.ceil(int(epochs) / float(cfg.fraction) - 1e-9))
 
 
 def run_id(cfg: RunConfig) -> str:
@@ -166,8 +193,8 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
 
         model.set_prior(RPP_PRIOR_TIMES_N / n_train)
         loss_fn = with_prior(loss_fn, model)
-    tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.max_epochs,
-                              patience=cfg.patience, progress=progress)
+    tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.epoch_cap,
+                              patience=cfg.patience_epochs, progress=progress)
     result = common.train(model, (xtr, ytr), (xva, yva), loss_fn, tcfg, generator=gen,
                           augment=augment, on_epoch=on_epoch)
     # evaluation on the full group orbit of the test set
@@ -189,12 +216,13 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
            "ang_cos": ang_cos, "equivariance_error": eq_err, "epochs": int(result.epochs),
            "seconds": time.perf_counter() - t0, "robot": cfg.robot, "lin_norm_err": lin_norm_err,
            "ang_norm_err": ang_norm_err, "val_mse": float(result.best_val_loss), "best_epoch": int(result.best_epoch),
-           "params": common.parameter_count(model), "max_epochs": int(cfg.max_epochs),
+           "params": common.parameter_count(model), "max_epochs": int(cfg.epoch_cap),
            "stopped_early": bool(result.stopped_early), "train_seconds": float(result.seconds),
            "symmetrize": cfg.symmetrize, "samples": int(cfg.samples),
            "test_mse_raw": test_mse_raw, "stopped": result.stopped,
            "converged": result.stopped == "patience", "lr": float(cfg.learning_rate),
-           "patience": int(cfg.patience), "aug": cfg.aug if cfg.model == "mlp-aug" else ""}
+           "patience": int(cfg.patience_epochs), "aug": cfg.aug if cfg.model == "mlp-aug" else "",
+           "budget": cfg.budget}
     if cfg.model == "rpp":
         gap = model.symmetry_gap()
         row.update(symmetry_gap=gap["gap"], free_to_equivariant=gap["free_to_equivariant"])
