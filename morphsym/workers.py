@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 __all__ = ["worker_pool", "configure_openmp", "openmp_wait_policy", "available_cpus", "machine_load",
-           "runnable_now", "adaptive_threads", "OPENMP_ENV"]
+           "runnable_now", "running_threads_self", "adaptive_threads", "OPENMP_ENV"]
 
 _POOL: tuple[ThreadPoolExecutor, int, int] | None = None  # (executor, threads, pid that made it)
 _LOCK = threading.Lock()
@@ -112,16 +112,39 @@ def runnable_now() -> int | None:
         return None
 
 
+def running_threads_self() -> int:
+    """Threads of this process in the running state right now (Linux ``/proc/self/task``), at least 1 (the caller).
+
+    :func:`runnable_now` counts them too: an OpenMP worker still finishing the previous parallel region is this
+    process's, not another process's load.
+    """
+    n = 0
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                with open(f"/proc/self/task/{tid}/stat", "rb") as f:
+                    stat = f.read(512)
+            except OSError:
+                continue  # the thread ended meanwhile
+            state = stat[stat.rfind(b")") + 2:][:1]  # the field after "(comm)"; comm may hold ")" itself
+            n += state == b"R"
+    except OSError:
+        return 1
+    return max(1, n)
+
+
 def adaptive_threads(max_threads: int | None = None, *, load: float | None = None, cpus: int | None = None,
-                     own: float | None = None, runnable: int | None = None) -> int:
+                     own: float | None = None, runnable: int | None = None, own_running: int | None = None) -> int:
     """Threads worth running now: round(cpus - others), clamped to [1, min(cpus, max_threads)].
 
-    others = max(load - own, runnable - 1): the load average less this process's share, or the threads
-    runnable right now less the caller, whichever is larger. ``load``: default :func:`machine_load` (unknown:
-    all ``cpus`` are taken as free); ``own``: the runnable threads this process contributes to the load (default:
-    torch's intra-op thread count if torch is imported, else 1); ``runnable``: default :func:`runnable_now`
-    when ``load`` is not given. A machine whose other processes keep every core busy gets 1 thread: a parallel
-    region would wait for a descheduled thread at every barrier.
+    others = max(load - own, runnable - own_running): the load average less this process's share, or the
+    threads runnable right now less this process's running ones, whichever is larger. ``load``: default
+    :func:`machine_load` (unknown: all ``cpus`` are taken as free); ``own``: the runnable threads this process
+    contributes to the load (default: torch's intra-op thread count if torch is imported, else 1);
+    ``runnable``: default :func:`runnable_now` when ``load`` is not given; ``own_running``: default
+    :func:`running_threads_self` when ``runnable`` is read here, else 1 (the caller). A machine whose other
+    processes keep every core busy gets 1 thread: a parallel region would wait for a descheduled thread at
+    every barrier.
     """
     cpus = available_cpus() if cpus is None else max(1, int(cpus))
     cap = cpus if max_threads is None else max(1, min(cpus, int(max_threads)))
@@ -129,6 +152,8 @@ def adaptive_threads(max_threads: int | None = None, *, load: float | None = Non
         load = machine_load()
         if runnable is None:
             runnable = runnable_now()
+            if own_running is None and runnable is not None:
+                own_running = running_threads_self()
     else:
         load = float(load)
     if load is None or not math.isfinite(load):
@@ -136,5 +161,6 @@ def adaptive_threads(max_threads: int | None = None, *, load: float | None = Non
     if own is None:
         torch = sys.modules.get("torch")
         own = float(torch.get_num_threads()) if torch is not None and hasattr(torch, "get_num_threads") else 1.0
-    others = max(0.0, load - min(float(own), cpus), 0.0 if runnable is None else float(runnable) - 1.0)
+    mine_now = 1 if own_running is None else max(1, int(own_running))
+    others = max(0.0, load - min(float(own), cpus), 0.0 if runnable is None else float(runnable) - mine_now)
     return int(min(cap, max(1, math.floor(cpus - others + 0.5))))

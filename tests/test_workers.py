@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -98,3 +99,35 @@ def test_index_add_uses_the_pool_only_with_free_cores(monkeypatch):
             assert bool(calls) == (pooled and workers.available_cpus() >= 2)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_adaptive_threads_does_not_count_this_process_own_running_threads(monkeypatch):
+    """The instant runnable count includes this process's threads (an OpenMP worker finishing its region): on an
+    idle machine they must not read as another process's load (idle 2-core runs got 1 gather thread before)."""
+    monkeypatch.setattr(workers, "machine_load", lambda max_age=1.0: 0.1)
+    monkeypatch.setattr(workers, "runnable_now", lambda: 2)
+    monkeypatch.setattr(workers, "running_threads_self", lambda: 2)
+    assert workers.adaptive_threads(cpus=2, own=2) == 2
+    monkeypatch.setattr(workers, "running_threads_self", lambda: 1)  # the other runnable thread is someone else's
+    assert workers.adaptive_threads(cpus=2, own=2) == 1
+
+
+def test_running_threads_self_sees_a_busy_thread():
+    import threading
+
+    assert workers.running_threads_self() >= 1  # the caller
+    stop = threading.Event()
+
+    def spin():  # a thread that releases the GIL while busy: a large numpy sum
+        big = np.ones(4_000_000)
+        while not stop.is_set():
+            big.sum()
+
+    t = threading.Thread(target=spin, daemon=True)
+    t.start()
+    try:
+        seen = max(workers.running_threads_self() for _ in range(200))
+    finally:
+        stop.set()
+        t.join()
+    assert seen >= 2
