@@ -176,3 +176,18 @@ def test_step_budget_scales_cap_and_patience_with_the_fraction(tmp_path):
     row = run_one(RunConfig(**{**base.__dict__, "model": "mlp", "budget": "steps"}))
     assert (row["max_epochs"], row["patience"], row["budget"]) == (2, 2, "steps")
     assert row["epochs"] == 2  # 1 full-data epoch of steps = 2 epochs of the half set
+
+
+def test_cli_quick_gets_its_own_folder_and_no_plots_writes_no_png(tmp_path, monkeypatch, capsys):
+    """`--quick` used to share runs/com-solo with the documented full sweep (whose setting it then blocked)."""
+    from morphsym.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    small = ["--robot", "solo", "--samples", "40", "--hidden", "8", "--fractions", "1", "--seeds", "1",
+             "--max-epochs", "1", "--models", "mlp", "--no-progress", "--device", "cpu", "--cache", "cache"]
+    assert main(["experiment", "com", "--quick", *small]) == 0
+    assert (tmp_path / "runs" / "com-solo-quick" / "sample_efficiency.png").is_file()
+    assert not (tmp_path / "runs" / "com-solo").exists()
+    assert main(["experiment", "com", *small, "--no-plots", "--out", "np"]) == 0
+    assert (tmp_path / "np" / "results.csv").is_file() and not list((tmp_path / "np").glob("*.png"))
+    capsys.readouterr()

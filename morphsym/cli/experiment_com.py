@@ -36,8 +36,8 @@ def register(cli) -> None:
     p.add_argument("--seeds", type=int, default=None,
                    help=f"number of seeds 0..N-1 (default {FULL['seeds']}; --quick {QUICK['seeds']}; "
                         "--figure paper 10)")
-    p.add_argument("--out", default=None, help="output folder (default runs/com-<robot>; --figure paper "
-                                               "runs/com-paper)")
+    p.add_argument("--out", default=None, help="output folder (default runs/com-<robot>, --quick "
+                                               "runs/com-<robot>-quick; --figure paper runs/com-paper)")
     p.add_argument("--samples", type=positive_int, default=None,
                    help=f"dataset size (default: Solo 100k, Atlas 500k; --quick {QUICK['samples']})")
     p.add_argument("--symmetrize", default="model", choices=["model", "orbit", "none"],
@@ -84,6 +84,7 @@ def register(cli) -> None:
     p.add_argument("--figure", choices=["paper"], default=None,
                    help="run the paper's Fig. 2 grid (Solo, Atlas, Solo K4 vs C2 at hc=512), one PNG per panel")
     add_progress_argument(p, "no progress bars; print one line per finished run instead")
+    p.add_argument("--no-plots", action="store_true", help="write results.csv only, no PNG figures")
     p.set_defaults(func=run)
 
 
@@ -148,12 +149,13 @@ def run(args) -> int:
     check_width_fits("--hidden", max(hidden), args.num_layers)
     from morphsym.experiments.com.dataset import _display_name, _safe
 
-    out = args.out or f"runs/com-{_safe(_display_name(args.robot))}"
+    # --quick gets its own folder: its setting (5k samples, 40 epochs) would be refused in the full sweep's
+    out = args.out or f"runs/com-{_safe(_display_name(args.robot))}{'-quick' if args.quick else ''}"
     cfgs = [c for g in groups for c in sweep_configs(base(args.robot, g), models, hidden, fractions, seeds,
                                                      augs=augs)]
     cfgs = _learning_rates(args, cfgs, out, grid)
     rows = run_sweep(cfgs, out, jobs=args.jobs, ray_address=args.ray, progress=progress,
-                     title=f"{args.robot} CoM momentum")
+                     title=f"{args.robot} CoM momentum", plot=not args.no_plots)
     _print_table(rows)
     return 0
 
@@ -197,7 +199,7 @@ def _paper(args, base, models, fractions, seeds, progress, augs=None, grid=None)
     run_sweep(grid, out, jobs=args.jobs, ray_address=args.ray, progress=progress, plot=False,
               title="Fig. 2 grid")
     for name, title, cfgs in panels:
-        rows = write_summary(cfgs, out / name, out / "runs", title=title)
+        rows = write_summary(cfgs, out / name, out / "runs", title=title, plot=not args.no_plots)
         png = out / name / "sample_efficiency.png"
         if png.exists():
             atomic_write_bytes(out / f"{name}.png", read_regular_file(png, what="figure"))
