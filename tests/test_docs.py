@@ -128,10 +128,11 @@ def test_readme_tour_runs_and_learns(tmp_path):
     assert out[0] == "K4 ['e', 'g_s', 'g_t', 'g_r']"
     # EMLP 2 x 128 neurons: about 1/|G| of the MLP's 20,486 parameters; the count printed is the model's
     from morphsym.nn import EMLP
+    from morphsym.observables import observation  # (also installs robot.observation; robots never imports it)
     from morphsym.robots import load_robot
 
     robot = load_robot("solo")
-    x_rep, y_rep = robot.observation(["q_js", "v_js"]).rep, robot.observation(["com_momentum"]).rep
+    x_rep, y_rep = observation(robot, ["q_js", "v_js"]).rep, observation(robot, ["com_momentum"]).rep
     assert int(out[1]) == sum(p.numel() for p in EMLP(x_rep, y_rep, hidden_copies=32, num_layers=2).parameters())
     mse = float(re.match(r"test MSE ([0-9.]+) \(predicting the mean: 1.00\)", out[2]).group(1))
     assert 0 < mse < 0.8, "the standardized tour must learn clearly better than predicting the mean"
