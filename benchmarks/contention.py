@@ -1,4 +1,5 @@
-"""EMLP vs MLP train steps under a competing CPU load; see morphsym/bench/contention.py (`morphsym bench contention`)."""
+"""EMLP vs MLP train steps under a competing CPU load; see morphsym/bench/contention.py (`morphsym bench
+contention`)."""
 
 from morphsym.bench.contention import main
 

@@ -29,7 +29,8 @@ t1 = time.perf_counter()
 sym = identify(robot)
 t2 = time.perf_counter()
 print(json.dumps({"n": n, "joints": robot.nv_j, "load_s": t1 - t0, "identify_s": t2 - t1,
-                  "rss_import_mb": rss0 / 1024, "rss_peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "rss_import_mb": rss0 / 1024,
+                  "rss_peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "group": sym.group.name, "order": len(sym.group), "expected": f"D{n}",
                   "verified": len(sym.verified_elements) if sym.verified_elements else len(sym.group)}))
 """

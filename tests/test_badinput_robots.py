@@ -85,7 +85,8 @@ def _edit_joint(text: str, joint: str, old: str, new: str) -> str:
 
 _INERTIA = 'ixx="0.00041107" ixy="0.0" ixz="0.0" iyy="0.00041193" iyz="0.00004671" izz="0.00003024"'
 _CYCLE = """
-  <link name="A"><inertial><mass value="100"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="A"><inertial><mass value="100"/>
+    <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
   <link name="B"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
   <joint name="jab" type="revolute"><parent link="A"/><child link="B"/><axis xyz="0 0 1"/>
     <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
@@ -274,7 +275,8 @@ def test_yaml_alias_bomb_fails_fast_in_small_memory(tmp_path, capsys, monkeypatc
     assert len(_BOMB) < 1200
     rc, out, err = _cli(["identify", "solo", "--spec", bomb], capsys, tmp_path)
     first = _first_error_line(err)
-    assert rc == 2 and "expands to more than 4000000 nodes through its aliases" in first and "alias bomb" in first, first
+    assert rc == 2 and "expands to more than 4000000 nodes through its aliases" in first, first
+    assert "alias bomb" in first, first
     tracemalloc.start()
     try:
         with pytest.raises(SpecError, match="alias bomb"):
@@ -424,7 +426,7 @@ def test_no_symmetry_is_a_result(tmp_path, capsys, monkeypatch):
     from morphsym.robots import NoSymmetryError
 
     with pytest.raises(NoSymmetryError, match="panda: no morphological symmetry found"):  # the API: documented
-        load_robot(panda).symmetry
+        load_robot(panda).symmetry  # noqa: B018  (the property raises)
 
 
 def test_save_writes_only_the_requested_spec(tmp_path, capsys, monkeypatch):

@@ -6,8 +6,7 @@ import torch
 
 from morphsym.groups import cyclic, klein4
 from morphsym.nn import EMLP
-from morphsym.nn.isotypic import (ISOTYPIC_MIN_BATCH, ISOTYPIC_MIN_WIDTH, IsotypicEMLP, choose_basis,
-                                  make_emlp)
+from morphsym.nn.isotypic import ISOTYPIC_MIN_BATCH, ISOTYPIC_MIN_WIDTH, IsotypicEMLP, choose_basis, make_emlp
 from morphsym.nn.models import ModelError
 from morphsym.reps import dense, regular, trivial
 

@@ -15,7 +15,6 @@ def test_ur5_c2_found_by_the_reference_configuration_search():
     sym = identify("ur5")
     assert sym.group.name == "C2" and sym.reference.startswith("coplanar")
     robot = load_robot("ur5")
-    from morphsym.robots.identify import reference_geometry
 
     geo = reference_geometry(robot, sym.q0)
     R = sym.base_matrix(sym.group.names[1])
@@ -43,7 +42,8 @@ def test_solo_frontal_element_is_kinetic_only_and_builds_the_order_8_group():
     assert gh["reference"] == "coplanar g_h" and max(gh["residuals"].values()) <= sym.threshold
     names = sym.joint_names
     q = np.array(gh["q0"])
-    assert q[names.index("FL_HFE")] == pytest.approx(np.pi / 2) and q[names.index("HL_HFE")] == pytest.approx(-np.pi / 2)
+    assert q[names.index("FL_HFE")] == pytest.approx(np.pi / 2)
+    assert q[names.index("HL_HFE")] == pytest.approx(-np.pi / 2)
     full = identify("solo", include_kinetic=True)
     assert len(full.group) == 8 and {"g_h", "g_s", "g_t", "g_r", "g_i"} <= set(full.group.names)
     np.testing.assert_allclose(full.q0, q)

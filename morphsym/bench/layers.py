@@ -272,8 +272,13 @@ def _print_table(rows: list[dict], out=sys.stdout) -> None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..cli.args import (add_device_argument, add_list_argument, add_progress_argument, canonical_group_name,
-                            positive_int)
+    from ..cli.args import (
+        add_device_argument,
+        add_list_argument,
+        add_progress_argument,
+        canonical_group_name,
+        positive_int,
+    )
 
     p.add_argument("--quick", action="store_true", help="small layers, batch 64, few repeats (a fast smoke run)")
     p.add_argument("--json", action="store_true", help="print one JSON object per layer and group")

@@ -129,7 +129,8 @@ def format_tolerances(tol: dict) -> str:
     parts = [f"{k} {m[k]:g}" for k in ("position", "com", "axis", "mass", "inertia", "limits") if k in m]
     return (f"tolerances: threshold {tol['threshold']:g} on the relative RMS dynamics residuals over "
             f"{tol['samples']} random states; tree match {', '.join(parts)} (position and CoM relative to the "
-            f"robot's size, axis as 1 - |cos|, the rest relative){'' if tol.get('check_limits', True) else '; joint limits ignored'}")
+            f"robot's size, axis as 1 - |cos|, the rest relative)"
+              f"{'' if tol.get('check_limits', True) else '; joint limits ignored'}")
 
 
 #: the text output prints the Cayley table up to this group order

@@ -22,8 +22,8 @@ Verification of a closure: the dynamics identities of g and h imply those of g h
 most the sum of its factors' residuals: T is orthogonal and the sampled states are spread over the symmetric joint
 ranges), so checking the generators bounds the whole group. Every element is checked when
 ``|G| <= MAX_VERIFIED_ELEMENTS``; above that, the generators and the elements with the longest words (where the
-bound is weakest), ``SAMPLED_ELEMENTS`` in all, and the others are reported as NaN with ``RobotSymmetry.verified_elements``
-naming the checked ones. Cost is about linear in the number of joints.
+bound is weakest), ``SAMPLED_ELEMENTS`` in all, and the others are reported as NaN with
+``RobotSymmetry.verified_elements`` naming the checked ones. Cost is about linear in the number of joints.
 
 Candidates that flip the vertical axis preserve the kinetic energy but not the potential energy in gravity;
 they are reported in ``RobotSymmetry.kinetic_only`` and put into G only with ``include_kinetic=True`` (for data

@@ -15,7 +15,6 @@ Format (keys)::
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
