@@ -106,6 +106,9 @@ def test_cli_summary_save_and_spec(tmp_path, capsys):
     assert "residuals" in text and spec.exists()
     assert main(["identify", "solo", "--spec", str(spec), "--json", "--subgroup", "g_s"]) == 0
     assert json.loads(capsys.readouterr().out)["order"] == 2
+    assert main(["identify", "solo", "--spec", str(spec)]) == 0  # the text output says what --spec did
+    assert f"verified the spec {spec} on the dynamics: every element's residual within the threshold 0.2" \
+        in capsys.readouterr().out
     assert main(["identify", "atlas", "--symmetrize", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)["residuals"]
     assert res["mass_matrix"] < 1e-9 and res["centroidal_momentum"] < 1e-9
@@ -115,6 +118,8 @@ def test_cli_summary_save_and_spec(tmp_path, capsys):
     (["identify", "/nonexistent/robot.urdf"], "not found"),
     (["identify", "nosuchbot"], "unknown robot"),
     (["identify", "solo", "--subgroup", "g_x"], "no element named 'g_x'"),
+    # a missing spec of either format: it was reported as a missing "MorphoSymm robot config"
+    (["identify", "solo", "--spec", "/nonexistent/solo.yaml"], "symmetry spec not found: /nonexistent/solo.yaml"),
 ])
 def test_cli_bad_input_one_line(args, message, capsys):
     assert main(args) == 2

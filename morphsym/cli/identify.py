@@ -106,6 +106,9 @@ def run(args) -> int:
         print(json.dumps(symmetry_to_dict(sym, tolerances), indent=2))
     else:
         print(format_summary(robot, sym, t_load, t_id, symmetrized=args.symmetrize, tolerances=tolerances))
+        if args.spec and not report:  # a MorphoSymm config prints its own agreement report above
+            print(f"verified the spec {args.spec} on the dynamics: every element's residual within the threshold "
+                  f"{threshold:g}")
         if args.save:
             print(f"saved the symmetry spec to {args.save}")
         if args.export:

@@ -195,13 +195,13 @@ def read_reference_config(path) -> dict:
     return data
 
 
-def _load_yaml_mapping(path: Path) -> dict:
+def _load_yaml_mapping(path: Path, what: str = "MorphoSymm robot config") -> dict:
     import yaml
 
     from ..io import read_regular_text
 
     try:
-        data = yaml.safe_load(read_regular_text(path, what="MorphoSymm robot config"))
+        data = yaml.safe_load(read_regular_text(path, what=what))
     except yaml.YAMLError as exc:
         raise MorphoSymmConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
@@ -516,7 +516,7 @@ def cross_check_file(path, robot, **kwargs) -> str | None:
     """The agreement report of a MorphoSymm config file with identification (None for any other spec file);
     raises :class:`ReferenceMismatchError` naming the first difference when they disagree."""
     try:
-        raw = _load_yaml_mapping(Path(path))
+        raw = _load_yaml_mapping(Path(path), what="symmetry spec")  # not yet known to be a MorphoSymm config
     except MorphoSymmConfigError:
         return None  # not YAML or not a mapping: the spec loader reports it
     if not is_reference_config(raw):
