@@ -80,6 +80,9 @@ def register(cli) -> None:
     p.add_argument("--max-eval-windows", type=positive_int, default=None,
                    help="score at most this many validation / test windows, a strided subsample (default: all; "
                         f"--quick {QUICK['max_eval_windows']})")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="torch CPU threads (default: re-chosen every epoch from the cores other processes leave "
+                        "free, unless OMP_NUM_THREADS is set)")
     add_device_argument(p)
     p.add_argument("--quick", action="store_true",
                    help=f"small run: {QUICK['epochs']} epochs, {QUICK['seeds']} seed, <= {QUICK['max_train_windows']} "
@@ -156,7 +159,7 @@ def run(args) -> int:
         lr=lr, patience=args.patience,
         max_train_windows=_given(args.max_train_windows, quick.get("max_train_windows")),
         max_eval_windows=_given(args.max_eval_windows, quick.get("max_eval_windows")), device=args.device,
-        progress=not args.no_progress)
+        progress=not args.no_progress, threads=args.threads)
     print(f"windows: train {len(splits.train)}, val {len(splits.val)}, test {len(splits.test)}; "
           f"symmetry {sym.group.name} ({sym.source})")
     _print_frequencies(splits)

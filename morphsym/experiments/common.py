@@ -11,6 +11,8 @@ Public API
 - :class:`TrainConfig`, :func:`train` (Adam, mini-batches, early stopping on the validation loss, per-epoch
   history, best weights restored), :func:`evaluate`, :func:`predict`, :func:`parameter_count`.
 - :func:`write_run_json`, :func:`read_run_jsons`, :func:`write_results_csv`.
+- :class:`EpochThreads`: the torch thread count of each epoch, re-read from the spare cores
+  (:func:`morphsym.workers.adaptive_threads`) unless the user pinned it.
 
 Features always sit on axis 1 of a batch (``(N, d)`` or ``(N, d, T, ...)``); statistics reduce over all
 other axes.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import random
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -32,6 +35,7 @@ import torch
 from ..io import write_csv, write_json
 from ..observables.equivariance import RandomGroupAugment, act, equivariance_error, orbit
 from ..observables.standardize import EquivariantStandardizer, coordinate_blocks
+from ..workers import adaptive_threads
 
 __all__ = [
     "seed_everything",
@@ -44,6 +48,7 @@ __all__ = [
     "equivariance_error",
     "TrainConfig",
     "TrainResult",
+    "EpochThreads",
     "train",
     "evaluate",
     "predict",
@@ -105,8 +110,12 @@ class TrainConfig:
     weight_decay: float = 0.0
     eval_batch_size: int = 8192
     progress: bool = False
+    #: torch CPU threads: None adapts them per epoch (:class:`EpochThreads`), an int pins them
+    threads: int | None = None
 
     def __post_init__(self):
+        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) < 1):
+            raise ValueError(f"threads must be >= 1 or None, got {self.threads!r}")
         for name in ("batch_size", "max_epochs", "eval_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -118,7 +127,7 @@ class TrainConfig:
 
 @dataclass
 class TrainResult:
-    """Outcome of :func:`train`: per-epoch ``history`` rows (epoch, train_loss, val_loss, seconds)."""
+    """Outcome of :func:`train`: per-epoch ``history`` rows (epoch, train_loss, val_loss, seconds, threads)."""
 
     history: list[dict] = field(default_factory=list)
     best_epoch: int = 0
@@ -128,6 +137,43 @@ class TrainResult:
     stopped_early: bool = False
     #: why training ended: "patience" (early stopping), "cap" (``max_epochs`` reached) or "diverged"
     stopped: str = "cap"
+
+
+#: torch's thread count when this module was imported: a different count later was set by someone else
+_IMPORT_THREADS = torch.get_num_threads()
+_LAST_SET: list = [None]  # the count EpochThreads last set in this process
+
+
+class EpochThreads:
+    """The torch CPU thread count of each training epoch.
+
+    Adaptive (threads = :func:`morphsym.workers.adaptive_threads`, the cores other processes leave free, read
+    afresh per epoch from ``/proc``) unless the user pinned it: ``threads`` given (a flag), ``OMP_NUM_THREADS``
+    set, or ``torch.set_num_threads`` called with a count other than the one torch had at import (or that this
+    class last set). A pinned count is applied (``threads``) or left alone. :meth:`next_epoch` returns the count.
+    """
+
+    def __init__(self, threads: int | None = None, environ=None):
+        env = os.environ if environ is None else environ
+        if threads is not None:
+            self.pinned, self.threads = "flag", int(threads)
+            torch.set_num_threads(self.threads)
+        elif env.get("OMP_NUM_THREADS"):
+            self.pinned, self.threads = "OMP_NUM_THREADS", torch.get_num_threads()
+        elif torch.get_num_threads() != (_IMPORT_THREADS if _LAST_SET[0] is None else _LAST_SET[0]):
+            self.pinned, self.threads = "torch.set_num_threads", torch.get_num_threads()
+        else:
+            self.pinned, self.threads = None, torch.get_num_threads()
+        self.start = torch.get_num_threads()
+
+    def next_epoch(self) -> int:
+        """Set (when adaptive) and return this epoch's thread count."""
+        if self.pinned is None:
+            n = adaptive_threads()
+            if n != torch.get_num_threads():
+                torch.set_num_threads(n)
+            _LAST_SET[0] = self.threads = n
+        return self.threads
 
 
 @torch.no_grad()
@@ -179,7 +225,9 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
         bar = tqdm(epochs, desc="epochs", leave=False)
         epochs = bar
     bad_epochs = 0
+    threads = EpochThreads(config.threads)
     for epoch in epochs:
+        n_threads = threads.next_epoch()
         model.train()
         perm = torch.randperm(n, generator=generator).to(xtr.device)
         running = 0.0
@@ -195,7 +243,7 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
             running += float(loss.detach()) * idx.shape[0]
         val = evaluate(model, xva, yva, loss_fn, config.eval_batch_size)
         row = {"epoch": epoch, "train_loss": running / n, "val_loss": val,
-               "seconds": time.perf_counter() - t0}
+               "seconds": time.perf_counter() - t0, "threads": n_threads}
         result.history.append(row)
         if on_epoch is not None:
             on_epoch(row)

@@ -5,7 +5,8 @@ epochs; the weights of the epoch with the lowest validation loss are kept (model
 scored on the test recordings. CNN-aug draws a uniformly random g per sample and trains on
 (rho_x(g) x, g.y). Windows are normalised batch by batch from strided views (see :mod:`.loader`).
 
-Every run is stored as ``out/runs/<model>-s<seed>-f<fraction>.json`` (row, setting, test confusion matrix);
+Every run is stored as ``out/runs/<model>-s<seed>-f<fraction>.json`` (row, setting, test confusion matrix,
+per-epoch history with the torch thread count of each epoch);
 results.csv, confusion.npz and the plots are rebuilt from **every** run in that folder, so a second call
 with other models or seeds adds to them. A folder holds one setting (data, epochs, learning rates, window
 caps, ...): another setting is refused before training; finished runs of the same setting are reused.
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..common import RandomGroupAugment, choose_device, seed_everything
+from ..common import EpochThreads, RandomGroupAugment, choose_device, seed_everything
 from .loader import ContactSplits, WindowDataset
 from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
 from .models import MODEL_NAMES, build_model
@@ -53,8 +54,11 @@ class ContactRunConfig:
     eval_batch_size: int = 256
     device: str = "auto"
     progress: bool = True
+    threads: int | None = None  # torch CPU threads; None: adapted per epoch to the spare cores (EpochThreads)
 
     def __post_init__(self):
+        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) < 1):
+            raise ValueError(f"threads must be >= 1 or None, got {self.threads!r}")
         bad = [m for m in self.models if m not in MODEL_NAMES]
         if bad:
             raise ValueError(f"unknown models {bad}; choose from {', '.join(MODEL_NAMES)}")
@@ -107,7 +111,9 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
 
     bar = tqdm(range(1, cfg.epochs + 1), desc=f"{model_name} seed={seed} frac={fraction:g}", leave=False,
                disable=not cfg.progress, dynamic_ncols=True)
+    threads = EpochThreads(cfg.threads)
     for epoch in bar:
+        n_threads = threads.next_epoch()
         model.train()
         t0 = time.perf_counter()
         order = rng.permutation(tr_idx)
@@ -127,7 +133,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
         val_acc = float(np.mean(val_pred == splits.val.y[va_idx]))
         epochs_run = epoch
         info = {"epoch": epoch, "train_loss": running / len(order), "val_loss": val_loss, "val_acc": val_acc,
-                "epoch_s": epoch_times[-1]}
+                "epoch_s": epoch_times[-1], "threads": n_threads}
         bar.set_postfix(loss=f"{info['train_loss']:.3f}", val_loss=f"{val_loss:.3f}", val_acc=f"{val_acc:.3f}",
                         best_val=f"{min(best[0], val_loss):.3f}")
         if on_epoch is not None:
@@ -223,10 +229,12 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
     t_start = time.perf_counter()
     for k, (name, seed, fraction) in enumerate(todo, start=1):
         t0 = time.perf_counter()
-        row, cm = train_one(name, seed, fraction, splits, sym, cfg)
+        history: list[dict] = []
+        row, cm = train_one(name, seed, fraction, splits, sym, cfg, on_epoch=history.append)
         row["wall_s"] = time.perf_counter() - t0
         key = run_name(name, seed, fraction)
-        path = write_json(runs_dir / f"{key}.json", {"result": row, "setting": setting, "confusion": cm})
+        path = write_json(runs_dir / f"{key}.json", {"result": row, "setting": setting, "confusion": cm,
+                                                     "history": history})
         existing[key] = {"setting": setting, "result": row, "confusion": np.asarray(cm), "path": path}
         mine[key] = row
         write_csv(out / "results.csv", [r["result"] for r in existing.values()], columns)
