@@ -1,6 +1,7 @@
 """`morphsym experiment contact` end to end on a tiny simulated configuration."""
 
 import csv
+import json
 
 import pytest
 
@@ -29,6 +30,9 @@ def test_cli_sim_tiny(tmp_path, capsys):
         assert (out / name).is_file(), name
     assert (data / "manifest.json").is_file() and (data / "quadruped.urdf").is_file()
     assert "ecnn" in capsys.readouterr().out
+    for run in sorted((out / "runs").glob("*.json")):  # the torch thread count of every epoch is recorded
+        history = json.loads(run.read_text())["history"]
+        assert [h["epoch"] for h in history] == [1] and all(int(h["threads"]) >= 1 for h in history), run.name
 
 
 def test_cli_errors(tmp_path, capsys):
