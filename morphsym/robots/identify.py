@@ -371,12 +371,15 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
     """(perm, signs, "") when R maps the kinematic tree onto itself at the reference configuration, else
     (None, None, reason).
 
-    Joint i may be the image of joint k when ``|p_i - R p_k|``, the axes, CoMs and masses agree within
-    :data:`MATCH_TOL` (world inertias only rank); candidates come from a k-d tree of the joint origins, and the
-    assignment is a minimum-cost perfect matching on those sparse pairs: O(n log n) for n joints.
+    Joint i may be the image of joint k when ``|p_i - R p_k|``, the axes (up to sign), CoMs and masses agree within
+    :data:`MATCH_TOL` and the joint types agree (world inertias only rank), and, with ``check_limits``, k's limits
+    map onto i's under the pair's sign; candidates come from a k-d tree of the joint origins. Among those pairs the
+    assignment must commute with the parent map: :func:`.tree_match.tree_matching` prunes the pairs whose subtrees
+    cannot be matched and assigns sibling groups from the base outwards, so joints that coincide (two chains
+    leaving one point on the mirror plane, with the same axis line and mass) are told apart by what hangs below
+    them. O(E log E) for E candidate pairs.
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+    from .tree_match import tree_matching
 
     tol = MATCH_TOL
     L = geo.scale
@@ -399,53 +402,85 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
     covered[rows] = True
     if not covered.all():
         return None, None, _no_match_reason(geo, R, int(np.flatnonzero(~covered)[0]))
-    # ties (identical coincident joints) go to the nearest index, so that mirror pairs stay involutive
-    tie = 1e-6 * np.abs(rows - cols) / max(n, 1)
+    # exact ties (identical coincident joints with identical subtrees, e.g. a hand's motor joints) go to the
+    # order-preserving assignment (the squared index distance is convex), so that mirror pairs stay involutive
+    cost = cost + 1.0 + 1e-6 * ((rows - cols) / max(n, 1)) ** 2
+    pair_signs = _signs(geo, R, rows, cols)
+    perm = None
+    if check_limits:
+        fits = ~_limits_bad(geo, rows, cols, pair_signs, q0_angles)[0]
+        perm = tree_matching(geo.parent, rows[fits], cols[fits], cost[fits])
+    if perm is None:
+        perm = tree_matching(geo.parent, rows, cols, cost)
+        if perm is None:
+            return None, None, _tree_reason(geo, rows, cols, cost)
+        if check_limits:  # the tree matches, but only with limits that do not map onto each other
+            return None, None, _limits_reason(geo, perm, _signs(geo, R, np.arange(n), perm), q0_angles)
+    return perm, _signs(geo, R, np.arange(n), perm), ""
+
+
+def _signs(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Per pair (joint rows[p] the image of joint cols[p]): ``det(R) (R a_k) . a_i`` for revolute joints,
+    ``(R a_k) . a_i`` for prismatic ones, rounded to +-1."""
+    dots = np.einsum("pj,pj->p", geo.axis[cols] @ R.T, geo.axis[rows])
+    signs = np.where(dots > 0, 1, -1).astype(np.int64)
+    if np.linalg.det(R) < 0:
+        signs = np.where(geo.prismatic[rows], signs, -signs)
+    return signs
+
+
+def _tree_reason(geo: Geometry, rows, cols, cost) -> str:
+    """Why no assignment commutes with the parent map: the first joint where the plain minimum-cost assignment of
+    the candidate pairs (no tree constraint) breaks it."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    n = len(geo.mass)
     try:
-        r_, c_ = min_weight_full_bipartite_matching(csr_matrix((cost + 1.0 + tie, (rows, cols)), shape=(n, n)))
+        r_, c_ = min_weight_full_bipartite_matching(csr_matrix((cost, (rows, cols)), shape=(n, n)))
     except ValueError:
-        return None, None, "no one-to-one assignment of the joints matches (several joints compete for one image)"
+        return "no one-to-one assignment of the joints matches (several joints compete for one image)"
     perm = np.empty(n, dtype=np.int64)
     perm[r_] = c_
     inv = np.argsort(perm)
-    # parent map commutes: the image of joint pi(i)'s parent is joint i's parent
     pk, pi_ = geo.parent[perm], geo.parent
     bad = ((pk < 0) != (pi_ < 0)) | ((pk >= 0) & (inv[np.maximum(pk, 0)] != pi_))
-    if bad.any():
-        return None, None, f"parent map does not commute at joint {int(np.flatnonzero(bad)[0])}"
-    dots = np.einsum("ij,ij->i", (geo.axis @ R.T)[perm], geo.axis)
-    signs = np.where(dots > 0, 1, -1).astype(np.int64)
-    if np.linalg.det(R) < 0:
-        signs = np.where(geo.prismatic, signs, -signs)
-    if check_limits:
-        reason = _limits_reason(geo, perm, signs, q0_angles)
-        if reason:
-            return None, None, reason
-    return perm, signs, ""
+    i = int(np.flatnonzero(bad)[0]) if bad.any() else 0
+    return f"parent map does not commute at joint {i}"
 
 
-def _limits_reason(geo: Geometry, perm, signs, q0_angles) -> str:
+def _limits_bad(geo: Geometry, rows, cols, signs, q0_angles):
+    """Per pair (joint rows[p] the image of joint cols[p] with sign signs[p]): (bad, inf_bad, a, b), where [a, b]
+    is the image of k's limit interval and ``bad`` says it is not i's within ``match.limits`` of i's range (a
+    joint whose range spans a full turn is never bad)."""
     tol = MATCH_TOL
-    lo, hi = geo.lower, geo.upper
-    k = perm
-    a = signs * (lo[k] - q0_angles[k]) + q0_angles
-    b = signs * (hi[k] - q0_angles[k]) + q0_angles
+    lo, hi = geo.lower[rows], geo.upper[rows]
+    klo, khi = geo.lower[cols], geo.upper[cols]
+    qi, qk = q0_angles[rows], q0_angles[cols]
+    a = signs * (klo - qk) + qi
+    b = signs * (khi - qk) + qi
     a, b = np.minimum(a, b), np.maximum(a, b)
     with np.errstate(invalid="ignore"):
         # a joint whose range spans a full turn reaches every orientation: its limits do not constrain the action
-        turn = (hi - lo >= 2 * np.pi - 1e-6) & (hi[k] - lo[k] >= 2 * np.pi - 1e-6) & ~geo.prismatic
+        turn = (hi - lo >= 2 * np.pi - 1e-6) & (khi - klo >= 2 * np.pi - 1e-6) & ~geo.prismatic[rows]
         fin = np.isfinite(a) & np.isfinite(b) & np.isfinite(lo) & np.isfinite(hi) & ~turn
         inf_bad = ~fin & ~turn & ((np.isfinite(a) != np.isfinite(lo)) | (np.isfinite(b) != np.isfinite(hi)))
         rng = np.maximum(hi - lo, 1e-6)
         fin_bad = fin & (np.maximum(np.abs(a - lo), np.abs(b - hi)) / np.where(fin, rng, 1.0) > tol["limits"])
-    bad = np.flatnonzero(inf_bad | fin_bad)
-    if not bad.size:
+    return inf_bad | fin_bad, inf_bad, a, b
+
+
+def _limits_reason(geo: Geometry, perm, signs, q0_angles) -> str:
+    n = len(perm)
+    bad, inf_bad, a, b = _limits_bad(geo, np.arange(n), np.asarray(perm), np.asarray(signs), q0_angles)
+    if not bad.any():
         return ""
-    i = int(bad[0])
+    i = int(np.flatnonzero(bad)[0])
+    k, lo, hi = int(perm[i]), geo.lower, geo.upper
     if inf_bad[i]:
-        return f"{LIMITS_REASON} of joint {i} do not map onto those of joint {int(k[i])}"
+        return f"{LIMITS_REASON} of joint {i} do not map onto those of joint {k}"
     return (f"{LIMITS_REASON} of joint {i} [{lo[i]:.3g}, {hi[i]:.3g}] are not the image "
-            f"[{a[i]:.3g}, {b[i]:.3g}] of those of joint {int(k[i])}")
+            f"[{a[i]:.3g}, {b[i]:.3g}] of those of joint {k}")
 
 
 # ------------------------------------------------------------------ reference configurations
