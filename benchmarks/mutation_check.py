@@ -47,6 +47,7 @@ REPS_TESTS = ("tests/test_reps.py", "tests/test_groups.py", "tests/test_isotypic
 BASIS_TESTS = ("tests/test_nn_dense_basis.py", "tests/test_nn_basis.py", "tests/test_nn_linear.py")
 ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.py", "tests/test_robots_bundled.py",
             "tests/test_robots_spec_cli.py")
+TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -120,11 +121,24 @@ MUTANTS: list[Mutant] = [
            "kinetic = [c for c in cands if c.matched and not c.preserves_gravity]", ID_TESTS,
            "candidates over the threshold are reported as kinetic-energy symmetries"),
     Mutant("identify_prismatic_sign", "morphsym/robots/identify.py",
-           "signs = np.where(geo.prismatic, signs, -signs)", "signs = -signs", ID_TESTS,
+           "signs = np.where(geo.prismatic[rows], signs, -signs)", "signs = -signs", ID_TESTS,
            "sign rule: det(R) applied to prismatic joints too"),
     Mutant("identify_no_parent_check", "morphsym/robots/identify.py",
            "bad = ((pk < 0) != (pi_ < 0)) | ((pk >= 0) & (inv[np.maximum(pk, 0)] != pi_))",
-           "bad = np.zeros(len(pk), bool)", ID_TESTS, "the parent map is not required to commute"),
+           "bad = np.zeros(len(pk), bool)", ID_TESTS, "the reason for a tree that does not match names no joint"),
+    Mutant("tree_match_no_parent_restriction", "morphsym/robots/tree_match.py",
+           "            e = e[np.isin(pkey[e], chosen)]", "            e = e", TREE_TESTS,
+           "the level-by-level assignment ignores which parent pairs were chosen (the parent map need not commute)"),
+    Mutant("tree_match_no_pruning", "morphsym/robots/tree_match.py",
+           "        alive[here] = b > a  # at least one child pair survives", "        alive[here] = True  #",
+           TREE_TESTS, "pairs whose subtrees cannot be matched are kept (a first choice among coincident joints)"),
+    Mutant("identify_tie_not_convex", "morphsym/robots/identify.py",
+           "1e-6 * ((rows - cols) / max(n, 1)) ** 2", "1e-6 * np.abs(rows - cols) / max(n, 1)", TREE_TESTS,
+           "identical coincident joints are paired by nearest index, not order-preserving (a non-involutive mirror)"),
+    Mutant("identify_limits_after_matching", "morphsym/robots/identify.py",
+           "perm = tree_matching(geo.parent, rows[fits], cols[fits], cost[fits])",
+           "perm = tree_matching(geo.parent, rows, cols, cost)", TREE_TESTS,
+           "joint limits are checked only after the assignment (they cannot tell coincident joints apart)"),
     Mutant("identify_no_closure_check", "morphsym/robots/identify.py",
            "        if max(vals) > self.threshold:", "        if False:", ID_TESTS,
            "a generator joins although an element of its closure fails the threshold"),

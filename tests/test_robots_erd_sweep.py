@@ -23,8 +23,10 @@ URDFS = sorted(ERD.rglob("*.urdf"))
 #: a change to identification (e.g. a reference-configuration search) or to how "no symmetry" is reported
 #: updates these four numbers and nothing else. History: 32 C2 / 6 K4 / 28 none / 3 unreadable; URDF validation
 #: moved romeo_laas_small to "unreadable" (base inertia not positive semi-definite); the reference-configuration
-#: search (issue 16) turned 11 "no symmetry" arms into 10 C2 and 1 K4.
-SWEEP_COUNTS = {"C2": 42, "K4": 7, "no symmetry": 16, "unreadable": 4}
+#: search (issue 16) turned 11 "no symmetry" arms into 10 C2 and 1 K4; the tree-commuting joint matcher
+#: (coincident joints told apart by their subtrees) turned tiago_dual into C2 (checked by hand: all 101 joints on
+#: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3).
+SWEEP_COUNTS = {"C2": 43, "K4": 7, "no symmetry": 15, "unreadable": 4}
 
 #: groups expected of well-known models (relative path -> group name)
 EXPECTED = {
@@ -41,6 +43,9 @@ EXPECTED = {
     "kinova_description/robots/kinova.urdf": "K4",  # mid-range: the arm straight up (residuals < 0.01)
     "so_arm_description/urdf/so100.urdf": "C2",  # mid-range (residual 2e-3)
     "anymal_b_simple_description/robots/anymal-kinova.urdf": "C2",  # the arm upright at mid-range
+    # both wheel suspensions start at one point of the mid-plane (same axis, 10 kg each), like the dog's scapulae;
+    # each hand holds three identical coincident motor joints (paired order-preserving)
+    "tiago_description/robots/tiago_dual.urdf": "C2",
 }
 #: the files refused (relative path -> part of the one-line message); every other file must load
 REFUSED = {

@@ -29,19 +29,20 @@ EXPECTED = {
     "gym:walker2d.xml": ("C2", None, 1e-9),  # legs coincident in the plane: g_s trivial on the joints
     "gym:walker2d_v5.xml": ("C2", None, 1e-9),
     "dmc:suite/cheetah.xml": ("C2", None, 1e-9),
-    "dmc:suite/dog.xml": (None, None, None),  # scapula joints of both sides coincide on the sagittal plane
+    "dmc:suite/dog.xml": ("C2", None, 1e-4),  # scapula joints of both sides coincide on the sagittal plane
     "dmc:suite/fish.xml": ("C2", None, 1e-9),
     "dmc:suite/hopper.xml": ("C2", None, 1e-9),
     "dmc:suite/humanoid.xml": ("C2", None, 1e-9),
-    "dmc:suite/humanoid_CMU.xml": (None, None, None),  # a captured, asymmetric skeleton
+    "dmc:suite/humanoid_CMU.xml": (None, None, None),  # g_t matches but both wrists have the range [-180, 0]
     "dmc:suite/quadruped.xml": ("D4", None, 1e-2),
     "dmc:suite/walker.xml": ("C2", None, 1e-9),  # legs offset in y: g_s swaps them
     "dmc:swimmer6": ("C2", None, 1e-9),  # suite.swimmer.get_model_and_assets(6)
     "dmc:third_party/ant/ant.xml": ("D4", True, 1e-9),
-    f"dmc:{WALKERS}/humanoid_CMU_V2019.xml": (None, True, None),
-    f"dmc:{WALKERS}/humanoid_CMU_V2020.xml": (None, True, None),
+    # left/right is the x axis of these walkers' frame (g_t); the clavicle joints coincide on the mid-plane
+    f"dmc:{WALKERS}/humanoid_CMU_V2019.xml": ("C2", True, 2e-2),
+    f"dmc:{WALKERS}/humanoid_CMU_V2020.xml": ("C2", True, 2e-2),
     f"dmc:{WALKERS}/rodent.xml": ("C2", True, 1e-3),
-    f"dmc:{WALKERS}/dog_v2/dog.xml": (None, True, None),
+    f"dmc:{WALKERS}/dog_v2/dog.xml": ("C2", True, 1e-4),
     f"dmc:{WALKERS}/fruitfly_v2/fruitfly.xml": (None, True, None),
     f"dmc:{WALKERS}/jumping_ball/jumping_ball_with_head.xml": ("C2", True, 1e-5),
     # C2 at zero; the reference-configuration search finds K4 at mid-range (kick joint at the middle of its

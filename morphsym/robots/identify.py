@@ -9,8 +9,9 @@
 2. Matching: at the reference configuration q0, joint i is the image of joint pi(i) when
    ``R p_pi(i) = p_i`` (world joint origins), ``R a_pi(i) = +-a_i`` (world axes), the links have equal mass and
    ``R c_pi(i) = c_i`` (world CoMs), within tolerances relative to the robot's size (world inertias
-   ``R I R^T`` only rank the assignment); the parent map must commute (the image of pi(i)'s parent is i's parent)
-   and joint limits must map onto joint limits.
+   ``R I R^T`` only rank the assignment) and joint limits map onto joint limits; the parent map must commute
+   (the image of pi(i)'s parent is i's parent), which :func:`.tree_match.tree_matching` builds in: coincident
+   joints (same point, axis line and mass) are told apart by their subtrees, never by a first choice.
 3. Signs: ``s_i = det(R) (R a_pi(i)) . a_i`` for revolute joints, ``(R a_pi(i)) . a_i`` for prismatic ones, so
    that ``(g.q)[i] = s_i (q - q0)[pi(i)] + q0[i]``.
 4. Verification on the dynamics (centroidal momentum and full mass matrix, see :mod:`.verify`), ranking by

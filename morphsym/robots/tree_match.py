@@ -84,11 +84,10 @@ def tree_matching(parent: np.ndarray, rows: np.ndarray, cols: np.ndarray, cost: 
         key = rows[here] * n + cols[here]
         a = np.searchsorted(ck, key, side="left")
         b = np.searchsorted(ck, key, side="right")
-        alive[here] = b > a  # at least one child pair survives
-        for e, s, t in zip(here, a, b):
+        alive[here] = b > a  # at least one child pair survives: enough for a single child
+        multi = np.flatnonzero((nchild[rows[here]] > 1) & (b > a))
+        for e, s, t in zip(here[multi], a[multi], b[multi]):  # several children: a perfect matching of them
             m = int(nchild[rows[e]])
-            if m < 2 or not alive[e]:
-                continue
             sub = kids[s:t]
             if t - s < m:
                 alive[e] = False
