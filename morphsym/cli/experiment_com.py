@@ -53,6 +53,9 @@ def register(cli) -> None:
                         "count full-data epochs, so a run at fraction f trains up to max-epochs / f epochs with "
                         "patience / f, the same optimizer steps at every fraction (the paper's code: "
                         "--budget steps --max-epochs 600 --patience 120)")
+    p.add_argument("--rpp-prior", type=positive_float, default=30.0, metavar="C",
+                   help="rpp: strength of the prior on the free path, c in the L2 penalty c / n_train on its "
+                        "weights (default 30; larger is closer to the exact EMLP)")
     p.add_argument("--lr", type=positive_float, default=None,
                    help="Adam learning rate of every model (default: the paper's table 2, Solo 2.4e-3, Atlas 1.5e-3)")
     p.add_argument("--lr-search", action="store_true",
@@ -136,6 +139,7 @@ def run(args) -> int:
         return RunConfig(robot=robot, group=group or "full", samples=int(samples), data_seed=args.data_seed,
                          symmetrize=args.symmetrize, lr=args.lr, batch_size=args.batch_size,
                          max_epochs=int(pick("max_epochs")), patience=int(pick("patience")), budget=args.budget,
+                         rpp_prior=args.rpp_prior,
                          num_layers=args.num_layers, activation=args.activation, device=args.device,
                          cache_dir=cache, floating_base=args.floating_base)
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .. import common
 from .dataset import load_dataset, robot_fingerprint
-from .train import RESULT_COLUMNS, RunConfig, run_id, run_one
+from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, RunConfig, run_id, run_one
 
 __all__ = ["sweep_configs", "run_sweep", "collect_results", "write_summary", "GRID_FIELDS", "IGNORED_FIELDS",
            "SweepProgress"]
@@ -65,7 +65,7 @@ def _plain(cfg: RunConfig | dict) -> dict:
     return json.loads(json.dumps(asdict(cfg) if isinstance(cfg, RunConfig) else cfg))
 
 
-_DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs"}
+_DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs", "rpp_prior": RPP_PRIOR_TIMES_N}
 
 
 def _setting(cfg: RunConfig | dict) -> dict:

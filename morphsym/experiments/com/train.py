@@ -32,7 +32,7 @@ MODELS = ("mlp", "mlp-aug", "emlp", "rpp")
 RESULT_COLUMNS = ["model", "group", "hidden", "fraction", "n_train", "seed", "test_mse", "lin_cos", "ang_cos",
                   "equivariance_error", "epochs", "seconds"]
 DEFAULT_LR = {"solo": 2.4e-3, "atlas": 1.5e-3}  # paper supp. table 2
-RPP_PRIOR_TIMES_N = 30.0  # rpp: L2 strength on the free path = this / n_train (MAP of the summed loss; HyQ val)
+RPP_PRIOR_TIMES_N = 30.0  # rpp default: L2 strength on the free path = this / n_train (MAP of the summed loss)
 #: how ``mlp-aug`` augments: per-sample random g, per-batch random g (the paper's code), or the whole orbit
 AUG_MODES = ("random", "batch", "orbit")
 #: ``epochs``: max_epochs and patience are epochs at every fraction; ``steps``: they count full-data epochs, so a
@@ -66,8 +66,14 @@ class RunConfig:
     floating_base: bool | None = None  # None: as load_robot decides (bundled entry / URDF root link)
     aug: str = "random"  # mlp-aug only: one of AUG_MODES
     budget: str = "epochs"  # one of BUDGETS: how max_epochs / patience scale with the training fraction
+    rpp_prior: float = RPP_PRIOR_TIMES_N  # rpp only: c in the free path's L2 strength c / n_train
 
     def __post_init__(self):
+        c = self.rpp_prior
+        if isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)) or not (
+                math.isfinite(float(c)) and float(c) > 0):
+            raise ValueError(f"rpp_prior must be a finite number > 0, got {c!r}")
+        object.__setattr__(self, "rpp_prior", float(c))  # 30 and 30.0: one setting
         if self.budget not in BUDGETS:
             raise ValueError(f"unknown budget {self.budget!r}; choose from {', '.join(BUDGETS)}")
         for name in ("max_epochs", "patience"):
@@ -191,7 +197,7 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
     if cfg.model == "rpp":
         from ...nn.rpp import with_prior
 
-        model.set_prior(RPP_PRIOR_TIMES_N / n_train)
+        model.set_prior(cfg.rpp_prior / n_train)
         loss_fn = with_prior(loss_fn, model)
     tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.epoch_cap,
                               patience=cfg.patience_epochs, progress=progress)
@@ -222,7 +228,7 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
            "test_mse_raw": test_mse_raw, "stopped": result.stopped,
            "converged": result.stopped == "patience", "lr": float(cfg.learning_rate),
            "patience": int(cfg.patience_epochs), "aug": cfg.aug if cfg.model == "mlp-aug" else "",
-           "budget": cfg.budget}
+           "budget": cfg.budget, "rpp_prior": float(cfg.rpp_prior)}
     if cfg.model == "rpp":
         gap = model.symmetry_gap()
         row.update(symmetry_gap=gap["gap"], free_to_equivariant=gap["free_to_equivariant"])
