@@ -19,10 +19,8 @@ import numpy as np
 import pytest
 import yaml
 
-pytest.importorskip("pinocchio")
-
-from morphsym.cli.main import main  # noqa: E402
-from morphsym.robots import identify, load_robot, verify  # noqa: E402
+from morphsym.cli.main import main
+from morphsym.robots import identify, load_robot, verify
 from morphsym.robots.identify import evaluate_candidates  # noqa: E402
 from morphsym.robots.library import resolve  # noqa: E402
 from morphsym.robots.robot import URDFError  # noqa: E402
@@ -395,12 +393,12 @@ def test_success_reports_tolerances(tmp_path, capsys, monkeypatch):
 
 def test_no_symmetry_is_a_result(tmp_path, capsys, monkeypatch):
     # Panda: no symmetry at any searched reference configuration (the UR5 is C2 at a coplanar one since issue 16)
-    import pinocchio
+    from morphsym.robots.library import resolve
 
-    panda = str(Path(pinocchio.__file__).resolve().parents[4] / "share" / "example-robot-data" / "robots" /
-              "panda_description" / "urdf" / "panda.urdf")
-    if not Path(panda).is_file():
-        pytest.skip("example-robot-data's Panda is not installed")
+    entry, solo = resolve("solo")  # example-robot-data (a core dependency), found by the library's own lookup
+    erd = solo.parents[len(Path(entry.relpath).parts) - 1]
+    panda = str(erd / "panda_description" / "urdf" / "panda.urdf")
+    assert Path(panda).is_file(), f"example-robot-data ships no Panda at {panda}"
     monkeypatch.chdir(tmp_path)
     rc, out, err = _cli(["identify", panda], capsys, tmp_path)
     assert rc == 0 and err == ""

@@ -215,7 +215,6 @@ def test_identify_empty_subgroup_is_refused(capsys):
 # --- a repeated item is one run, not another seed ---------------------------------------------------------------
 def test_repeated_rl_method_is_one_method(monkeypatch, tmp_path, capsys):
     # before: `experiment rl --methods plain,plain` ran seed 0 twice and reported it as 2 seeds (+- 0)
-    pytest.importorskip("rsl_rl")
     import morphsym.rl.experiment as rl_experiment
 
     seen = {}

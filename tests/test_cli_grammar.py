@@ -183,10 +183,7 @@ def test_robot_commands_take_fixed_or_floating_base(words):
 def _baxter_urdf() -> Path:
     from morphsym.robots import load_robot
 
-    path = Path(load_robot("baxter").urdf_path)
-    if not path.is_file():
-        pytest.skip("example-robot-data's baxter is not installed")
-    return path
+    return Path(load_robot("baxter").urdf_path)  # example-robot-data is a core dependency: missing fails
 
 
 def test_identify_baxter_by_path_fixed_vs_floating(capsys):

@@ -19,8 +19,6 @@ from morphsym.experiments.com.train import PerBatchGroupAugment, RunConfig, run_
 from morphsym.experiments.convergence import capped_note, is_capped
 from morphsym.experiments.lr_search import LrTableError, choose, lr_grid, parse_lr_range, read_lr_table
 
-pytest.importorskip("pinocchio")
-
 
 def _base(tmp_path, **kw):
     kw = {"robot": "solo", "group": "K4", "samples": 400, "hidden": 16, "max_epochs": 3, "patience": 2,

@@ -6,11 +6,14 @@ import json
 import os
 
 import numpy as np
+import onnxruntime as ort  # the export extra, pulled by the dev extra: a broken install fails instead of skipping
+import onnxscript  # noqa: F401  (torch.onnx.export's dynamo exporter needs it)
 import pytest
 import torch
 from torch import nn
 
 from morphsym.cli.main import main
+from morphsym.experiments.contact.models import ContactECNN
 from morphsym.groups import cyclic, klein4
 from morphsym.io import FileInputError
 from morphsym.nn import EMLP, MLP, EquivariantConv1d, EquivariantLinear, IsotypicEMLP
@@ -87,8 +90,7 @@ def test_to_dense_converts_convolutions_and_nested_layers():
     assert not dense.training and dense.conv.padding == (1,)
     x = torch.randn(4, 3, 5)
     assert _rel_err(dense(x), model(x)) <= 1e-6
-    ecnn = pytest.importorskip("morphsym.experiments.contact.models")
-    e = ecnn.ContactECNN(regular(G) * 2, regular(G), window=8, channels=(4, 4, 8, 8), fc=(8, 4)).eval()
+    e = ContactECNN(regular(G) * 2, regular(G), window=8, channels=(4, 4, 8, 8), fc=(8, 4)).eval()
     d = to_dense(e)
     assert _plain(d)
     xe = torch.randn(3, 8, 8)
@@ -102,8 +104,6 @@ def test_to_dense_rejects_non_modules():
 
 @pytest.mark.parametrize("cls", [EMLP, IsotypicEMLP])
 def test_onnx_and_torchscript_match_the_model(cls, tmp_path):
-    pytest.importorskip("onnxscript")
-    ort = pytest.importorskip("onnxruntime")
     torch.manual_seed(3)
     model = cls(IN, OUT, 4, 2)
     err = export_onnx(model, tmp_path / "m.onnx")
@@ -121,8 +121,6 @@ def test_onnx_and_torchscript_match_the_model(cls, tmp_path):
 
 
 def test_onnx_of_a_convolutional_model(tmp_path):
-    pytest.importorskip("onnxscript")
-    pytest.importorskip("onnxruntime")
     model = _Holder()
     assert export_onnx(model, tmp_path / "c.onnx", example=torch.randn(2, 3, 5)) <= 1e-5
     with pytest.raises(ExportError, match="pass example"):
@@ -192,7 +190,6 @@ def test_bad_model_files_fail_with_one_named_line(tmp_path):
 
 
 def test_export_cli(tmp_path, capsys):
-    pytest.importorskip("onnxruntime")
     save_model(EMLP(IN, OUT, 2, 1), tmp_path / "m.pt")
     assert main(["export", str(tmp_path / "m.pt"), "--torchscript", str(tmp_path / "m.ts"),
                  "--onnx", str(tmp_path / "m.onnx")]) == 0

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import os
 
+import mujoco  # core dependencies: a broken install fails here instead of skipping
 import numpy as np
+import pinocchio as pin
 import pytest
 
-pin = pytest.importorskip("pinocchio")
-mujoco = pytest.importorskip("mujoco")
-
-from morphsym.cli.main import main  # noqa: E402
-from morphsym.io import FileInputError  # noqa: E402
-from morphsym.robots import identify, load_robot  # noqa: E402
-from morphsym.robots.mjcf import MJCFError, mass_matrix_residual, root_element, to_mujoco_qpos  # noqa: E402
+from morphsym.cli.main import main
+from morphsym.io import FileInputError
+from morphsym.robots import identify, load_robot
+from morphsym.robots.mjcf import MJCFError, mass_matrix_residual, root_element, to_mujoco_qpos
 
 #: a floating robot exercising <default> classes, childclass, <include>, geom-derived inertia (no <inertial>),
 #: armature, a joint ref, a slide joint and a body with two joints at an off-origin anchor

@@ -6,8 +6,6 @@ import pytest
 from morphsym.robots import identify, load_robot, verify
 from morphsym.robots.identify import reference_configurations, reference_geometry
 
-pytest.importorskip("pinocchio")
-
 
 def test_ur5_c2_found_by_the_reference_configuration_search():
     """The reference implementation configures the UR5 as C2 about q_zero = (pi/2, -pi/2, 0, -pi/2, 0, 0): every

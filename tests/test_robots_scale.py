@@ -6,14 +6,13 @@ Expected values are independent of the code under test: the radial robot's group
 """
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from morphsym.groups import closure, from_generators
 from morphsym.robots import identify, load_robot, verify
 from morphsym.robots import synthetic as syn
 from morphsym.robots.identify import MAX_VERIFIED_ELEMENTS, SAMPLED_ELEMENTS, element_name
-
-pin = pytest.importorskip("pinocchio")
 
 
 def _radial(tmp_path, n, **kw):

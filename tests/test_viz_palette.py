@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
+from matplotlib.colors import to_hex
+from matplotlib.patches import Circle, FancyArrowPatch
 
-pin = pytest.importorskip("pinocchio")
-
-from matplotlib.colors import to_hex  # noqa: E402
-from matplotlib.patches import Circle, FancyArrowPatch  # noqa: E402
-
-from morphsym.groups import dihedral  # noqa: E402
-from morphsym.viz.cayley import draw_cayley  # noqa: E402
-from morphsym.viz.orbit import readable_configuration  # noqa: E402
-from morphsym.viz.render import render_orbit  # noqa: E402
-from morphsym.viz.show import resolve_configuration  # noqa: E402
+from morphsym.groups import dihedral
+from morphsym.viz.cayley import draw_cayley
+from morphsym.viz.orbit import readable_configuration
+from morphsym.viz.render import render_orbit
+from morphsym.viz.show import resolve_configuration
 
 
 @pytest.fixture(scope="module")
