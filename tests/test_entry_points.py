@@ -145,26 +145,6 @@ def test_register_model_adds_a_builder_found_by_name():
         build_model("my-model", R, R, 16, 1)
 
 
-@pytest.mark.parametrize("name, fn", [("relu", lambda z: np.maximum(z, 0)), ("linear", lambda z: z),
-                                      ("identity", lambda z: z),
-                                      ("leaky_relu", lambda z: np.where(z > 0, z, 0.01 * z)),
-                                      ("selu", lambda z: torch.nn.functional.selu(torch.as_tensor(z)).numpy())])
-def test_init_gamma_is_the_second_moment_after_the_nonlinearity(name, fn):
-    """gamma = E[sigma(z)^2] / Var(z) for z ~ N(0, 1) (supp. eq. 15), by quadrature on each side of the kink."""
-    from scipy.integrate import quad
-
-    from morphsym.nn.init import InitError, gamma
-
-    def integrand(z):
-        return float(np.asarray(fn(np.array([z])), dtype=np.float64)[0]) ** 2 * math.exp(-z * z / 2)
-
-    moment = sum(quad(integrand, a, b)[0] for a, b in ((-math.inf, 0.0), (0.0, math.inf))) / math.sqrt(2 * math.pi)
-    assert gamma(name) == pytest.approx(moment, rel=1e-6)
-    assert gamma(name.upper()) == gamma(name)
-    with pytest.raises(InitError, match="unknown nonlinearity"):
-        gamma("swish-ish")
-
-
 def test_random_elements_are_uniform_seeded_and_on_the_device():
     from morphsym.groups import dihedral
     from morphsym.observables import random_elements

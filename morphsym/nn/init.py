@@ -5,22 +5,32 @@ activation variance constant (forward rule) needs Var(c) = m / (lambda_B gamma),
 variance constant (backward rule) needs Var(c) = n / (lambda_B gamma). For an unconstrained layer
 (lambda_B = m n) these are Kaiming's 1 / (n gamma) and 1 / (m gamma).
 
-gamma (E[sigma(z)^2] / Var(z) for the nonlinearity that follows):
+gamma_sigma is defined by supp. eq. 15, E[sigma(z)^2] = gamma Var(z) for the pre-activation z feeding the
+nonlinearity; it is evaluated at z ~ N(0, 1), the unit pre-activation variance the forward rule keeps, so
+gamma = E[sigma(z)^2] for z ~ N(0, 1) and Var(z) = 1 is a fixed point of the rule layer after layer (wide
+layers: z is Gaussian). It is exact for every pre-activation variance for the positively homogeneous relu,
+leaky_relu and linear; for selu, N(0, 1) is its self-normalizing fixed point (gamma = 1, as the paper cites from
+Klambauer et al., 2017). The values below are the integrals for torch's modules with their default parameters
+(``morphsym.nn.models.ACTIVATIONS``: ELU alpha = 1, LeakyReLU slope 0.01, exact-erf GELU), by adaptive
+quadrature on each side of 0 to 1e-12; tests/test_nn_init.py recomputes every one.
 
-=========== ===============
-nonlinearity gamma
-=========== ===============
+============ ====================================
+nonlinearity gamma = E[sigma(z)^2], z ~ N(0, 1)
+============ ====================================
 relu         1/2
 leaky_relu   (1 + a^2) / 2 with a = 0.01
 selu         1
-elu          1
+elu          0.644945417
 linear       1
 identity     1
-sigmoid      1
-tanh         1 / (5/3)^2
-gelu         1/2
-silu         1/2
-=========== ===============
+sigmoid      0.293379036
+tanh         0.394294490
+gelu         0.425221483
+silu         0.355775520
+============ ====================================
+
+Before these were computed, elu and sigmoid had 1, gelu and silu 1/2 and tanh 1/(5/3)^2 (torch's gain), none
+of them the second moment: with ELU, gamma = 1 shrank Var(z) to about 0.65 per layer at the start.
 """
 
 from __future__ import annotations
@@ -36,24 +46,25 @@ class InitError(ValueError):
     """Raised for an unknown initialization mode or nonlinearity."""
 
 
+#: gamma = E[sigma(z)^2] for z ~ N(0, 1) (supp. eq. 15 at unit pre-activation variance; see the module table)
 GAMMA: dict[str, float] = {
     "relu": 0.5,
     "leaky_relu": (1.0 + 0.01**2) / 2.0,
     "selu": 1.0,
-    "elu": 1.0,
+    "elu": 0.644945417493,
     "linear": 1.0,
     "identity": 1.0,
-    "sigmoid": 1.0,
-    "tanh": 1.0 / (5.0 / 3.0) ** 2,
-    "gelu": 0.5,
-    "silu": 0.5,
+    "sigmoid": 0.293379035858,
+    "tanh": 0.394294490398,
+    "gelu": 0.425221482570,
+    "silu": 0.355775519817,
 }
 
 MODES = ("fan_in", "fan_out")
 
 
 def gamma(nonlinearity: str) -> float:
-    """The nonlinearity scalar gamma of supp. eq. 15 (see the module table)."""
+    """gamma of supp. eq. 15: E[sigma(z)^2] for z ~ N(0, 1), case-insensitive name (see the module table)."""
     try:
         return GAMMA[str(nonlinearity).lower()]
     except KeyError:
