@@ -68,25 +68,56 @@ def _tinted_pixels(png: bytes) -> tuple[float, int]:
 
 
 class _DevTools:
-    """Minimal Chrome DevTools Protocol client over viser's websockets dependency."""
+    """Minimal Chrome DevTools Protocol client over viser's websockets dependency (replies and buffered events).
 
-    def __init__(self, ws_url: str):
+    Every wait is for a message (a reply or an event); ``timeout`` is only a safety net that fails with a message.
+    """
+
+    def __init__(self, ws_url: str, timeout: float):
         from websockets.sync.client import connect
 
-        self.ws = connect(ws_url, max_size=2**26, open_timeout=30)
+        self.ws = connect(ws_url, max_size=2**26, open_timeout=timeout)
+        self.timeout = timeout
+        self.events: list[dict] = []
         self._id = 0
 
-    def call(self, method: str, timeout: float = 60.0, **params):
+    def _recv(self, what: str) -> dict:
+        import json
+
+        try:
+            return json.loads(self.ws.recv(timeout=self.timeout))
+        except TimeoutError:
+            pytest.fail(f"chromium sent no {what} within the {self.timeout:.0f} s safety timeout")
+
+    def call(self, method: str, **params) -> dict:
         import json
 
         self._id += 1
         self.ws.send(json.dumps({"id": self._id, "method": method, "params": params}))
         while True:
-            msg = json.loads(self.ws.recv(timeout=timeout))
+            msg = self._recv(f"reply to {method}")
             if msg.get("id") == self._id:
                 if "error" in msg:
                     raise RuntimeError(f"{method}: {msg['error']}")
                 return msg.get("result", {})
+            if "method" in msg:
+                self.events.append(msg)
+
+    def wait_event(self, method: str) -> dict:
+        """The first (buffered or next) event named ``method``, e.g. ``Page.loadEventFired``."""
+        while True:
+            for i, msg in enumerate(self.events):
+                if msg["method"] == method:
+                    return self.events.pop(i)
+            msg = self._recv(f"{method} event")
+            if "method" in msg:
+                self.events.append(msg)
+
+    def next_frames(self, n: int = 2) -> None:
+        """Return after the page has rendered ``n`` more animation frames (its own clock, not ours)."""
+        promise = (f"new Promise(r => {{ let k = {int(n)}; "
+                   "const f = () => (--k > 0 ? requestAnimationFrame(f) : r(1)); requestAnimationFrame(f); })")
+        self.call("Runtime.evaluate", expression=promise, awaitPromise=True)
 
     def close(self):
         self.ws.close()
@@ -102,53 +133,94 @@ def _chromium() -> str:
     return path
 
 
-@pytest.mark.slow  # starts a browser: about 10-30 s
-def test_headless_chromium_sees_the_robots(viewer, tmp_path):
-    """Open the page in headless Chromium (software WebGL) and poll screenshots until the copies are drawn."""
-    chromium = _chromium()
-    import base64
-    import json
+#: safety timeouts only (each fails with a message naming what did not happen); nothing is timed
+STARTUP_TIMEOUT_S, DRAW_TIMEOUT_S = 90.0, 180.0
+
+
+def _start_chromium(chromium: str, tmp_path):
+    """Start headless chromium on a port it picks itself (``--remote-debugging-port=0``); returns (process, port).
+
+    Its stderr is drained by a thread into ``chromium.log`` (a pipe nobody reads would block chromium's GL
+    warnings); the thread signals the "DevTools listening on" line, or chromium's exit.
+    """
     import re
-    import time
-    import urllib.request
+    import threading
 
     cmd = [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--window-size=800,500",
            "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0", "about:blank"]
-    log = tmp_path / "chromium.log"  # a file, not a pipe: chromium's GL warnings must never block it
-    with log.open("w") as err:
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    found: dict[str, int] = {}
+    ready = threading.Event()
+
+    def drain():
+        with (tmp_path / "chromium.log").open("wb") as log:
+            for line in proc.stderr:
+                log.write(line)
+                log.flush()
+                m = re.search(rb"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
+                if m and not ready.is_set():
+                    found["port"] = int(m.group(1))
+                    ready.set()
+        ready.set()  # EOF: chromium exited (or closed stderr) without announcing a port
+
+    threading.Thread(target=drain, daemon=True).start()
+    if not ready.wait(STARTUP_TIMEOUT_S) or "port" not in found:
+        log = (tmp_path / "chromium.log").read_text(errors="replace")[-2000:]
+        _stop(proc)
+        pytest.fail(f"chromium announced no DevTools port (exit code {proc.poll()}); its log ends:\n{log}")
+    return proc, found["port"]
+
+
+def _stop(proc) -> None:
+    proc.terminate()
     try:
-        port, deadline = None, time.monotonic() + 60
-        while port is None and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", log.read_text(errors="replace"))
-            port = int(m.group(1)) if m else None
-        assert port is not None, "chromium did not start its DevTools endpoint"
-        pages = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=30).read())
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=20)
+
+
+@pytest.mark.slow  # starts a browser: about 10-30 s
+def test_headless_chromium_sees_the_robots(viewer, tmp_path):
+    """Open the page in headless Chromium (software WebGL): once the page has loaded and its viser client has
+    connected, screenshot after each pair of rendered frames until the tinted copies are on the canvas."""
+    chromium = _chromium()
+    import base64
+    import json
+    import threading
+    import time
+    import urllib.request
+
+    connected = threading.Event()
+    viewer.server.on_client_connect(lambda _client: connected.set())
+    proc, port = _start_chromium(chromium, tmp_path)
+    try:
+        pages = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list",
+                                                  timeout=STARTUP_TIMEOUT_S).read())
         page = next(p for p in pages if p.get("type") == "page")
-        tools = _DevTools(page["webSocketDebuggerUrl"])
+        tools = _DevTools(page["webSocketDebuggerUrl"], STARTUP_TIMEOUT_S)
         try:
             tools.call("Page.enable")
             tools.call("Page.navigate", url=f"http://127.0.0.1:{viewer.port}")
-            std, tinted, deadline = 0.0, 0, time.monotonic() + 150
-            while time.monotonic() < deadline:
-                time.sleep(1.0)
+            tools.wait_event("Page.loadEventFired")  # the page's own "loaded" state
+            assert connected.wait(STARTUP_TIMEOUT_S), "the page loaded but its viser client never connected"
+            std, tinted, frames, png = 0.0, 0, 0, b""
+            deadline = time.monotonic() + DRAW_TIMEOUT_S  # a safety net: the loop waits on the page's frames
+            while not (std > 0.02 and tinted > 300):
+                if time.monotonic() > deadline:
+                    (tmp_path / "view.png").write_bytes(png)
+                    pytest.fail(f"after {frames} rendered frames ({DRAW_TIMEOUT_S:.0f} s safety timeout) the "
+                                f"canvas has std {std:.3f} and {tinted} tinted pixels (want > 0.02 and > 300): "
+                                f"the robots were not drawn; last screenshot {tmp_path / 'view.png'}")
+                tools.next_frames(2)
+                frames += 2
                 png = base64.b64decode(tools.call("Page.captureScreenshot", format="png")["data"])
                 std, tinted = _tinted_pixels(png)
-                if std > 0.02 and tinted > 300:
-                    break
             (tmp_path / "view.png").write_bytes(png)
         finally:
             tools.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=20)
-    assert std > 0.02, "the canvas is blank"
-    assert tinted > 300, f"only {tinted} tinted pixels: the robots were not drawn"
+        _stop(proc)
 
 
 def test_skeleton_viewer_for_a_robot_without_meshes():
