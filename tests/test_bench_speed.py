@@ -20,7 +20,9 @@ def test_bench_layers_emlp_case_json_rows_agree_with_choose_basis(capsys):
         assert r["case"] == "emlp" and r["threads"] == 1 and r["group"] == "K4"
         assert set(r["train_s"]) == {"mlp", "orbit", "isotypic"} and set(r["eval_s"]) == set(r["train_s"])
         assert r["auto"] == choose_basis(in_rep, r["width"] // 4, out_rep, batch=r["batch"], threads=1)
-        assert r["fastest_train"] in ("orbit", "isotypic") and r["auto_cost"] >= 1.0
+        assert set(r) == {"case", "group", "width", "batch", "threads", "train_s", "eval_s", "train_ratio",
+                          "eval_ratio", "auto", "fastest_train", "auto_cost", "loadavg"}  # keys: the contract
+        assert r["fastest_train"] in ("orbit", "isotypic") and set(r["train_ratio"]) == {"orbit", "isotypic"}
 
 
 @pytest.mark.parametrize("argv,msg", [

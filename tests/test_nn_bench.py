@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 from morphsym import groups
 from morphsym.bench.layers import LayerSpec, bench_layer, main, rep_of_dim
@@ -52,14 +53,48 @@ def test_cli_bad_group_and_isotypic_flag(capsys):
     assert "--isotypic" in capsys.readouterr().out
 
 
-def test_train_paths_benchmark_small_case_and_bad_input():
-    from morphsym.bench.train_paths import bench_paths, main
+TRAIN_PATHS_KEYS = {"group", "n", "m", "batch", "chosen", "fastest", "chosen_is_fastest", "seconds",
+                    "ratio_to_linear"}
+
+
+def test_train_paths_benchmark_times_paths_that_compute_the_layer():
+    """The JSON keys are the contract; every timed path is the dense map (checked here independently, and by the
+    benchmark itself, which refuses to time a path that disagrees); the reported choice is the layer's own."""
+    import morphsym.nn.linear as lin_mod
+    from morphsym.bench.train_paths import bench_paths
+    from morphsym.nn import EquivariantLinear
+    from morphsym.reps import regular
 
     r = bench_paths("C2", 256, 256, 32, repeats=1)
-    assert r["chosen"] in r["ratio_to_linear"] and r["fastest"] in r["ratio_to_linear"]
-    assert r["chosen_is_fastest"] == (r["chosen"] == r["fastest"])
-    assert set(r["seconds"]) == set(r["ratio_to_linear"]) | {"dense"} and min(r["seconds"].values()) > 0
-    assert r["ratio_to_linear"]["gather"] == pytest.approx(r["seconds"]["gather"] / r["seconds"]["dense"])
+    assert set(r) == TRAIN_PATHS_KEYS and (r["group"], r["n"], r["m"], r["batch"]) == ("C2", 256, 256, 32)
+    R = regular(groups.cyclic(2))
+    layer = EquivariantLinear(R * 128, R * 128)
+    paths = ["gather", "lift"] + (["out_lift"] if layer._out_lift is not None else [])
+    assert set(r["seconds"]) == set(paths) | {"dense"} and set(r["ratio_to_linear"]) == set(paths)
+    assert r["chosen"] == layer._train_path(32) and r["fastest"] in paths
+    x = torch.randn(32, 256, dtype=torch.float64)
+    w = layer.weight.detach().double()
+    b = layer.bias.detach().double()
+    layer.double()
+    for p in paths:  # float64: y = x W^T + b and dL/dx = 1 W for L = sum(y), whichever path computes them
+        layer._train_path = lambda rows, p=p: p
+        xi = x.clone().requires_grad_(True)
+        y = layer(xi)
+        y.sum().backward()
+        assert torch.allclose(y, x @ w.T + b, atol=1e-9), p
+        assert torch.allclose(xi.grad, torch.ones(32, 256, dtype=torch.float64) @ w, atol=1e-9), p
+    del layer._train_path
+
+    real = lin_mod._LiftedLinear.apply
+    with pytest.MonkeyPatch.context() as mp:  # a lift path that is off by a factor: the benchmark refuses it
+        mp.setattr(lin_mod._LiftedLinear, "apply", lambda *a: 2 * real(*a))
+        with pytest.raises(RuntimeError, match="training path 'lift' disagrees"):
+            bench_paths("C2", 256, 256, 32, repeats=1)
+
+
+def test_train_paths_benchmark_bad_input():
+    from morphsym.bench.train_paths import bench_paths, main
+
     with pytest.raises(ValueError, match="unknown group"):
         bench_paths("D4", 256, 256, 8)
     with pytest.raises(ValueError, match="multiples of"):

@@ -60,6 +60,8 @@ def bench_paths(group: str, n: int, m: int, batch: int, repeats: int = 25) -> di
 
     times: dict[str, list[float]] = {p: [] for p in paths + ["dense"]}
     try:
+        for p in paths:  # each forced path must compute y = W x + b and dy/dx of the layer's dense weight
+            _check_path(lin, p, x.detach())
         for p in times:
             run(p)  # warm-up
         for _ in range(int(repeats)):
@@ -75,6 +77,26 @@ def bench_paths(group: str, n: int, m: int, batch: int, repeats: int = 25) -> di
     return {"group": group, "n": n, "m": m, "batch": batch, "chosen": chosen, "fastest": fastest,
             "chosen_is_fastest": chosen == fastest, "seconds": med,
             "ratio_to_linear": {p: med[p] / med["dense"] for p in paths}}
+
+
+def _check_path(lin, path: str, x, tol: float = 1e-4) -> None:
+    """RuntimeError unless ``lin`` forced onto ``path`` gives x W^T + b and its input gradient W^T 1 (float64 ref)."""
+    import torch
+
+    w, b = lin.weight.detach().double(), lin.bias.detach().double()
+    lin._train_path = lambda rows, p=path: p
+    try:
+        xi = x.clone().requires_grad_(True)
+        y = lin(xi)
+        (gx,) = torch.autograd.grad(y.sum(), [xi])
+    finally:
+        lin.__dict__.pop("_train_path", None)
+    ref_y = x.double() @ w.T + b
+    ref_gx = torch.ones_like(ref_y) @ w
+    scale = 1.0 + float(ref_y.abs().max())
+    err = max(float((y.detach().double() - ref_y).abs().max()), float((gx.double() - ref_gx).abs().max())) / scale
+    if not err <= tol:
+        raise RuntimeError(f"training path {path!r} disagrees with the layer's dense weight (relative error {err:.2e})")
 
 
 def bench_emlp_step(hidden: int = 512, batch: int = 256, repeats: int = 20, factors=(2.0, 1.0)) -> dict:
