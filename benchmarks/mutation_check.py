@@ -115,6 +115,12 @@ MUTANTS: list[Mutant] = [
            "return math.sqrt(size / lambda_B)", ("tests/test_isotypic.py", "tests/test_nn_helpers.py",
                                                   "tests/test_init_study.py"),
            "the init std ignores the nonlinearity's gamma"),
+    Mutant("init_gamma_elu_unit", "morphsym/nn/init.py", '"elu": 0.644945417493,', '"elu": 1.0,',
+           ("tests/test_nn_init.py",), "gamma_elu is 1 (as SELU's) instead of E[elu(z)^2] = 0.645"),
+    Mutant("init_gamma_tanh_gain", "morphsym/nn/init.py", '"tanh": 0.394294490398,', '"tanh": 1.0 / (5.0 / 3.0) ** 2,',
+           ("tests/test_nn_init.py",), "gamma_tanh is torch's 1/gain^2 = 0.36 instead of E[tanh(z)^2] = 0.394"),
+    Mutant("init_missing_activation_falls_back", "morphsym/nn/init.py", '    "silu": 0.355775519817,\n', "",
+           ("tests/test_nn_init.py",), "an activation the models accept has no gamma (the models fall back to 1)"),
     # ---------------------------------------------------------------- identification
     Mutant("identify_no_residual_check", "morphsym/robots/identify.py",
            "kinetic = [c for c in cands if c.matched and c.residual <= threshold and not c.preserves_gravity]",
