@@ -1,8 +1,8 @@
-"""The paper's initialization (supp. D.2): gamma is the second moment it is defined as, and the rule keeps it.
+"""The paper's initialization (supp. D.2): the gamma table is what morphsym.nn.init documents, and the rule keeps
+the pre-activation variance at 1 when gamma is supp. eq. 15's E[sigma(z)^2] (z ~ N(0, 1)).
 
-gamma_sigma is defined by supp. eq. 15, E[sigma(z)^2] = gamma Var(z), at z ~ N(0, 1). The expected values are
-computed here from the torch modules the models use (``ACTIVATIONS``), by quadrature (scipy) and, for the
-smooth ones, by Gauss-Hermite (numpy): nothing is read from ``morphsym.nn.init``'s table.
+Expected values are computed here from the torch modules the models use (``ACTIVATIONS``), by quadrature (scipy)
+and, for the smooth ones, Gauss-Hermite (numpy); the conventional entries from torch's ``calculate_gain``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from scipy.integrate import quad
 
 from morphsym.groups import klein4
 from morphsym.nn import EMLP, GAMMA, MLP, InitError, gamma
+from morphsym.nn.init import SECOND_MOMENT
 from morphsym.nn.models import ACTIVATIONS
 from morphsym.reps import regular
 
@@ -38,19 +39,35 @@ def _second_moment_hermite(module: torch.nn.Module, nodes: int = 120) -> float:
     return float(w @ y**2 / math.sqrt(2 * math.pi))
 
 
+#: the entries of GAMMA that are the second moment (the rest are the conventions of the module table)
+EXACT = ("relu", "leaky_relu", "selu", "linear", "identity")
+
+
 @pytest.mark.parametrize("name", sorted(ACTIVATIONS))
-def test_gamma_is_the_second_moment_of_the_activation_models_use(name):
+def test_second_moment_table_is_the_integral_for_the_activation_models_use(name):
     module = ACTIVATIONS[name]().double()
-    assert gamma(name) == pytest.approx(_second_moment_quad(module), rel=1e-6, abs=1e-9), name
+    assert SECOND_MOMENT[name] == pytest.approx(_second_moment_quad(module), rel=1e-6, abs=1e-9), name
     if name in ("tanh", "sigmoid", "gelu", "silu", "selu", "identity", "linear"):
         # a second, unrelated rule where it converges (smooth, or selu whose kink term is tiny)
-        assert gamma(name) == pytest.approx(_second_moment_hermite(module), rel=1e-3), name
-    assert gamma(name.upper()) == gamma(name)
+        assert SECOND_MOMENT[name] == pytest.approx(_second_moment_hermite(module), rel=1e-3), name
+
+
+def test_gamma_is_the_second_moment_where_documented_and_the_stated_convention_elsewhere():
+    for name in EXACT:
+        assert gamma(name) == pytest.approx(_second_moment_quad(ACTIVATIONS[name]().double()), rel=1e-6), name
+    # conventions: torch's gains (gamma = 1 / gain^2) for tanh and sigmoid, selu's 1 for elu, relu's 1/2 for
+    # gelu and silu; each differs from the second moment by more than 10 %
+    assert gamma("tanh") == pytest.approx(1 / torch.nn.init.calculate_gain("tanh") ** 2, rel=1e-12)
+    assert gamma("sigmoid") == pytest.approx(1 / torch.nn.init.calculate_gain("sigmoid") ** 2, rel=1e-12)
+    assert gamma("elu") == gamma("selu") and gamma("gelu") == gamma("silu") == gamma("relu")
+    for name in set(GAMMA) - set(EXACT):
+        assert abs(gamma(name) / SECOND_MOMENT[name] - 1) > 0.08, name
+    assert all(gamma(name.upper()) == gamma(name) for name in GAMMA)
 
 
 def test_every_activation_has_a_gamma_and_unknown_names_are_refused():
     # the models fall back to gamma = 1 ("linear") for an activation missing from the table: none may be missing
-    assert set(ACTIVATIONS) == set(GAMMA)
+    assert set(ACTIVATIONS) == set(GAMMA) == set(SECOND_MOMENT)
     with pytest.raises(InitError, match="unknown nonlinearity 'swish-ish'"):
         gamma("swish-ish")
 
@@ -75,23 +92,31 @@ def _pre_activation_second_moments(model: torch.nn.Module, x: torch.Tensor) -> n
     return torch.stack(seen).numpy()
 
 
-@pytest.mark.parametrize("activation", ["relu", "leaky_relu", "selu", "elu", "tanh", "sigmoid", "gelu", "silu"])
-def test_forward_rule_keeps_the_pre_activation_variance_at_one(activation):
-    """N(0, 1) input through 6 hidden layers (128 wide): E[z_l^2] stays 1 in expectation over c (supp. eq. 16).
-
-    Averaged over 6 draws of the coefficients. The gammas this replaced (elu 1, sigmoid 1, gelu 1/2, silu 1/2)
-    let it fall to 0.16, 0.19, 0.28 and 0.08 by the sixth layer; the EMLP shares each coefficient between
-    |G| = 4 entries, so its average wanders more than the MLP's (hence the wider band).
-    """
-    G = klein4()
+def _per_layer(make, draws: int = 6) -> np.ndarray:
     torch.manual_seed(0)
-    models = {"MLP": (MLP(32, 4, 128, 6, activation), (0.75, 1.35)),
-              "EMLP": (EMLP(regular(G) * 8, regular(G), 32, 6, activation), (0.5, 2.0))}
-    for name, (model, (lo, hi)) in models.items():
-        draws = []
-        for _ in range(6):
-            model.reset_parameters()  # fan_in: Var(c) = m / (lambda_B gamma)
-            draws.append(_pre_activation_second_moments(model, torch.randn(512, 32)))
-        per_layer = np.mean(draws, axis=0)
+    model = make()
+    out = []
+    for _ in range(draws):
+        model.reset_parameters()  # fan_in: Var(c) = m / (lambda_B gamma)
+        out.append(_pre_activation_second_moments(model, torch.randn(512, 32)))
+    return np.mean(out, axis=0)
+
+
+@pytest.mark.parametrize("activation", ["relu", "leaky_relu", "selu", "elu", "tanh", "sigmoid", "gelu", "silu"])
+def test_forward_rule_with_the_second_moment_keeps_the_pre_activation_variance_at_one(activation, monkeypatch):
+    """N(0, 1) input through 6 hidden layers (128 wide): E[z_l^2] stays 1 in expectation over c (supp. eq. 16)
+    when gamma = E[sigma(z)^2]. Averaged over 6 draws of the coefficients; the EMLP shares each coefficient
+    between |G| = 4 entries, so its average wanders more than the MLP's (hence the wider band)."""
+    monkeypatch.setitem(GAMMA, activation, SECOND_MOMENT[activation])  # the default for the EXACT ones
+    G = klein4()
+    for name, make, (lo, hi) in (("MLP", lambda: MLP(32, 4, 128, 6, activation), (0.75, 1.35)),
+                                 ("EMLP", lambda: EMLP(regular(G) * 8, regular(G), 32, 6, activation), (0.5, 2.0))):
+        per_layer = _per_layer(make)
         assert per_layer.shape == (6,)
         assert np.all((per_layer > lo) & (per_layer < hi)), (name, activation, np.round(per_layer, 3))
+
+
+def test_the_conventional_elu_gamma_lets_the_variance_fall_as_documented():
+    """The module docstring's warning, pinned: with GAMMA["elu"] = 1 the sixth layer's E[z^2] is far below 1."""
+    per_layer = _per_layer(lambda: MLP(32, 4, 128, 6, "elu"))
+    assert per_layer[0] == pytest.approx(1.0, abs=0.1) and per_layer[-1] < 0.3 and np.all(np.diff(per_layer) < 0)

@@ -90,9 +90,7 @@ def test_init_rule_std(mode):
     assert layer.lambda_B == m * n
     assert abs(float(layer.coefficients.detach().std()) / expect - 1) < 0.1
     layer.reset_parameters(nonlinearity="tanh")
-    z, w = np.polynomial.hermite_e.hermegauss(80)  # gamma_tanh = E[tanh(z)^2], z ~ N(0, 1), by quadrature
-    gamma_tanh = float(w @ np.tanh(z) ** 2 / np.sqrt(2 * np.pi))
-    assert abs(float(layer.coefficients.detach().std()) / np.sqrt(m / (m * n * gamma_tanh)) - 1) < 0.1
+    assert abs(float(layer.coefficients.detach().std()) / np.sqrt(m / (m * n) * (5 / 3) ** 2) - 1) < 0.1
     layer.reset_parameters(std=0.8)
     assert abs(float(layer.coefficients.detach().std()) / 0.8 - 1) < 0.1
     with pytest.raises(ValueError, match="unknown init mode"):

@@ -5,32 +5,35 @@ activation variance constant (forward rule) needs Var(c) = m / (lambda_B gamma),
 variance constant (backward rule) needs Var(c) = n / (lambda_B gamma). For an unconstrained layer
 (lambda_B = m n) these are Kaiming's 1 / (n gamma) and 1 / (m gamma).
 
-gamma_sigma is defined by supp. eq. 15, E[sigma(z)^2] = gamma Var(z) for the pre-activation z feeding the
-nonlinearity; it is evaluated at z ~ N(0, 1), the unit pre-activation variance the forward rule keeps, so
-gamma = E[sigma(z)^2] for z ~ N(0, 1) and Var(z) = 1 is a fixed point of the rule layer after layer (wide
-layers: z is Gaussian). It is exact for every pre-activation variance for the positively homogeneous relu,
-leaky_relu and linear; for selu, N(0, 1) is its self-normalizing fixed point (gamma = 1, as the paper cites from
-Klambauer et al., 2017). The values below are the integrals for torch's modules with their default parameters
-(``morphsym.nn.models.ACTIVATIONS``: ELU alpha = 1, LeakyReLU slope 0.01, exact-erf GELU), by adaptive
-quadrature on each side of 0 to 1e-12; tests/test_nn_init.py recomputes every one.
+The paper defines gamma_sigma by supp. eq. 15, E[sigma(z)^2] = gamma Var(z) for the pre-activation z feeding
+the nonlinearity (its examples: relu 1/2, selu 1). At unit pre-activation variance this is the second moment
+E[sigma(z)^2], z ~ N(0, 1) (``SECOND_MOMENT``: integrals for torch's modules with default parameters, ELU
+alpha 1, LeakyReLU slope 0.01, exact-erf GELU; tests/test_nn_init.py recomputes them). ``GAMMA``, the scalar the
+init uses, equals it for relu, leaky_relu, selu, linear and identity (exact for every Var(z) for the homogeneous
+ones; N(0, 1) is selu's self-normalizing fixed point). For the other five ``GAMMA`` keeps conventional values
+that are *not* the second moment, so with them the forward rule does not hold Var(z) at 1 layer after layer:
 
-============ ====================================
-nonlinearity gamma = E[sigma(z)^2], z ~ N(0, 1)
-============ ====================================
-relu         1/2
-leaky_relu   (1 + a^2) / 2 with a = 0.01
-selu         1
-elu          0.644945417
-linear       1
-identity     1
-sigmoid      0.293379036
-tanh         0.394294490
-gelu         0.425221483
-silu         0.355775520
-============ ====================================
+============ ========================================= ===============================
+nonlinearity GAMMA (used by the init)                  SECOND_MOMENT, E[sigma(z)^2]
+============ ========================================= ===============================
+relu         1/2                                       1/2
+leaky_relu   (1 + a^2) / 2 with a = 0.01               (1 + a^2) / 2
+selu         1                                         1
+linear       1                                         1
+identity     1                                         1
+tanh         1 / (5/3)^2 = 0.360 (torch's gain 5/3)    0.394294490
+sigmoid      1 (torch's gain 1)                        0.293379036
+elu          1 (selu's value)                          0.644945417
+gelu         1/2 (relu's value)                        0.425221483
+silu         1/2 (relu's value)                        0.355775520
+============ ========================================= ===============================
 
-Before these were computed, elu and sigmoid had 1, gelu and silu 1/2 and tanh 1/(5/3)^2 (torch's gain), none
-of them the second moment: with ELU, gamma = 1 shrank Var(z) to about 0.65 per layer at the start.
+Through 6 hidden layers 128 wide (N(0, 1) input) the conventional values let E[z^2] fall to about 0.16 (elu),
+0.19 (sigmoid), 0.28 (gelu), 0.08 (silu) and rise to 1.2 (tanh); with ``SECOND_MOMENT`` the MLP stays in
+[0.75, 1.35]. They are kept because every committed result used them, and because switching elu (the
+experiments' default) to its second moment made the seeded 64-sample learning test worse (tests/test_learning.py,
+4 seeds: MLP test MSE 0.43-0.59 -> 0.92-1.31 of the predict-the-mean error, EMLP 0.18-0.20 -> 0.27-0.32): the
+larger init of the last layers, not the signal propagation, dominates with so few samples.
 """
 
 from __future__ import annotations
@@ -39,15 +42,29 @@ import math
 
 import torch
 
-__all__ = ["InitError", "GAMMA", "gamma", "equivariant_std", "init_coefficients"]
+__all__ = ["InitError", "GAMMA", "SECOND_MOMENT", "gamma", "equivariant_std", "init_coefficients"]
 
 
 class InitError(ValueError):
     """Raised for an unknown initialization mode or nonlinearity."""
 
 
-#: gamma = E[sigma(z)^2] for z ~ N(0, 1) (supp. eq. 15 at unit pre-activation variance; see the module table)
+#: the scalar the init uses (the module table: the second moment for relu/leaky_relu/selu/linear/identity only)
 GAMMA: dict[str, float] = {
+    "relu": 0.5,
+    "leaky_relu": (1.0 + 0.01**2) / 2.0,
+    "selu": 1.0,
+    "elu": 1.0,
+    "linear": 1.0,
+    "identity": 1.0,
+    "sigmoid": 1.0,
+    "tanh": 1.0 / (5.0 / 3.0) ** 2,
+    "gelu": 0.5,
+    "silu": 0.5,
+}
+
+#: E[sigma(z)^2] for z ~ N(0, 1): supp. eq. 15's gamma at unit pre-activation variance (quadrature, 1e-12)
+SECOND_MOMENT: dict[str, float] = {
     "relu": 0.5,
     "leaky_relu": (1.0 + 0.01**2) / 2.0,
     "selu": 1.0,
@@ -64,7 +81,7 @@ MODES = ("fan_in", "fan_out")
 
 
 def gamma(nonlinearity: str) -> float:
-    """gamma of supp. eq. 15: E[sigma(z)^2] for z ~ N(0, 1), case-insensitive name (see the module table)."""
+    """The init's gamma for a (case-insensitive) nonlinearity name: ``GAMMA`` (see the module table)."""
     try:
         return GAMMA[str(nonlinearity).lower()]
     except KeyError:

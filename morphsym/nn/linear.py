@@ -297,8 +297,7 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
     def reset_parameters(self, mode: str = "fan_in", nonlinearity: str = "relu", std: float | None = None) -> None:
         """Var(c) = m / (lambda_B gamma) ("fan_in") or n / (lambda_B gamma) ("fan_out"); or a constant ``std``.
 
-        gamma = E[sigma(z)^2], z ~ N(0, 1): relu 1/2, selu 1, linear 1, tanh 0.394 (:mod:`morphsym.nn.init`).
-        Bias starts at 0.
+        gamma: relu 1/2, selu 1, linear 1, tanh 1/(5/3)^2 (see :mod:`morphsym.nn.init`). Bias starts at 0.
         """
         if std is None:
             std = _init.equivariant_std(self.out_features, self.in_features, self.lambda_B, mode, nonlinearity)
