@@ -186,3 +186,144 @@ def test_groups_that_differ_are_still_refused():
         k4.index(c4.elements[1])
     with pytest.raises(ValueError):
         k4.table[0, 0] = 1  # immutable: equality by structure must not change after construction
+
+
+# ------------------------------------------------------------------------------------------ forward input dtype / type
+# before: float64 / complex / integer input gave torch's "mat1 and mat2 must have the same dtype" RuntimeError (or
+# "Input type (double) and bias type (float)" for the conv), a NumPy array or list "'numpy.ndarray' object has no
+# attribute 'dim'" (AttributeError), and the plain MLP's wrong last dimension "mat1 and mat2 shapes cannot be
+# multiplied"; none named the expected dtype or rep.dim.
+def _forward_modules():
+    from morphsym.nn import MLP, RPPMLP, EquivariantBatchNorm, InvariantHead, InvariantMLP, RPPLinear
+
+    G = groups.klein4()
+    R = reps.regular(G)
+    return {
+        "EquivariantLinear": (EquivariantLinear(R, R), (3, 4)),
+        "EquivariantConv1d": (EquivariantConv1d(R, R, 3), (3, 4, 5)),
+        "EMLP": (EMLP(R, R, 2, 1), (3, 4)),
+        "MLP": (MLP(4, 4, 8, 1), (3, 4)),
+        "IsotypicLinear": (IsotypicLinear(R, R), (3, 4)),
+        "IsotypicEMLP": (IsotypicEMLP(R, R, 2, 1), (3, 4)),
+        "RPPLinear": (RPPLinear(R, R), (3, 4)),
+        "RPPMLP": (RPPMLP(R, R, 2, 1), (3, 4)),
+        "InvariantHead": (InvariantHead(R, 2), (3, 4)),
+        "InvariantMLP": (InvariantMLP(R, 2, 2, 1), (3, 4)),
+        "EquivariantBatchNorm": (EquivariantBatchNorm(R), (3, 4)),
+    }
+
+
+FORWARD = _forward_modules()
+
+
+@pytest.mark.parametrize("name", sorted(FORWARD))
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float16, torch.complex64, torch.int64, torch.bool])
+def test_forward_refuses_another_dtype_naming_both(name, dtype):
+    from morphsym.nn.inputs import EquivariantInputError
+
+    module, shape = FORWARD[name]
+    with pytest.raises(EquivariantInputError, match=rf"expects float32 input .*got {str(dtype)[6:]} ") as info:
+        module(torch.zeros(shape, dtype=dtype))
+    assert isinstance(info.value, TypeError) and isinstance(info.value, ValueError)
+    assert "\n" not in str(info.value) and name.split("RPPMLP")[0] in str(info.value)
+    assert module(torch.zeros(shape)).dtype == torch.float32  # the module's own dtype still runs
+
+
+@pytest.mark.parametrize("name", sorted(FORWARD))
+@pytest.mark.parametrize("make", [np.zeros, lambda s: np.zeros(s).tolist()], ids=["numpy", "list"])
+def test_forward_refuses_a_non_tensor_like_nn_linear(name, make):
+    module, shape = FORWARD[name]
+    with pytest.raises(TypeError, match=r"expects a torch.Tensor input, got (numpy.ndarray|list); convert it"):
+        module(make(shape))
+
+
+@pytest.mark.parametrize("name", sorted(FORWARD))
+def test_forward_refuses_a_wrong_feature_dimension(name):
+    from morphsym.nn import EquivariantShapeError
+
+    module, shape = FORWARD[name]
+    bad = list(shape)
+    bad[1 if len(shape) == 3 or name == "EquivariantBatchNorm" else -1] = 5
+    expect = r"dimension 4 \((in_rep\.dim|in_dim|rep\.dim) = 4\), got shape \(3, 5"
+    with pytest.raises(EquivariantShapeError, match=expect):
+        module(torch.zeros(bad))
+
+
+def test_float64_module_takes_float64_and_autocast_still_runs():
+    G = groups.klein4()
+    R = reps.regular(G)
+    model = EMLP(R, R, 2, 2)
+    x = torch.randn(3, 4)
+    y64 = model.double()(x.double())
+    assert y64.dtype == torch.float64
+    with pytest.raises(TypeError, match="expects float64 input .*got float32"):
+        model(x)
+    model.float()
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # autocast hands bfloat16 to the float32 inner layers
+        assert model(x).dtype == torch.bfloat16
+    assert torch.allclose(model(x).double(), y64, atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------------ state dict of another kind
+# before: torch's multi-line "Error(s) in loading state_dict for EquivariantLinear:\n\tMissing key(s) ..." (or, for an
+# EquivariantLinear's state dict into an EMLP, a fingerprint message that named neither module kind), and the
+# matching entries were already copied when the error came.
+def _kinds():
+    from morphsym.nn import MLP
+
+    R = reps.regular(groups.klein4())
+    return {"EquivariantLinear": lambda: EquivariantLinear(R, R), "EMLP": lambda: EMLP(R, R, 2, 1),
+            "MLP": lambda: MLP(4, 4, 8, 1), "IsotypicLinear": lambda: IsotypicLinear(R, R),
+            "EquivariantConv1d": lambda: EquivariantConv1d(R, R, 3), "IsotypicEMLP": lambda: IsotypicEMLP(R, R, 2, 1)}
+
+
+KINDS = _kinds()
+
+
+@pytest.mark.parametrize("src,dst", [(a, b) for a in sorted(KINDS) for b in sorted(KINDS) if a != b])
+def test_state_dict_of_another_module_kind_is_one_line_naming_both(src, dst):
+    a, b = KINDS[src](), KINDS[dst]()
+    before = {k: v.clone() for k, v in b.state_dict().items()}
+    with pytest.raises(StateDictMismatchError) as info:
+        b.load_state_dict(a.state_dict())
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith(f"{dst}: ")
+    # the source is named by its fingerprint; the plain MLP has none, so its keys stand in
+    assert f"from an {src}" in msg if src != "MLP" else "no morphsym fingerprint" in msg and "'net.0.weight'" in msg
+    assert all(torch.equal(v, before[k]) for k, v in b.state_dict().items())  # nothing was copied
+
+
+def test_state_dict_of_other_sizes_is_one_line_and_subclasses_still_load():
+    from morphsym.nn import MLP
+
+    with pytest.raises(StateDictMismatchError, match=r"^MLP: state dict entry 'net.0.weight' has shape \(8, 4\), "
+                                                     r"this module's has \(16, 4\) \(3 of 4 entries differ\)"):
+        MLP(4, 4, 16, 1).load_state_dict(MLP(4, 4, 8, 1).state_dict())
+    R = reps.regular(groups.klein4())
+
+    class Wider(EMLP):
+        pass
+
+    src = EMLP(R, R, 2, 1)
+    dst = Wider(R, R, 2, 1)
+    dst.load_state_dict(src.state_dict())
+    x = torch.randn(2, 4)
+    assert torch.equal(dst(x), src(x))
+    src.load_state_dict(dst.state_dict())
+    # strict=False still loads a matching part (here: nothing of an MLP's weights into an EMLP) without refusing
+    with pytest.warns(FingerprintWarning):
+        result = EMLP(R, R, 2, 1).load_state_dict(MLP(4, 4, 8, 1).state_dict(), strict=False)
+    assert len(result.unexpected_keys) == 4
+
+
+def test_non_finite_entry_deep_in_the_model_is_refused_before_anything_is_copied():
+    from morphsym.nn.fingerprint import StateDictValueError
+
+    R = reps.regular(groups.klein4())
+    src, dst = EMLP(R, R, 2, 1), EMLP(R, R, 2, 1)
+    sd = src.state_dict()
+    sd["net.2.coefficients"] = sd["net.2.coefficients"].clone().fill_(float("nan"))
+    before = dst.net[0].coefficients.detach().clone()
+    with pytest.raises(StateDictValueError, match="'net.2.coefficients' holds"):
+        dst.load_state_dict(sd)
+    assert torch.equal(dst.net[0].coefficients, before)  # before: net.0 was overwritten with src's values

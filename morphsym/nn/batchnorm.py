@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from ..reps import Rep
+from .inputs import check_input
 from .isocoords import IsotypicCoordinates
 from .models import ModelError
 
@@ -71,9 +72,9 @@ class EquivariantBatchNorm(nn.Module):
             self.num_batches_tracked.zero_()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() not in (2, 3) or x.shape[1] != self.num_features:
-            raise ValueError(f"EquivariantBatchNorm expects (batch, {self.num_features}) or "
-                             f"(batch, {self.num_features}, time), got shape {tuple(x.shape)}")
+        p = self.weight if self.affine else self.running_mean
+        check_input("EquivariantBatchNorm", x, self.num_features, None if p is None else p.dtype, layout="channels",
+                    what="rep.dim")
         seq = x.dim() == 3
         h = x.transpose(1, 2) if seq else x  # (..., dim)
         parts = self.coords(h)  # (..., d, K) per irrep

@@ -10,7 +10,8 @@ import torch
 import torch.nn.functional as F
 
 from ..reps import Rep
-from .linear import EquivariantShapeError, _EquivariantMap, check_positive_int
+from .inputs import EquivariantShapeError, check_input
+from .linear import _EquivariantMap, check_positive_int
 
 __all__ = ["EquivariantConv1d"]
 
@@ -35,10 +36,7 @@ class EquivariantConv1d(_EquivariantMap):
         self.in_channels, self.out_channels = self.in_features, self.out_features
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() not in (2, 3) or x.shape[-2] != self.in_features:
-            raise EquivariantShapeError(
-                f"EquivariantConv1d expects inputs (batch, in_rep.dim = {self.in_features}, time), "
-                f"got shape {tuple(x.shape)}")
+        check_input("EquivariantConv1d", x, self.in_features, self.coefficients.dtype, layout="conv")
         w, b = self.expanded()
         return F.conv1d(x, w, b, stride=self.stride, padding=self.padding)
 

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from ..reps import Rep, regular
+from .inputs import check_input
 from .isocoords import IsotypicCoordinates
 from .linear import check_positive_int
 from .models import EMLP, ModelError, _check_layers, make_activation, register_model
@@ -49,6 +50,7 @@ class InvariantHead(nn.Module):
 
     def pool(self, x: torch.Tensor) -> torch.Tensor:
         """(..., in_rep.dim) -> (..., num_features): trivial coordinates and per-copy norms, irrep by irrep."""
+        check_input("InvariantHead", x, self.in_features, None if self.linear is None else self.linear.weight.dtype)
         feats = []
         for (ir, _, _, _), z in zip(self.coords.slabs, self.coords(x)):
             if ir.is_trivial:
@@ -82,6 +84,7 @@ class InvariantMLP(nn.Module):
         self.head = InvariantHead(hidden, out_dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        check_input("InvariantMLP", x, self.in_rep.dim, self.body.linears[0].coefficients.dtype)
         return self.head(self.act(self.body(x)))
 
 

@@ -13,6 +13,7 @@ from torch import nn
 
 from ..irreps import RealIrrep, isotypic_decomposition
 from ..reps import Rep
+from .inputs import check_input
 
 __all__ = ["IsotypicCoordinates"]
 
@@ -46,8 +47,7 @@ class IsotypicCoordinates(nn.Module):
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         """x (..., dim) -> one (..., d, K) tensor per irrep present (coordinate j, copy c)."""
-        if x.dim() == 0 or x.shape[-1] != self.dim:
-            raise ValueError(f"expected inputs with last dimension {self.dim}, got shape {tuple(x.shape)}")
+        check_input("IsotypicCoordinates", x, self.dim, None, what="rep.dim")
         lead = x.shape[:-1]
         x = x.reshape(-1, self.dim)
         B = x.shape[0]

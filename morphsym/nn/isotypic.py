@@ -31,7 +31,8 @@ from ..reps import Rep, hom_dim, regular
 from . import init as _init
 from .basis import check_same_group
 from .fingerprint import FingerprintMixin
-from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, EquivariantShapeError, check_positive_int
+from .inputs import EquivariantShapeError, check_input
+from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
 from .memory import check_fits, format_bytes
 from .models import EMLP, ModelError, make_activation
 from .schur import _Layout, block_maps, block_products
@@ -109,6 +110,11 @@ class IsotypicLinear(FingerprintMixin, nn.Module):
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "out_rep": self.out_rep}
 
+    def _param_dtype(self) -> torch.dtype | None:
+        """The dtype of the blocks (None for a map with no parameters: Hom_G = 0 and no bias)."""
+        p = next((v for v in self._parameters.values() if v is not None), None)
+        return None if p is None else p.dtype
+
     # ------------------------------------------------------------------ parameters
     def _block(self, i: int) -> torch.Tensor:
         return getattr(self, f"block_{i}")
@@ -170,9 +176,7 @@ class IsotypicLinear(FingerprintMixin, nn.Module):
                               self.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() == 0 or x.shape[-1] != self.in_features:
-            raise EquivariantShapeError(f"IsotypicLinear expects inputs with last dimension in_rep.dim = "
-                                        f"{self.in_features}, got shape {tuple(x.shape)}")
+        check_input("IsotypicLinear", x, self.in_features, self._param_dtype())
         lead = x.shape[:-1]
         h = self.lin.to_internal(x.reshape(-1, self.in_features))
         return self.lout.to_api(self.forward_internal(h)).reshape(*lead, self.out_features)
@@ -289,9 +293,7 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() == 0 or x.shape[-1] != self.in_rep.dim:
-            raise EquivariantShapeError(f"IsotypicEMLP expects inputs with last dimension in_rep.dim = "
-                                        f"{self.in_rep.dim}, got shape {tuple(x.shape)}")
+        check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
         lead = x.shape[:-1]
         first, last = self.linears[0], self.linears[-1]
         h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))

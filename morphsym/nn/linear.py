@@ -25,14 +25,11 @@ from ..workers import adaptive_threads, worker_pool
 from . import init as _init
 from .basis import BasisError, check_same_group, coordinate_orbit_basis, copy_blocks, lift_plan, orbit_basis
 from .fingerprint import FingerprintMixin
+from .inputs import EquivariantInputError, EquivariantShapeError, check_input
 from .memory import check_fits, format_bytes
 from .schur import SchurMap
 
-__all__ = ["EquivariantLinear", "EquivariantShapeError", "signed_gather"]
-
-
-class EquivariantShapeError(ValueError):
-    """Raised when an input's shape does not match the layer's representation dimensions."""
+__all__ = ["EquivariantLinear", "EquivariantShapeError", "EquivariantInputError", "signed_gather"]
 
 
 #: train mode takes the cheapest path by a cost model fitted on CPU timings (2 cores): gather
@@ -427,10 +424,7 @@ class EquivariantLinear(_EquivariantMap):
         return min(costs, key=costs.get)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() == 0 or x.shape[-1] != self.in_features:
-            raise EquivariantShapeError(
-                f"EquivariantLinear expects inputs with last dimension in_rep.dim = {self.in_features}, "
-                f"got shape {tuple(x.shape)}")
+        check_input("EquivariantLinear", x, self.in_features, self.coefficients.dtype)
         rows = x.numel() // max(self.in_features, 1)
         if self.schur is not None and (self.training or torch.is_grad_enabled()):
             y = self.schur(x.reshape(rows, self.in_features), self.coefficients,

@@ -16,7 +16,8 @@ from torch import nn
 from ..reps import Rep, regular
 from . import init as _init
 from .basis import check_same_group
-from .fingerprint import FingerprintMixin
+from .fingerprint import CheckedLoadMixin, FingerprintMixin
+from .inputs import check_input
 from .linear import EquivariantLinear, check_positive_int
 
 __all__ = ["ModelError", "ACTIVATIONS", "EMLP", "MLP", "MODEL_REGISTRY", "build_model", "register_model",
@@ -57,7 +58,7 @@ def _check_layers(num_layers) -> int:
     return num_layers
 
 
-class _Perceptron(nn.Module):
+class _Perceptron(CheckedLoadMixin, nn.Module):
     """Common layout: linear maps interleaved with one activation; init per supp. D.2."""
 
     def _finish(self, linears: list[nn.Module], activation: str) -> None:
@@ -101,6 +102,10 @@ class _Perceptron(nn.Module):
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        first = self.linears[0]
+        dtype = (first.coefficients if isinstance(first, EquivariantLinear) else first.weight).dtype
+        check_input(type(self).__name__, x, first.in_features, dtype,
+                    what="in_rep.dim" if isinstance(first, EquivariantLinear) else "in_dim")
         return self.net(x)
 
 

@@ -26,7 +26,8 @@ from torch import nn
 
 from ..reps import Rep, regular
 from .basis import check_same_group
-from .linear import EquivariantLinear, EquivariantShapeError, check_positive_int
+from .inputs import check_input
+from .linear import EquivariantLinear, check_positive_int
 from .models import ModelError, _check_layers, make_activation, register_model
 
 __all__ = ["RPPLinear", "RPPMLP", "DEFAULT_PRIOR", "DEFAULT_EQ_PRIOR", "with_prior", "equivariant_projection"]
@@ -103,9 +104,7 @@ class RPPLinear(nn.Module):
         self.reset_free()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() == 0 or x.shape[-1] != self.in_features:
-            raise EquivariantShapeError(f"RPPLinear expects inputs with last dimension {self.in_features}, "
-                                        f"got shape {tuple(x.shape)}")
+        check_input("RPPLinear", x, self.in_features, self.free.weight.dtype)
         w_eq, b_eq = self.equivariant.expanded()
         b = self.free.bias if b_eq is None else (b_eq if self.free.bias is None else b_eq + self.free.bias)
         return F.linear(x, w_eq + self.free.weight, b)  # one matmul for both paths
