@@ -437,3 +437,32 @@ def test_save_writes_only_the_requested_spec(tmp_path, capsys, monkeypatch):
     assert rc == 0 and d["robot"] == "solo" and d["tolerances"]["threshold"] == 0.2
     assert load_spec(tmp_path / "solo.yaml").group.name == "K4"
     np.testing.assert_array_equal(d["q0"], np.zeros(12))
+
+
+# ------------------------------------------------------------------ empty subgroup selections
+# before: identify(..., subgroup=[]) returned the full group (an empty list is falsy), subgroup="," the trivial
+# group C1 (the empty names were dropped, then <{}> = {e}), and RobotSymmetry.subgroup([]) C1 as well.
+@pytest.mark.parametrize("selection", [[], ",", "", " , ", [""], ()], ids=["list", "comma", "empty", "blank",
+                                                                           "empty-item", "tuple"])
+def test_empty_subgroup_selection_is_refused(selection):
+    with pytest.raises(ValueError, match=r"^subgroup names no element .*\['e'\] for the trivial subgroup"):
+        identify("solo", n_samples=4, subgroup=selection)
+
+
+def test_subgroup_selection_of_a_symmetry_refuses_empty_and_bad_items():
+    sym = identify("solo", n_samples=4)
+    with pytest.raises(ValueError, match="names no element"):
+        sym.subgroup([])
+    with pytest.raises(ValueError, match="must list element names .*NoneType"):
+        sym.subgroup(["g_s", None])
+    with pytest.raises(ValueError, match="comma-separated string, got int 3"):
+        sym.subgroup(3)
+    # the trivial subgroup asked for by name, and a repeated / comma-string selection, still work
+    assert len(sym.subgroup(["e"]).group) == 1
+    assert sym.subgroup("g_s, g_s,").group.names == sym.subgroup(["g_s"]).group.names
+    assert len(identify("solo", n_samples=4, subgroup="g_s").group) == 2
+
+
+def test_cli_empty_subgroup_is_refused(capsys, tmp_path):
+    rc, out, err = _cli(["identify", "solo", "--subgroup", " , "], capsys, tmp_path)
+    assert rc == 2 and _first_error_line(err).startswith("morphsym: error: --subgroup names no element")

@@ -59,15 +59,12 @@ def run(args) -> int:
     from morphsym.robots.identify import DEFAULT_THRESHOLD
     from morphsym.robots.morphosymm import check_export_format, cross_check_file, export_reference_config
     from morphsym.robots.spec import load_spec, save_spec, symmetry_to_dict
+    from morphsym.robots.symmetry import subgroup_selection
     from morphsym.robots.verify import check_sample_count, check_threshold, identification_tolerances
 
     check_sample_count(args.samples, "--samples")
-    subgroup = None
-    if args.subgroup is not None:  # `--subgroup ,` must not silently mean the trivial subgroup C1
-        subgroup = [s.strip() for s in args.subgroup.split(",") if s.strip()]
-        if not subgroup:
-            raise ValueError(f"--subgroup names no element (got {args.subgroup!r}); give element names such as "
-                             "g_s,g_t (or e for the trivial subgroup)")
+    # `--subgroup ,` must not silently mean the trivial subgroup C1
+    subgroup = None if args.subgroup is None else subgroup_selection(args.subgroup, "--subgroup")
     threshold = DEFAULT_THRESHOLD if args.threshold is None else check_threshold(args.threshold, "--threshold")
     if args.export:
         check_export_format(args.export[0])
@@ -81,7 +78,7 @@ def run(args) -> int:
         if report:
             print(report, file=sys.stderr if args.json else sys.stdout)
         sym = load_spec(args.spec, robot, threshold=threshold, n=args.samples)
-        if subgroup:
+        if subgroup is not None:
             sym = sym.subgroup(subgroup)
     else:
         q0 = None

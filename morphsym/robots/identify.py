@@ -41,7 +41,7 @@ import numpy as np
 
 from ..groups import Closure, FiniteGroup, GroupError, closure
 from ..reps import Rep
-from .symmetry import RobotSymmetry
+from .symmetry import RobotSymmetry, subgroup_selection
 
 __all__ = ["identify", "Candidate", "NoSymmetryError", "DEFAULT_THRESHOLD", "reference_geometry", "match_joints",
            "element_name", "candidate_actions", "reference_configurations", "MAX_VERIFIED_ELEMENTS"]
@@ -733,6 +733,8 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
 
     n_samples = check_sample_count(n_samples, "n_samples")
     threshold = check_threshold(threshold)
+    if subgroup is not None:  # refused before the (slow) identification: [] and "," name no element
+        subgroup = subgroup_selection(subgroup)
     robot = load_robot(robot)
     samples = _sample_states(robot, n_samples, seed)
     if q0 is not None:
@@ -799,9 +801,8 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
-    if subgroup:
-        names = [s.strip() for s in subgroup.split(",")] if isinstance(subgroup, str) else list(subgroup)
-        sym = sym.subgroup([n for n in names if n])
+    if subgroup is not None:
+        sym = sym.subgroup(subgroup)
     return sym
 
 
