@@ -261,3 +261,52 @@ def test_save_model_refuses_non_finite_parameters(tmp_path):
     save_model(good, tmp_path / "m.pt")
     x = torch.randn(3, R.dim)
     assert torch.allclose(load_model(tmp_path / "m.pt")(x), good.eval()(x))
+
+
+# --- `--ray ADDRESS`: a malformed or unreachable address hung in ray.init's retries (minutes) ----------------------
+# before: `experiment com --ray bogus:1` logged "Failed to connect to GCS at address bogus:1" for minutes after the
+# dataset was built; `--ray http://x:1` or `--ray x:0` went to ray.init as well.
+@pytest.mark.parametrize("address", ["bogus", "http://x:1", "x:0", "x:99999", "", "host:port", "a b:1", "ray://x"])
+def test_malformed_ray_address_fails_at_parse_time(address, capsys, tmp_path, monkeypatch):
+    import subprocess
+
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("Ray was probed"))
+    rc, line = _cli(["experiment", "com", "--quick", "--ray", address, "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "argument --ray: not a Ray address" in line and "HOST:PORT" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_ray_address_is_one_line_before_any_work(capsys, tmp_path, monkeypatch):
+    import socket
+    import subprocess
+
+    with socket.socket() as s:  # a port nothing listens on (bound, then closed)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("Ray was started for a closed port"))
+    for address in (f"127.0.0.1:{port}", f"ray://localhost:{port}"):
+        rc, line = _cli(["experiment", "com", "--quick", "--ray", address, "--out", tmp_path / "out"], capsys)
+        assert rc == 2 and line == f"morphsym: error: cannot connect to Ray at {address}: Connection refused", line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ray_probe_failure_and_timeout_are_one_line(monkeypatch):
+    import subprocess
+
+    from morphsym.cli import ray_address as ra
+
+    def fails(*a, **k):
+        return subprocess.CompletedProcess(a, 1, "", "Traceback (most recent call last):\n  File x\n"
+                                                     "ConnectionError: Failed to connect to Ray cluster at auto\n")
+
+    monkeypatch.setattr(subprocess, "run", fails)
+    with pytest.raises(ra.RayConnectError, match=r"^cannot connect to Ray at auto: Failed to connect to Ray cluster"):
+        ra.check_ray_reachable("auto")
+
+    def hangs(*a, **k):
+        raise subprocess.TimeoutExpired(a, k["timeout"])
+
+    monkeypatch.setattr(subprocess, "run", hangs)
+    with pytest.raises(ra.RayConnectError, match=r"^cannot connect to Ray at auto: no Ray cluster answered within 3 s"):
+        ra.check_ray_reachable("auto", probe_timeout=3)
+    assert ra.ray_address(" LOCAL ") == "local" and ra.ray_address("ray://[::1]:10001") == "ray://[::1]:10001"

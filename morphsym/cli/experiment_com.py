@@ -19,6 +19,7 @@ def register(cli) -> None:
         positive_float,
         positive_int,
     )
+    from .ray_address import ray_address
 
     p = cli.subcommand("experiment", "com", help="CoM momentum regression: MLP vs MLP-aug vs EMLP (paper Fig. 2)")
     p.add_argument("--robot", default="solo", help="robot name (solo, atlas, ...) or URDF path (default solo)")
@@ -76,8 +77,9 @@ def register(cli) -> None:
     p.add_argument("--activation", default="elu", help="pointwise activation (default elu)")
     add_device_argument(p)
     p.add_argument("--jobs", type=positive_int, default=1, help="parallel worker processes (default 1)")
-    p.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="run on a Ray cluster (ray.init address; 'local' starts a one-CPU local instance)")
+    p.add_argument("--ray", type=ray_address, default=None, metavar="ADDRESS",
+                   help="run on a Ray cluster: HOST:PORT of its head (GCS), ray://HOST:PORT (Ray client), auto, or "
+                        "local (starts a one-CPU local instance); checked to answer before any work (default: no Ray)")
     p.add_argument("--cache", default=None, help="dataset cache folder (default ~/.cache/morphsym/com)")
     p.add_argument("--quick", action="store_true",
                    help="small configuration (5k samples, hc=64, 2 fractions, 2 seeds, 40 epochs)")
@@ -101,6 +103,10 @@ def _ints(text, what: str) -> list[int]:
 
 
 def run(args) -> int:
+    if args.ray:  # a bad address made ray.init retry for minutes; now one line within seconds, before any work
+        from .ray_address import check_ray_reachable
+
+        check_ray_reachable(args.ray)
     from morphsym.experiments.com.dataset import DEFAULT_CACHE, DEFAULT_SAMPLES
     from morphsym.experiments.com.sweep import run_sweep, sweep_configs
     from morphsym.experiments.com.train import MODELS, RunConfig
