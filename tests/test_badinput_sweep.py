@@ -310,3 +310,54 @@ def test_ray_probe_failure_and_timeout_are_one_line(monkeypatch):
     with pytest.raises(ra.RayConnectError, match=r"^cannot connect to Ray at auto: no Ray cluster answered within 3 s"):
         ra.check_ray_reachable("auto", probe_timeout=3)
     assert ra.ray_address(" LOCAL ") == "local" and ra.ray_address("ray://[::1]:10001") == "ray://[::1]:10001"
+
+
+# --- run configs: every numeric field checked on construction, before any simulation or training ------------------
+# before: ContactRunConfig(patience=0 / lr={'cnn': inf} / max_train_windows=2.5 / seeds=[]) was accepted (training
+# then stopped after one epoch, diverged, or ran nothing), max_eval_windows=-1 failed inside np.linspace, and the CLI
+# built the config only after the simulation; TrainConfig took lr=inf, weight_decay=nan and patience=2.5 (as 2).
+@pytest.mark.parametrize("field,value", [
+    ("patience", 0), ("patience", 2.5), ("patience", True), ("epochs", 0), ("epochs", -1), ("batch_size", 0),
+    ("eval_batch_size", 0), ("max_train_windows", 0), ("max_train_windows", 2.5), ("max_eval_windows", -1),
+    ("lr", {"cnn": math.inf, "cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", {"cnn": math.nan, "cnn-aug": 1, "ecnn": 1}),
+    ("lr", {"cnn": 0.0, "cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", {"cnn": "fast", "cnn-aug": 1e-4, "ecnn": 1e-5}),
+    ("lr", {"cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", 1e-3),
+    ("seeds", []), ("seeds", [-1]), ("seeds", [0, 0]), ("seeds", "0"), ("seeds", [1.5]),
+    ("fractions", []), ("fractions", [math.nan]), ("fractions", [0.0]), ("fractions", [1.5]), ("fractions", [1, 1]),
+    ("models", []), ("models", "cnn"),
+])
+def test_contact_run_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.contact.train import ContactRunConfig
+
+    name = field.replace("models", "model")
+    with pytest.raises(ValueError, match=rf"^(lr\['cnn'\]|lr has no|{name})") as info:
+        ContactRunConfig(**{field: value})
+    assert "\n" not in str(info.value)
+
+
+def test_contact_run_config_keeps_good_values():
+    from morphsym.experiments.contact.train import ContactRunConfig
+
+    cfg = ContactRunConfig(models=["ecnn"], seeds=range(2), fractions=(0.5, 1), lr={"ecnn": np.float32(1e-3)},
+                           max_train_windows=np.int64(100), max_eval_windows=None)
+    assert cfg.seeds == [0, 1] and cfg.fractions == [0.5, 1.0] and cfg.max_train_windows == 100
+    assert cfg.lr == {"ecnn": pytest.approx(1e-3)} and isinstance(cfg.lr["ecnn"], float)
+
+
+@pytest.mark.parametrize("field,value", [("lr", math.inf), ("lr", -1.0), ("patience", 2.5), ("max_epochs", 0),
+                                         ("weight_decay", math.nan), ("weight_decay", -1.0), ("min_delta", math.inf),
+                                         ("batch_size", "64")])
+def test_train_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.common import TrainConfig
+
+    with pytest.raises(ValueError, match=rf"^{field}"):
+        TrainConfig(**{field: value})
+
+
+def test_contact_lr_table_with_a_bad_rate_fails_before_the_simulation(capsys, tmp_path):
+    table = tmp_path / "lr_search.csv"
+    table.write_text("key,lr,val_loss,chosen\necnn,inf,0.5,1\n")
+    rc, line = _cli(["experiment", "contact", "--sim", "--quick", "--lr-from", table, "--data-dir",
+                     tmp_path / "sim", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "morphsym: error:" in line and ("inf" in line or "finite" in line), line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lr_search.csv"]  # nothing simulated

@@ -124,23 +124,11 @@ def run(args) -> int:
     seeds = args.seeds if args.seeds is not None else quick.get("seeds", 3)
     if seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
-    if args.sim:
-        configs = DEFAULT_SIM_RECORDINGS
-        if args.sim_recordings:
-            known = {c.name: c for c in DEFAULT_SIM_RECORDINGS}
-            wanted = list(args.sim_recordings)
-            unknown = [n for n in wanted if n not in known]
-            if unknown:
-                raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
-            configs = tuple(known[n] for n in wanted)
-        folder = generate_sim_dataset(args.data_dir, configs=configs, duration=args.sim_duration,
-                                      progress=not args.no_progress)
-        recs, train_names, test_names = load_sim_dataset(folder)
-        splits = make_splits(recs, train_names, test_names)
-        print(f"simulated data: {folder} ({len(recs)} recordings)")
-    else:
-        splits = load_paper_splits(args.data)
-    sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
+    search_models = list(dict.fromkeys(args.lr_search_models))
+    unknown = [m for m in search_models if m not in MODELS]
+    if args.lr_search and (unknown or not search_models):
+        raise ValueError(f"--lr-search-models: unknown {unknown or search_models}; choose from {', '.join(MODELS)}")
+    # the whole setting is checked (ContactRunConfig) and the --lr-from table read before the simulation runs
     lr_cnn = args.lr_cnn if args.lr_cnn is not None else quick.get("lr_cnn", FULL["lr_cnn"])
     lr_ecnn = args.lr_ecnn if args.lr_ecnn is not None else quick.get("lr_ecnn", FULL["lr_ecnn"])
     lr = dict(PAPER_LR, **{"cnn": lr_cnn, "cnn-aug": lr_cnn, "ecnn": lr_ecnn})
@@ -154,12 +142,29 @@ def run(args) -> int:
         lr.update(table)
     cfg = ContactRunConfig(
         models=models, seeds=list(range(seeds)),
-        fractions=_floats(args.fractions, "--fractions"),
+        fractions=list(dict.fromkeys(_floats(args.fractions, "--fractions"))),
         epochs=args.epochs if args.epochs is not None else quick.get("epochs", 60), batch_size=args.batch_size,
         lr=lr, patience=args.patience,
         max_train_windows=_given(args.max_train_windows, quick.get("max_train_windows")),
         max_eval_windows=_given(args.max_eval_windows, quick.get("max_eval_windows")), device=args.device,
         progress=not args.no_progress, threads=args.threads)
+    if args.sim:
+        configs = DEFAULT_SIM_RECORDINGS
+        if args.sim_recordings:
+            known = {c.name: c for c in DEFAULT_SIM_RECORDINGS}
+            wanted = list(dict.fromkeys(args.sim_recordings))
+            unknown = [n for n in wanted if n not in known]
+            if unknown:
+                raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
+            configs = tuple(known[n] for n in wanted)
+        folder = generate_sim_dataset(args.data_dir, configs=configs, duration=args.sim_duration,
+                                      progress=not args.no_progress)
+        recs, train_names, test_names = load_sim_dataset(folder)
+        splits = make_splits(recs, train_names, test_names)
+        print(f"simulated data: {folder} ({len(recs)} recordings)")
+    else:
+        splits = load_paper_splits(args.data)
+    sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
     print(f"windows: train {len(splits.train)}, val {len(splits.val)}, test {len(splits.test)}; "
           f"symmetry {sym.group.name} ({sym.source})")
     _print_frequencies(splits)
@@ -167,7 +172,7 @@ def run(args) -> int:
     if grid is not None:
         from morphsym.experiments.contact.train import run_lr_search
 
-        models = list(args.lr_search_models)
+        models = search_models
         chosen = run_lr_search(splits, sym, cfg, args.out, grid, models, data_source=source)
         cfg.lr = {**cfg.lr, **chosen}
     rows = run_experiment(splits, sym, cfg, args.out, plots=not args.no_plots, data_source=source)

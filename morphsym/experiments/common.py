@@ -13,6 +13,7 @@ Public API
 - :func:`write_run_json`, :func:`read_run_jsons`, :func:`write_results_csv`.
 - :class:`EpochThreads`: the torch thread count of each epoch, re-read from the spare cores
   (:func:`morphsym.workers.adaptive_threads`) unless the user pinned it.
+- :func:`check_int`, :func:`check_number`: the field checks of every run config (one line naming the field).
 
 Features always sit on axis 1 of a batch (``(N, d)`` or ``(N, d, T, ...)``); statistics reduce over all
 other axes.
@@ -56,7 +57,34 @@ __all__ = [
     "write_run_json",
     "read_run_jsons",
     "write_results_csv",
+    "check_int",
+    "check_number",
 ]
+
+
+# --------------------------------------------------------------------------- config fields
+def check_int(name: str, value, minimum: int = 1, allow_none: bool = False) -> int | None:
+    """``value`` as an int when it is an integer >= ``minimum`` (not a bool, not 2.5), else a ValueError naming it."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}{' or None' if allow_none else ''}, got {value!r}")
+    return int(value)
+
+
+def check_number(name: str, value, low: float = 0.0, high: float = math.inf, low_open: bool = True,
+                 high_open: bool = False) -> float:
+    """``value`` as a float when it is a finite real number in the interval, else a ValueError naming it.
+
+    The interval is ``(low, high]`` by default; ``low_open`` / ``high_open`` choose the ends.
+    """
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    v = float(value) if ok else math.nan
+    inside = math.isfinite(v) and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not inside:
+        span = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open or math.isinf(high) else ']'}"
+        raise ValueError(f"{name} must be a finite number in {span}, got {value!r}")
+    return v
 
 
 # --------------------------------------------------------------------------- seeding and devices
@@ -114,15 +142,12 @@ class TrainConfig:
     threads: int | None = None
 
     def __post_init__(self):
-        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) < 1):
-            raise ValueError(f"threads must be >= 1 or None, got {self.threads!r}")
-        for name in ("batch_size", "max_epochs", "eval_batch_size"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not self.lr > 0:
-            raise ValueError(f"learning rate must be > 0, got {self.lr}")
-        if int(self.patience) < 1:
-            raise ValueError(f"patience must be >= 1, got {self.patience}")
+        self.threads = check_int("threads", self.threads, allow_none=True)
+        for name in ("batch_size", "max_epochs", "eval_batch_size", "patience"):
+            setattr(self, name, check_int(name, getattr(self, name)))
+        self.lr = check_number("lr (learning rate)", self.lr)
+        self.min_delta = check_number("min_delta", self.min_delta, low_open=False)
+        self.weight_decay = check_number("weight_decay", self.weight_decay, low_open=False)
 
 
 @dataclass

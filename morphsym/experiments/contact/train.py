@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..common import EpochThreads, RandomGroupAugment, choose_device, seed_everything
+from ..common import EpochThreads, RandomGroupAugment, check_int, check_number, choose_device, seed_everything
 from .loader import ContactSplits, WindowDataset
 from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
 from .models import MODEL_NAMES, build_model
@@ -57,18 +57,41 @@ class ContactRunConfig:
     threads: int | None = None  # torch CPU threads; None: adapted per epoch to the spare cores (EpochThreads)
 
     def __post_init__(self):
-        if self.threads is not None and (isinstance(self.threads, bool) or int(self.threads) < 1):
-            raise ValueError(f"threads must be >= 1 or None, got {self.threads!r}")
+        """Every field checked before any simulation or training: one line naming the field and the value."""
+        self.threads = check_int("threads", self.threads, allow_none=True)
+        if isinstance(self.models, str) or not self.models:
+            raise ValueError(f"models must be a non-empty list of {', '.join(MODEL_NAMES)}, got {self.models!r}")
         bad = [m for m in self.models if m not in MODEL_NAMES]
         if bad:
             raise ValueError(f"unknown models {bad}; choose from {', '.join(MODEL_NAMES)}")
-        if not self.models:
-            raise ValueError("no models given")
-        for f in self.fractions:
-            if not 0 < float(f) <= 1:
-                raise ValueError(f"fractions must be in (0, 1], got {f}")
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ValueError("epochs and batch size must be >= 1")
+        self.seeds = _distinct("seeds", [check_int("seeds", s, 0) for s in _listed("seeds", self.seeds)])
+        self.fractions = _distinct("fractions", [check_number("fractions", f, 0.0, 1.0)
+                                                 for f in _listed("fractions", self.fractions)])
+        for name in ("epochs", "batch_size", "patience", "eval_batch_size"):
+            setattr(self, name, check_int(name, getattr(self, name)))
+        for name in ("max_train_windows", "max_eval_windows"):
+            setattr(self, name, check_int(name, getattr(self, name), allow_none=True))
+        if not isinstance(self.lr, dict):
+            raise ValueError(f"lr must be a dict model -> learning rate, got {type(self.lr).__name__}")
+        missing = [m for m in self.models if m not in self.lr]
+        if missing:
+            raise ValueError(f"lr has no learning rate for {missing}")
+        self.lr = {k: check_number(f"lr[{k!r}]", v) for k, v in self.lr.items()}
+
+
+def _listed(name: str, values) -> list:
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple, np.ndarray, range)) or \
+            len(values) == 0:
+        raise ValueError(f"{name} must be a non-empty list, got {values!r}")
+    return list(values)
+
+
+def _distinct(name: str, values: list) -> list:
+    """Refuse a repeated entry (it would run, and count, the same run twice)."""
+    seen = [v for i, v in enumerate(values) if v in values[:i]]
+    if seen:
+        raise ValueError(f"{name} lists {seen[0]!r} more than once: {values}")
+    return values
 
 
 def _strided(idx: np.ndarray, cap: int | None) -> np.ndarray:
