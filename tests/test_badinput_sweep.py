@@ -361,3 +361,67 @@ def test_contact_lr_table_with_a_bad_rate_fails_before_the_simulation(capsys, tm
                      tmp_path / "sim", "--out", tmp_path / "out"], capsys)
     assert rc == 2 and "morphsym: error:" in line and ("inf" in line or "finite" in line), line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lr_search.csv"]  # nothing simulated
+
+
+# --- library entry points: a falsy value (0, []) is refused, never replaced by the default --------------------------
+# before: bench.layers.run(Namespace(batch=0, repeats=0)) timed at batch 64 / 3 repeats (`args.batch or 64`), its
+# emlp case ran the default widths for widths=[], memory_table([]) built the paper's whole table, InitStudyConfig took
+# width=0 / draws=0 / seed=-1, and mini_cheetah_torques.run_study(fractions=[]) read the recording and trained nothing
+# (fraction=0 trained on one frame).
+def _bench_args(**kw):
+    import argparse
+
+    base = dict(quick=True, batch=None, repeats=None, threads=None, device="cpu", groups=["C2"], cases=["perm"],
+                json=True, no_timing=True, no_progress=True, widths=None, batches=None)
+    return argparse.Namespace(**{**base, **kw})
+
+
+@pytest.mark.parametrize("kw,flag", [({"batch": 0}, "--batch"), ({"repeats": 0}, "--repeats"),
+                                     ({"batch": 2.5}, "--batch"), ({"repeats": True}, "--repeats"),
+                                     ({"cases": ["emlp"], "widths": []}, "--widths"),
+                                     ({"cases": ["emlp"], "batches": []}, "--batches"),
+                                     ({"cases": ["emlp"], "repeats": 0}, "--repeats")])
+def test_bench_layers_run_refuses_falsy_values(kw, flag, capsys):
+    from morphsym.bench.layers import run
+
+    with pytest.raises(ValueError, match=rf"^{flag} (must be an integer >= 1|takes comma-separated positive)"):
+        run(_bench_args(**kw))
+    assert capsys.readouterr().out == ""  # nothing timed
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["bench", "augment", "--n", "0"], "--n"), (["bench", "augment", "--dim", "-3"], "--dim"),
+    (["bench", "augment", "--repeats", "0"], "--repeats"), (["bench", "contention", "--load", "-1"], "--load"),
+    (["bench", "contention", "--hidden", "0"], "--hidden"), (["bench", "contention", "--block-seconds", "nan"],
+                                                             "--block-seconds"),
+    (["bench", "layers", "--isotypic", "--repeats", "0"], "--repeats"),
+    (["bench", "layers", "--isotypic", "--threads", "0"], "--threads"),
+])
+def test_bench_numbers_fail_at_parse_time(argv, flag, capsys):
+    rc, line = _cli(argv, capsys)
+    assert rc == 2 and f"argument {flag}" in line, line
+
+
+@pytest.mark.parametrize("field,value", [("width", 0), ("layers", -1), ("batch", 1), ("seed", -1), ("draws", 0),
+                                         ("max_points", 0), ("layers", 2.0)])
+def test_init_study_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.init_study import InitStudyConfig
+
+    with pytest.raises(ValueError, match=rf"^{field} must be an integer >= "):
+        InitStudyConfig(**{field: value})
+
+
+def test_memory_table_and_torque_study_refuse_empty_or_bad_settings(tmp_path, monkeypatch):
+    from morphsym.experiments import mini_cheetah_torques as mct
+    from morphsym.experiments.memory_table import memory_table
+
+    with pytest.raises(ValueError, match="layers is empty"):
+        memory_table([])
+    monkeypatch.setattr(mct, "torque_regression_data", lambda path: pytest.fail("the recording was read"))
+    for kw, msg in (({"fractions": []}, "fractions must be a non-empty"), ({"fractions": [0.0]}, "fractions must be"),
+                    ({"fractions": [math.nan]}, "fractions must be"), ({"seeds": [-1]}, "seeds must be"),
+                    ({"models": ["cnn"]}, "unknown model"), ({"max_epochs": 0}, "max_epochs"),
+                    ({"patience": 1.5}, "patience"), ({"hidden": 0}, "hidden")):
+        with pytest.raises(ValueError, match=msg):
+            mct.run_study(tmp_path / "out", **kw)
+    assert list(tmp_path.iterdir()) == []

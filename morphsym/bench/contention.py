@@ -231,10 +231,10 @@ def _thread_item(text: str):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ..cli.args import add_list_argument, add_seed_argument
+    from ..cli.args import add_list_argument, add_seed_argument, nonnegative_int, positive_float, positive_int
 
     lower = str.lower
-    p.add_argument("--load", type=int, default=None,
+    p.add_argument("--load", type=nonnegative_int, default=None,
                    help="competing busy-loop processes (default: one per CPU this process may use)")
     add_list_argument(p, "--threads", item=_thread_item, default=None, metavar="N",
                       help="comma-separated torch thread counts to time, 'auto' = morphsym.workers.adaptive_threads() "
@@ -246,10 +246,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_list_argument(p, "--models", item=lower, default=["mlp", "emlp"], metavar="MODEL",
                       help=f"comma-separated models, any case, from {', '.join(MODELS)} (mlp is always timed: the "
                            "reference) (default mlp,emlp)")
-    p.add_argument("--hidden", type=int, default=512, help="hidden neurons (default 512; the EMLP: hidden/4 copies)")
-    p.add_argument("--batch", type=int, default=256, help="batch size (default 256, the CoM experiment's)")
-    p.add_argument("--repeats", type=int, default=3, help="timed blocks per cell; the median is reported (default 3)")
-    p.add_argument("--block-seconds", type=float, default=0.3,
+    p.add_argument("--hidden", type=positive_int, default=512, help="hidden neurons (default 512; the EMLP: hidden/4 copies)")
+    p.add_argument("--batch", type=positive_int, default=256, help="batch size (default 256, the CoM experiment's)")
+    p.add_argument("--repeats", type=positive_int, default=3, help="timed blocks per cell; the median is reported (default 3)")
+    p.add_argument("--block-seconds", type=positive_float, default=0.3,
                    help="seconds of train steps per timed block, at least 1 step (default 0.3)")
     add_seed_argument(p, "the random batch and the init")
     p.add_argument("--json", action="store_true", help="print one JSON object per row")

@@ -139,10 +139,10 @@ def build_parser(prog: str = "python -m morphsym.bench.isotypic") -> argparse.Ar
                       help="hidden widths, comma-separated (default 2048; 256 with --quick; 64..2048 with --sweep)")
     add_list_argument(ap, "--batches", item=positive_int, default=None, metavar="N",
                       help="batch sizes, comma-separated (default 256,4096; 64 with --quick; 256 with --sweep)")
-    ap.add_argument("--repeats", type=int, default=None,
+    ap.add_argument("--repeats", type=positive_int, default=None,
                     help="timed trials per model, the minimum is reported (default 3 for the largest cases, else 5; "
                          "3 with --quick)")
-    ap.add_argument("--threads", type=int, default=None,
+    ap.add_argument("--threads", type=positive_int, default=None,
                     help="torch CPU threads (default: torch's choice, or 1 when the load average exceeds the cores)")
     ap.add_argument("--sweep", action="store_true", help="widths 64..2048 at batch 256, with the orbit EMLP too")
     add_progress_argument(ap)
@@ -155,11 +155,13 @@ def main(argv: list[str] | None = None, prog: str = "python -m morphsym.bench.is
 
     device = choose_device(args.device)  # "auto": CUDA, then MPS, then CPU; an unavailable device is an error
     if args.sweep:
-        widths, batches = args.widths or [64, 128, 256, 512, 1024, 2048], args.batches or [256]
+        widths, batches = [64, 128, 256, 512, 1024, 2048], [256]
     elif args.quick:
-        widths, batches = args.widths or [256], args.batches or [64]
+        widths, batches = [256], [64]
     else:
-        widths, batches = args.widths or [2048], args.batches or [256, 4096]
+        widths, batches = [2048], [256, 4096]
+    widths = widths if args.widths is None else args.widths  # a given list is never replaced (argparse: non-empty)
+    batches = batches if args.batches is None else args.batches
     prev_threads = torch.get_num_threads()
     try:
         return _run(args, device, widths, batches)
@@ -187,7 +189,8 @@ def _run(args, device: torch.device, widths: list[int], batches: list[int]) -> i
     cases = [(g, w, b) for g in args.groups for w in widths for b in batches]
     for group, width, batch in tqdm(cases, desc="isotypic bench", leave=False,
                                     disable=True if args.no_progress else None):
-        reps = args.repeats or (3 if batch * width >= 4096 * 2048 else 5 if not args.quick else 3)
+        reps = args.repeats if args.repeats is not None else (
+            3 if batch * width >= 4096 * 2048 else 5 if not args.quick else 3)
         row, t = bench_case(group, width, batch, reps, device, with_orbit=args.sweep)
         if args.json:
             print(json.dumps(row), flush=True)

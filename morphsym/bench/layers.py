@@ -284,8 +284,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object per layer and group")
     add_list_argument(p, "--groups", item=canonical_group_name, default=["C2", "K4"], metavar="G",
                       help="groups, comma-separated, any case: C2, K4, C2xC2xC2, C<n>, D<n> (default C2,K4)")
-    p.add_argument("--batch", type=int, default=None, help="batch size (default 256; 64 with --quick)")
-    p.add_argument("--repeats", type=int, default=None, help="timed trials per module (default 9; 3 with --quick)")
+    p.add_argument("--batch", type=positive_int, default=None, help="batch size (default 256; 64 with --quick)")
+    p.add_argument("--repeats", type=positive_int, default=None,
+                   help="timed trials per module (default 9; 3 with --quick)")
     add_device_argument(p, default="cpu")
     add_list_argument(p, "--threads", item=positive_int, default=None, metavar="N",
                       help="torch intra-op threads, comma-separated (default: torch's; the emlp case: 1 and the "
@@ -339,18 +340,29 @@ def _int_list(text, flag: str) -> list[int]:
     return vals
 
 
+def _given(args, name: str, default: int) -> int:
+    """``args.<name>`` when given (an integer >= 1: a 0 is refused, never replaced by the default), else ``default``."""
+    value = getattr(args, name, None)
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"--{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
 def _run_emlp(args, group_names: list[str], threads: list[int] | None) -> None:
     import os
 
     from ..workers import available_cpus, openmp_wait_policy
     from . import emlp_basis
 
-    widths = _int_list(args.widths, "--widths") if args.widths else list(
+    widths = _int_list(args.widths, "--widths") if args.widths is not None else list(
         emlp_basis.QUICK[0] if args.quick else emlp_basis.WIDTHS)
-    batches = _int_list(args.batches, "--batches") if args.batches else list(
+    batches = _int_list(args.batches, "--batches") if args.batches is not None else list(
         emlp_basis.QUICK[1] if args.quick else emlp_basis.BATCHES)
-    threads = threads or ([1] if args.quick else list(dict.fromkeys([1, available_cpus()])))
-    repeats = args.repeats or (3 if args.quick else 5)
+    if threads is None:
+        threads = [1] if args.quick else list(dict.fromkeys([1, available_cpus()]))
+    repeats = _given(args, "repeats", 3 if args.quick else 5)
     if not args.json:
         try:
             load = f"{os.getloadavg()[0]:.1f}"
@@ -380,10 +392,8 @@ def run(args) -> int:
     from tqdm import tqdm
 
     layers = QUICK_LAYERS if args.quick else LAYERS
-    batch = args.batch or (64 if args.quick else 256)
-    repeats = args.repeats or (3 if args.quick else 9)
-    if batch < 1 or repeats < 1:
-        raise ValueError(f"--batch and --repeats must be positive, got {batch} and {repeats}")
+    batch = _given(args, "batch", 64 if args.quick else 256)
+    repeats = _given(args, "repeats", 3 if args.quick else 9)
     threads = _int_list(args.threads, "--threads") if args.threads is not None else None
     if threads is not None:
         torch.set_num_threads(threads[0])

@@ -123,7 +123,9 @@ def build_parser(prog: str = "benchmarks/train_paths.py") -> argparse.ArgumentPa
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="one small case, few repeats (a smoke run)")
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
-    ap.add_argument("--repeats", type=int, default=None, help="interleaved trials (default 25; 3 with --quick)")
+    from ..cli.args import positive_int
+
+    ap.add_argument("--repeats", type=positive_int, default=None, help="interleaved trials (default 25; 3 with --quick)")
     ap.add_argument("--emlp", action="store_true", help="also time the CoM EMLP train step under both factors")
     return ap
 

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import json
 
-from .args import add_device_argument, add_seed_argument, group_choice
+from .args import add_device_argument, add_seed_argument, group_choice, positive_int
 
 
 def register(cli) -> None:
     p = cli.subcommand("bench", "augment",
                        help="time batched augmentation: gather (signed permutation) vs dense matmul, as a ratio")
-    p.add_argument("--n", type=int, default=1_000_000, help="number of samples (default 1,000,000)")
-    p.add_argument("--dim", type=int, default=54, help="sample dimension (default 54, the contact input)")
+    p.add_argument("--n", type=positive_int, default=1_000_000, help="number of samples (default 1,000,000)")
+    p.add_argument("--dim", type=positive_int, default=54, help="sample dimension (default 54, the contact input)")
     p.add_argument("--group", type=group_choice(["C2", "K4"]), default="C2", metavar="{C2,K4}",
                    help="C2: the Mini-Cheetah's contact input rep (default); K4: the same 54 fields on Solo "
                         "(any case)")
     add_device_argument(p, default="cpu")
-    p.add_argument("--repeats", type=int, default=3,
+    p.add_argument("--repeats", type=positive_int, default=3,
                    help="timed repeats; the best is reported (default 3)")
     add_seed_argument(p, "the random data and group elements")
     p.add_argument("--json", action="store_true", help="print one JSON object {gather_s, matmul_s, ratio}")

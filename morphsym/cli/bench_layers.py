@@ -28,9 +28,4 @@ def run(args) -> int:
         return int(isotypic.main(list(args.isotypic), prog="morphsym bench layers --isotypic") or 0)
     from morphsym.bench.layers import run as run_layers
 
-    for flag in ("batch", "repeats"):  # bench.layers.run treats 0 as "the default": refuse it here
-        value = getattr(args, flag, None)
-        if value is not None and value < 1:
-            raise ValueError(f"--{flag} must be >= 1, got {value}")
-
     return run_layers(args)

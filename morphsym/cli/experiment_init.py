@@ -28,14 +28,14 @@ def run(args) -> int:
     from .args import check_width_fits
 
     check_width_fits("--width", args.width, args.layers, networks=2, bytes_per_weight=4)  # MLP and EMLP, no Adam
+    config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
+    config = dataclasses.replace(config, seed=args.seed, width=args.width, layers=args.layers)  # checked here
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise NotADirectoryError(f"--out {args.out} exists and is not a directory")
     try:  # fail before the study runs, not after
         Path(args.out).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise NotADirectoryError(f"cannot create --out {args.out}: {exc.strerror}") from None
-    config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
-    config = dataclasses.replace(config, seed=args.seed, width=args.width, layers=args.layers)
     result = run_init_study(config, progress=not args.no_progress)
     earlier = [Path(args.out) / n for n in ("init_activations.png", "init.csv") if (Path(args.out) / n).exists()]
     png, csv = write_init_study(result, args.out)

@@ -40,6 +40,12 @@ class InitStudyConfig:
     draws: int = 32
     max_points: int = 4000  #: activations kept per layer for the distribution plot
 
+    def __post_init__(self):
+        from .common import check_int
+
+        for name, low in (("width", 1), ("layers", 1), ("batch", 2), ("seed", 0), ("draws", 1), ("max_points", 1)):
+            setattr(self, name, check_int(name, getattr(self, name), low))
+
     @classmethod
     def quick(cls) -> InitStudyConfig:
         return cls(batch=64, draws=16, max_points=800)

@@ -97,7 +97,10 @@ def memory_table(layers: list[tuple[str, int, int]] | None = None, kernel_size: 
     G = cyclic(2)
     reg = regular(G)
     rows = []
-    for kind, n, m in tqdm(layers or LAYERS, desc="memory table", disable=not progress):
+    layers = LAYERS if layers is None else list(layers)
+    if not layers:
+        raise ValueError("memory_table: layers is empty (None gives the paper's table)")
+    for kind, n, m in tqdm(layers, desc="memory table", disable=not progress):
         if kind not in ("conv1d", "linear"):
             raise ValueError(f"unknown layer kind {kind!r}; use 'conv1d' or 'linear'")
         if n % len(G) or m % len(G) or n <= 0 or m <= 0:

@@ -88,6 +88,11 @@ def run_model(model_name: str, tensors, in_rep, out_rep, seed: int, fraction: fl
     """Train one model on the first ``fraction`` of the training frames; metrics on the test frames."""
     from ..nn import build_model, rpp, with_prior  # noqa: F401  (rpp registers "rpp")
 
+    if model_name not in MODELS:
+        raise ValueError(f"unknown model {model_name!r}; choose from {', '.join(MODELS)}")
+    fraction = common.check_number("fraction", fraction, 0.0, 1.0)
+    seed = common.check_int("seed", seed, 0)
+    hidden = common.check_int("hidden", hidden)
     (xtr, ytr), (xva, yva), (xte, yte) = tensors
     n = max(1, int(round(fraction * xtr.shape[0])))
     xtr, ytr = xtr[:n], ytr[:n]  # a contiguous stretch of the recording, not a random subset
@@ -118,9 +123,25 @@ def run_model(model_name: str, tensors, in_rep, out_rep, seed: int, fraction: fl
     return row
 
 
+def _nonempty(name: str, values) -> list:
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple, range, np.ndarray)) or \
+            len(values) == 0:
+        raise ValueError(f"{name} must be a non-empty list, got {values!r}")
+    return list(dict.fromkeys(values))
+
+
 def run_study(out: str | Path, fractions=(0.1, 1.0), seeds=(0, 1), models=MODELS, hidden: int = 128,
               max_epochs: int = 40, patience: int = 10, path=None, progress: bool = True) -> dict:
     out = Path(out)
+    # every setting checked before the recording is read or a model trained
+    fractions = [common.check_number("fractions", f, 0.0, 1.0) for f in _nonempty("fractions", fractions)]
+    seeds = [common.check_int("seeds", s, 0) for s in _nonempty("seeds", seeds)]
+    models = _nonempty("models", models)
+    bad = [m for m in models if m not in MODELS]
+    if bad:
+        raise ValueError(f"unknown model(s) {bad}; choose from {', '.join(MODELS)}")
+    common.TrainConfig(max_epochs=max_epochs, patience=patience)  # their checks
+    hidden = common.check_int("hidden", hidden)
     x, y, in_rep, out_rep, dt = torque_regression_data(path)
     tr, va, te = time_split(len(x))
     sx = common.EquivariantStandardizer(in_rep).fit(x[tr])
@@ -151,11 +172,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/mc-torques", help="output folder (default runs/mc-torques)")
     p.add_argument("--data", default=None, help="recording NPZ (default: the shared asphalt_road_train.npz)")
     p.add_argument("--fractions", default="0.1,1.0", help="training fractions, comma list (default 0.1,1.0)")
-    p.add_argument("--seeds", type=int, default=2, help="number of seeds 0..N-1 (default 2)")
+    from ..cli.args import positive_int
+
+    p.add_argument("--seeds", type=positive_int, default=2, help="number of seeds 0..N-1 (default 2)")
     p.add_argument("--models", default=",".join(MODELS), help=f"comma list of {', '.join(MODELS)}")
-    p.add_argument("--hidden", type=int, default=128, help="hidden width (default 128)")
-    p.add_argument("--max-epochs", type=int, default=40, help="epoch cap (default 40)")
-    p.add_argument("--patience", type=int, default=10, help="early-stopping patience (default 10)")
+    p.add_argument("--hidden", type=positive_int, default=128, help="hidden width (default 128)")
+    p.add_argument("--max-epochs", type=positive_int, default=40, help="epoch cap (default 40)")
+    p.add_argument("--patience", type=positive_int, default=10, help="early-stopping patience (default 10)")
     args = p.parse_args(argv)
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     bad = [m for m in models if m not in MODELS]
@@ -165,7 +188,7 @@ def main(argv=None) -> int:
         fractions = [float(f) for f in args.fractions.split(",") if f.strip()]
     except ValueError:
         p.error(f"--fractions must be a comma list of numbers, got {args.fractions!r}")
-    if not fractions or any(not 0 < f <= 1 for f in fractions):
+    if not fractions or any(not 0 < f <= 1 for f in fractions):  # also NaN
         p.error(f"--fractions must be in (0, 1], got {args.fractions!r}")
     if args.seeds < 1:
         p.error("--seeds must be >= 1")
