@@ -425,3 +425,90 @@ def test_memory_table_and_torque_study_refuse_empty_or_bad_settings(tmp_path, mo
         with pytest.raises(ValueError, match=msg):
             mct.run_study(tmp_path / "out", **kw)
     assert list(tmp_path.iterdir()) == []
+
+
+# --- the hostile-input sweep of every command (issue 12 red team, pass 2) ------------------------------------------
+# before, each of these either hung, printed a traceback or failed only after minutes of work:
+# `memory-table --kernel-size 100000000`: torch's DefaultCPUAllocator RuntimeError traceback (the layer memory check
+# ignored the kernel taps); `bench contention --hidden 100000000` and `experiment rl --hidden 100000000` allocated
+# until killed; `experiment com --jobs 100000` spawned a pool of 100000 processes; `--samples 10**12` died in NumPy's
+# MemoryError traceback; a file at `--out` / `--cache` / `--data-dir` failed only after the dataset, the simulation or
+# the training ran; `show --seed -1` said NumPy's "expected non-negative integer"; `view --host bogus.invalid` waited
+# forever; `experiment init --width 6` failed after the folder was made and the study had started.
+def test_huge_conv_kernel_is_refused_before_allocating(monkeypatch, capsys):
+    from morphsym.nn.memory import LayerMemoryError
+
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    R = reps.regular(groups.cyclic(2)) * 27
+    with pytest.raises(LayerMemoryError, match=r"EquivariantConv1d 54 -> 54 \(C2\) needs about 2\.[0-9] TB"):
+        from morphsym.nn import EquivariantConv1d
+
+        EquivariantConv1d(R, R, 100_000_000)
+    rc, line = _cli(["memory-table", "--kernel-size", "100000000", "--no-progress"], capsys)
+    assert rc == 2 and line.startswith("morphsym: error: EquivariantConv1d 54 -> 64 (C2) needs about"), line
+
+
+@pytest.mark.parametrize("argv,expect", [
+    (["bench", "contention", "--hidden", "100000000", "--load", "0", "--threads", "1"], "--hidden 100000000 (2 hidden"),
+    (["experiment", "com", "--quick", "--jobs", "100000"], "--jobs 100000 is more than 4 worker processes per CPU"),
+    (["experiment", "com", "--quick", "--samples", str(10 ** 12)], "--samples 1,000,000,000,000 needs about 96.0 TB"),
+    (["experiment", "init", "--quick", "--width", "6"], "--width must be a multiple of |G| = 4"),
+])
+def test_sizes_that_cannot_run_fail_before_any_work(argv, expect, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    extra = ["--out", tmp_path / "out"] if argv[0] == "experiment" else []
+    rc, line = _cli(argv + extra, capsys)
+    assert rc == 2 and line.startswith(f"morphsym: error: {expect}"), line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_rl_width_and_out_are_checked_before_training(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("rsl_rl")
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    rc, line = _cli(["experiment", "rl", "--quick", "--hidden", "100000000", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "--hidden 100000000 (2 hidden layers) needs about" in line, line
+    (tmp_path / "file").write_text("x")
+    rc, line = _cli(["experiment", "rl", "--quick", "--out", tmp_path / "file"], capsys)
+    assert rc == 2 and line == f"morphsym: error: --out {tmp_path / 'file'} exists and is not a directory", line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["experiment", "contact", "--sim", "--quick", "--data-dir", "{tmp}/sim", "--out", "{file}"], "--out"),
+    (["experiment", "contact", "--sim", "--quick", "--data-dir", "{file}", "--out", "{tmp}/out"], "--data-dir"),
+    (["experiment", "com", "--quick", "--cache", "{file}", "--out", "{tmp}/out"], "--cache"),
+    (["experiment", "com", "--quick", "--cache", "{tmp}/cache", "--out", "{file}"], "--out"),
+])
+def test_a_file_where_a_folder_goes_fails_before_any_work(argv, flag, capsys, tmp_path):
+    file = tmp_path / "file"
+    file.write_text("x")
+    rc, line = _cli([a.format(tmp=tmp_path, file=file) for a in argv], capsys)
+    assert rc == 2 and line == f"morphsym: error: {flag} {file} exists and is not a directory", line
+    assert not (tmp_path / "sim").exists() and not (tmp_path / "cache").exists() or flag == "--out"
+    assert not any(p.is_file() for p in tmp_path.rglob("*") if p != file)  # nothing simulated, generated or trained
+
+
+def test_negative_seed_is_refused_at_parse_time(capsys, tmp_path):
+    for argv in (["show", "solo", "--out", tmp_path / "o.png"], ["bench", "augment"], ["experiment", "init", "--out",
+                                                                                      tmp_path / "i"]):
+        rc, line = _cli(argv + ["--seed", "-1"], capsys)
+        assert rc == 2 and "argument --seed: must be >= 0, got -1" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_view_host_that_cannot_be_served_is_one_line(capsys):
+    pytest.importorskip("viser")
+    rc, line = _cli(["view", "solo", "--host", "bogus.invalid", "--port", "8099"], capsys)
+    assert rc == 2 and line.startswith("morphsym: error: --host bogus.invalid: cannot resolve it"), line
+
+
+def test_an_unforeseen_memory_error_is_one_line(capsys, monkeypatch):
+    import morphsym.experiments.memory_table as mt
+
+    def boom(**kw):
+        raise MemoryError("Unable to allocate 87.3 TiB")
+
+    monkeypatch.setattr(mt, "memory_table", boom)
+    rc, line = _cli(["memory-table", "--no-progress"], capsys)
+    assert rc == 2 and line == "morphsym: error: out of memory: Unable to allocate 87.3 TiB", line

@@ -177,6 +177,9 @@ def run_contention_benchmark(load: int | None = None, threads=None, policies=("p
     if load < 0 or any(t != "auto" and t < 1 for t in threads) or not threads or repeats < 1 or hidden < 4 or batch < 1:
         raise ValueError(f"need --load >= 0, --threads >= 1, --repeats >= 1, --hidden >= 4, --batch >= 1; got "
                          f"{load}, {threads}, {repeats}, {hidden}, {batch}")
+    from ..cli.args import check_width_fits
+
+    check_width_fits("--hidden", hidden, 2, networks=2)  # the MLP and the EMLP, with gradients and Adam
     if not 0 < block_seconds <= 30:
         raise ValueError(f"--block-seconds must be in (0, 30], got {block_seconds}")
     if "mlp" not in models:
@@ -246,9 +249,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_list_argument(p, "--models", item=lower, default=["mlp", "emlp"], metavar="MODEL",
                       help=f"comma-separated models, any case, from {', '.join(MODELS)} (mlp is always timed: the "
                            "reference) (default mlp,emlp)")
-    p.add_argument("--hidden", type=positive_int, default=512, help="hidden neurons (default 512; the EMLP: hidden/4 copies)")
+    p.add_argument("--hidden", type=positive_int, default=512,
+                   help="hidden neurons (default 512; the EMLP: hidden/4 copies)")
     p.add_argument("--batch", type=positive_int, default=256, help="batch size (default 256, the CoM experiment's)")
-    p.add_argument("--repeats", type=positive_int, default=3, help="timed blocks per cell; the median is reported (default 3)")
+    p.add_argument("--repeats", type=positive_int, default=3,
+                   help="timed blocks per cell; the median is reported (default 3)")
     p.add_argument("--block-seconds", type=positive_float, default=0.3,
                    help="seconds of train steps per timed block, at least 1 step (default 0.3)")
     add_seed_argument(p, "the random batch and the init")

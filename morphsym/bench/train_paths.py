@@ -125,7 +125,8 @@ def build_parser(prog: str = "benchmarks/train_paths.py") -> argparse.ArgumentPa
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
     from ..cli.args import positive_int
 
-    ap.add_argument("--repeats", type=positive_int, default=None, help="interleaved trials (default 25; 3 with --quick)")
+    ap.add_argument("--repeats", type=positive_int, default=None,
+                    help="interleaved trials (default 25; 3 with --quick)")
     ap.add_argument("--emlp", action="store_true", help="also time the CoM EMLP train step under both factors")
     return ap
 

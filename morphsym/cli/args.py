@@ -37,6 +37,7 @@ __all__ = [
     "base_text",
     "floats",
     "ints",
+    "prepare_out_dir",
 ]
 
 _FACTOR = re.compile(r"^([A-Za-z])(\d+)(\^\d+)?$")
@@ -151,7 +152,7 @@ def add_device_argument(p, default: str = "auto") -> None:
 
 def add_seed_argument(p, what: str, default: int = 0) -> None:
     """``--seed``: one integer seed (``--seeds`` is the count of seeds 0..N-1 where a command runs several)."""
-    p.add_argument("--seed", type=int, default=default, help=f"seed of {what} (default {default})")
+    p.add_argument("--seed", type=nonnegative_int, default=default, help=f"seed of {what} (default {default})")
 
 
 def add_progress_argument(p, help: str = "no progress bars (for logs and scripts)") -> None:
@@ -183,6 +184,19 @@ def check_width_fits(flag: str, width: int, layers: int, networks: int = 1, byte
     check_fits(f"{flag} {width} ({layers} hidden layers)", weights * bytes_per_weight,
                f"{weights:,} hidden weights at {bytes_per_weight} B each",
                f"use a smaller {flag} or fewer hidden layers")
+
+
+def prepare_out_dir(path, flag: str = "--out") -> None:
+    """Create the output folder ``path`` now, before any work, or refuse it (a file, a FIFO, an unwritable place)."""
+    from pathlib import Path
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{flag} {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise NotADirectoryError(f"cannot create {flag} {path}: {exc.strerror or exc}") from None
 
 
 def base_text(floating_base: bool) -> str:

@@ -5,6 +5,10 @@ from __future__ import annotations
 QUICK = {"samples": 5000, "hidden": "64", "fractions": "0.1,1.0", "seeds": 2, "max_epochs": 40, "patience": 10}
 FULL = {"hidden": "128", "fractions": "0.05,0.1,0.25,0.5,1.0", "seeds": 3, "max_epochs": 600, "patience": 50}
 PAPER_HIDDEN = {"solo": [64, 128, 256, 512], "atlas": [256, 512, 1024]}
+#: --jobs above this many worker processes per usable CPU is refused (each is a spawned Python with torch)
+MAX_JOBS_PER_CPU = 4
+#: a lower bound of the bytes per sample while the dataset is generated (12 float64 joint coordinates: Solo's q)
+MIN_BYTES_PER_SAMPLE = 12 * 8
 
 
 def register(cli) -> None:
@@ -107,6 +111,7 @@ def run(args) -> int:
         from .ray_address import check_ray_reachable
 
         check_ray_reachable(args.ray)
+    _check_resources(args)
     from morphsym.experiments.com.dataset import DEFAULT_CACHE, DEFAULT_SAMPLES
     from morphsym.experiments.com.sweep import run_sweep, sweep_configs
     from morphsym.experiments.com.train import MODELS, RunConfig
@@ -159,11 +164,36 @@ def run(args) -> int:
     out = args.out or f"runs/com-{_safe(_display_name(args.robot))}{'-quick' if args.quick else ''}"
     cfgs = [c for g in groups for c in sweep_configs(base(args.robot, g), models, hidden, fractions, seeds,
                                                      augs=augs)]
+    _prepare_folders(args, out)
     cfgs = _learning_rates(args, cfgs, out, grid)
     rows = run_sweep(cfgs, out, jobs=args.jobs, ray_address=args.ray, progress=progress,
                      title=f"{args.robot} CoM momentum", plot=not args.no_plots)
     _print_table(rows)
     return 0
+
+
+def _check_resources(args) -> None:
+    """--jobs and --samples, before any dataset is generated or model trained."""
+    from morphsym.nn.memory import check_fits
+    from morphsym.workers import available_cpus
+
+    cpus = available_cpus()
+    if args.jobs > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned a pool of 100000 processes
+        raise ValueError(f"--jobs {args.jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU ({cpus} "
+                         f"CPUs usable here); give at most {MAX_JOBS_PER_CPU * cpus}")
+    if args.samples is not None:  # 10^12 died in NumPy's MemoryError after the robot was loaded
+        check_fits(f"--samples {args.samples:,}", args.samples * MIN_BYTES_PER_SAMPLE,
+                   f"at least {MIN_BYTES_PER_SAMPLE} B per sample while the dataset is generated",
+                   "use a smaller --samples")
+
+
+def _prepare_folders(args, out) -> None:
+    """Create --cache and the output folder now: a file or FIFO there failed only after the dataset was built."""
+    from .args import prepare_out_dir
+
+    if args.cache is not None:
+        prepare_out_dir(args.cache, "--cache")
+    prepare_out_dir(out)
 
 
 def _learning_rates(args, cfgs, out, grid):
@@ -188,6 +218,7 @@ def _paper(args, base, models, fractions, seeds, progress, augs=None, grid=None)
     from morphsym.io import atomic_write_bytes, read_regular_file
 
     out = Path(args.out or "runs/com-paper")
+    _prepare_folders(args, out)
     seeds = seeds if args.seeds is not None else list(range(10))  # the paper's 10 seeds
     panels = [
         ("fig2_left_solo", "Solo (K4)", sweep_configs(base("solo", "K4"), models, PAPER_HIDDEN["solo"], fractions,

@@ -128,7 +128,8 @@ def run(args) -> int:
     unknown = [m for m in search_models if m not in MODELS]
     if args.lr_search and (unknown or not search_models):
         raise ValueError(f"--lr-search-models: unknown {unknown or search_models}; choose from {', '.join(MODELS)}")
-    # the whole setting is checked (ContactRunConfig) and the --lr-from table read before the simulation runs
+    # the whole setting is checked (ContactRunConfig), the folders made and the --lr-from table read before the
+    # simulation runs (a FIFO at --out failed only after it)
     lr_cnn = args.lr_cnn if args.lr_cnn is not None else quick.get("lr_cnn", FULL["lr_cnn"])
     lr_ecnn = args.lr_ecnn if args.lr_ecnn is not None else quick.get("lr_ecnn", FULL["lr_ecnn"])
     lr = dict(PAPER_LR, **{"cnn": lr_cnn, "cnn-aug": lr_cnn, "ecnn": lr_ecnn})
@@ -148,6 +149,11 @@ def run(args) -> int:
         max_train_windows=_given(args.max_train_windows, quick.get("max_train_windows")),
         max_eval_windows=_given(args.max_eval_windows, quick.get("max_eval_windows")), device=args.device,
         progress=not args.no_progress, threads=args.threads)
+    from .args import prepare_out_dir
+
+    prepare_out_dir(args.out)
+    if args.sim and args.data_dir is not None:
+        prepare_out_dir(args.data_dir, "--data-dir")
     if args.sim:
         configs = DEFAULT_SIM_RECORDINGS
         if args.sim_recordings:

@@ -23,19 +23,15 @@ def run(args) -> int:
 
     from morphsym.experiments.init_study import InitStudyConfig, run_init_study, write_init_study
 
-    if args.width < 4 or args.layers < 1:
-        raise ValueError(f"--width must be >= 4 and --layers >= 1, got {args.width} and {args.layers}")
-    from .args import check_width_fits
+    if args.width < 4 or args.width % 4 or args.layers < 1:  # K4: |G| = 4
+        raise ValueError(f"--width must be a multiple of |G| = 4 and --layers >= 1, got {args.width} and "
+                         f"{args.layers}")
+    from .args import check_width_fits, prepare_out_dir
 
     check_width_fits("--width", args.width, args.layers, networks=2, bytes_per_weight=4)  # MLP and EMLP, no Adam
     config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
     config = dataclasses.replace(config, seed=args.seed, width=args.width, layers=args.layers)  # checked here
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise NotADirectoryError(f"--out {args.out} exists and is not a directory")
-    try:  # fail before the study runs, not after
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NotADirectoryError(f"cannot create --out {args.out}: {exc.strerror}") from None
+    prepare_out_dir(args.out)  # fail before the study runs, not after
     result = run_init_study(config, progress=not args.no_progress)
     earlier = [Path(args.out) / n for n in ("init_activations.png", "init.csv") if (Path(args.out) / n).exists()]
     png, csv = write_init_study(result, args.out)

@@ -75,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"morphsym: error: {msg}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # an allocation no size check foresaw: one line, not NumPy's traceback
+        print(f"morphsym: error: out of memory: {str(exc).splitlines()[0] if str(exc) else 'MemoryError'}",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly

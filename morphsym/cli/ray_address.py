@@ -72,7 +72,7 @@ def check_ray_reachable(address: str, connect_timeout: float = RAY_CONNECT_TIMEO
         try:
             with socket.create_connection((host, port), timeout=connect_timeout):
                 pass
-        except socket.timeout:
+        except TimeoutError:
             raise RayConnectError(f"cannot connect to Ray at {address}: no answer from {host}:{port} within "
                                   f"{connect_timeout:g} s") from None
         except OSError as exc:

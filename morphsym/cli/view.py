@@ -30,6 +30,7 @@ def run(args) -> int:
 
     from .args import base_text
 
+    _check_bindable(args.host, args.port)  # an unresolvable or foreign --host made the server retry forever
     robot = load_robot(args.robot, floating_base=args.floating_base)
     if not is_loopback_host(args.host):
         print(f"morphsym: warning: --host {args.host} is not a loopback address: the viewer is served to every "
@@ -48,3 +49,20 @@ def run(args) -> int:
     finally:
         viewer.stop()
     return 0
+
+
+def _check_bindable(host: str, port: int) -> None:
+    """Refuse a ``--host`` that does not resolve or is not an address of this machine (a test bind to port 0)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except OSError as exc:
+        raise ValueError(f"--host {host}: cannot resolve it ({exc.strerror or exc})") from None
+    family, _, _, _, addr = infos[0]
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.bind((addr[0], 0))
+    except OSError as exc:
+        raise ValueError(f"--host {host}: cannot serve on it ({exc.strerror or exc}); give an address of this "
+                         "machine (127.0.0.1 for this machine only)") from None

@@ -252,7 +252,7 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
         k = 1 if taps is None else int(taps)
         m, n = out_rep.dim, in_rep.dim
         self._signed = bool(in_rep.is_signed_perm and out_rep.is_signed_perm)
-        if m * n >= MEMORY_CHECK_MIN_ENTRIES:
+        if m * n * k >= MEMORY_CHECK_MIN_ENTRIES:  # taps count: a huge kernel of a small conv is as large
             need, detail, hint = estimate_bytes(in_rep, out_rep, k)
             check_fits(f"{type(self).__name__} {n} -> {m} ({in_rep.group.name})", need, detail, hint)
         self.basis_matrix = self.bias_matrix = None  # no dense basis is ever built
