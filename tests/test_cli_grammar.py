@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from morphsym.cli.args import CommaList, canonical_group_name
+from morphsym.cli.args import CommaList, canonical_group_name, nonnegative_int
 from morphsym.cli.main import build_parser, main
 
 LIST_DESTS = {"groups", "models", "methods", "fractions", "widths", "batches", "sim_recordings", "names"}
@@ -97,7 +97,7 @@ def test_same_names_for_the_same_things(words, parser):
     for a in parser._actions:
         opts = set(a.option_strings)
         if "--seed" in opts or "--seeds" in opts:
-            assert a.type is int, f"{words}: {a.option_strings} must be an integer"
+            assert a.type in (int, nonnegative_int), f"{words}: {a.option_strings} must be an integer"
         if "--no-progress" in opts:
             assert isinstance(a, argparse._StoreTrueAction) and a.dest == "no_progress"
         if "--device" in opts:

@@ -26,7 +26,9 @@ def test_bench_figures_and_reps(capsys):
     assert main(["bench", "augment", "--n", "500", "--repeats", "1"]) == 0
     printed = capsys.readouterr().out
     assert "ratio matmul_s / gather_s" in printed and "gather, single-threaded" in printed
-    assert main(["bench", "augment", "--n", "0"]) == 2
+    with pytest.raises(SystemExit) as exit_info:  # refused when the command line is parsed
+        main(["bench", "augment", "--n", "0"])
+    assert exit_info.value.code == 2
     assert "must be >= 1" in capsys.readouterr().err
     assert main(["bench", "augment", "--n", "10", "--device", "no-such-device"]) == 2
     assert "not available" in capsys.readouterr().err

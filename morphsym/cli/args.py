@@ -37,8 +37,12 @@ __all__ = [
     "base_text",
     "floats",
     "ints",
-    "prepare_out_dir",
+    "check_out_dir",
 ]
+
+class GroupNameError(argparse.ArgumentTypeError, ValueError):
+    """A group name that names nothing (argparse prints its message as is: ``argument --group: empty group name``)."""
+
 
 _FACTOR = re.compile(r"^([A-Za-z])(\d+)(\^\d+)?$")
 
@@ -51,7 +55,7 @@ def canonical_group_name(text: str) -> str:
     """
     text = str(text).strip()
     if not text:
-        raise ValueError("empty group name")
+        raise GroupNameError("empty group name")
     name, sep, rest = text.partition(":")
     factors = re.split(r"(?<=\d)[xX](?=[A-Za-z])", name.strip())
     if all(_FACTOR.match(f) for f in factors):
@@ -186,17 +190,22 @@ def check_width_fits(flag: str, width: int, layers: int, networks: int = 1, byte
                f"use a smaller {flag} or fewer hidden layers")
 
 
-def prepare_out_dir(path, flag: str = "--out") -> None:
-    """Create the output folder ``path`` now, before any work, or refuse it (a file, a FIFO, an unwritable place)."""
+def check_out_dir(path, flag: str = "--out") -> None:
+    """Refuse, before any work, an output folder that cannot be made: a file or FIFO at ``path`` or above it, or
+    an unwritable parent. Nothing is created (a run that fails later leaves no empty folder)."""
+    import os
     from pathlib import Path
 
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise NotADirectoryError(f"{flag} {path} exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise NotADirectoryError(f"cannot create {flag} {path}: {exc.strerror or exc}") from None
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"cannot write {path}: Not a directory ({flag}: {probe} is not a folder)")
+    if probe != path and not os.access(probe, os.W_OK | os.X_OK):
+        raise PermissionError(13, f"cannot write {path}: Permission denied ({flag})")
 
 
 def base_text(floating_base: bool) -> str:

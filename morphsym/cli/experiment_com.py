@@ -189,11 +189,11 @@ def _check_resources(args) -> None:
 
 def _prepare_folders(args, out) -> None:
     """Create --cache and the output folder now: a file or FIFO there failed only after the dataset was built."""
-    from .args import prepare_out_dir
+    from .args import check_out_dir
 
     if args.cache is not None:
-        prepare_out_dir(args.cache, "--cache")
-    prepare_out_dir(out)
+        check_out_dir(args.cache, "--cache")
+    check_out_dir(out)
 
 
 def _learning_rates(args, cfgs, out, grid):

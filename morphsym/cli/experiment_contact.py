@@ -149,11 +149,11 @@ def run(args) -> int:
         max_train_windows=_given(args.max_train_windows, quick.get("max_train_windows")),
         max_eval_windows=_given(args.max_eval_windows, quick.get("max_eval_windows")), device=args.device,
         progress=not args.no_progress, threads=args.threads)
-    from .args import prepare_out_dir
+    from .args import check_out_dir
 
-    prepare_out_dir(args.out)
+    check_out_dir(args.out)
     if args.sim and args.data_dir is not None:
-        prepare_out_dir(args.data_dir, "--data-dir")
+        check_out_dir(args.data_dir, "--data-dir")
     if args.sim:
         configs = DEFAULT_SIM_RECORDINGS
         if args.sim_recordings:

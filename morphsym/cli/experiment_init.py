@@ -26,12 +26,12 @@ def run(args) -> int:
     if args.width < 4 or args.width % 4 or args.layers < 1:  # K4: |G| = 4
         raise ValueError(f"--width must be a multiple of |G| = 4 and --layers >= 1, got {args.width} and "
                          f"{args.layers}")
-    from .args import check_width_fits, prepare_out_dir
+    from .args import check_out_dir, check_width_fits
 
     check_width_fits("--width", args.width, args.layers, networks=2, bytes_per_weight=4)  # MLP and EMLP, no Adam
     config = InitStudyConfig.quick() if args.quick else InitStudyConfig()
     config = dataclasses.replace(config, seed=args.seed, width=args.width, layers=args.layers)  # checked here
-    prepare_out_dir(args.out)  # fail before the study runs, not after
+    check_out_dir(args.out)  # fail before the study runs, not after
     result = run_init_study(config, progress=not args.no_progress)
     earlier = [Path(args.out) / n for n in ("init_activations.png", "init.csv") if (Path(args.out) / n).exists()]
     png, csv = write_init_study(result, args.out)

@@ -7,7 +7,7 @@ FULL = {"iterations": 300, "num_envs": 64, "steps_per_env": 24, "eval_envs": 32,
 
 
 def register(cli) -> None:
-    from .args import add_device_argument, add_list_argument, add_progress_argument, group_choice
+    from .args import add_device_argument, add_list_argument, add_progress_argument, canonical_group_name
 
     p = cli.subcommand("experiment", "rl",
                        help="PPO on a MuJoCo quadruped velocity task: plain vs symmetry augmentation vs mirror loss "
@@ -16,7 +16,7 @@ def register(cli) -> None:
                       help="comma list of plain, aug, mirror, equivariant (default all four)")
     p.add_argument("--seeds", type=int, default=None, help=f"number of seeds 0..N-1 (default {FULL['seeds']}, "
                                                            f"--quick {QUICK['seeds']})")
-    p.add_argument("--group", type=group_choice(["C2", "K4"]), default="C2", metavar="{C2,K4}",
+    p.add_argument("--group", type=canonical_group_name, default="C2", metavar="{C2,K4}",
                    help="symmetry group of the task, any case: C2 (sagittal, default) or K4 (also front/back)")
     p.add_argument("--iterations", type=int, default=None, help=f"PPO iterations (default {FULL['iterations']})")
     p.add_argument("--num-envs", type=int, default=None, help=f"parallel environments (default {FULL['num_envs']})")
@@ -82,10 +82,10 @@ def run(args) -> int:
                     group=group)
     if budget.hidden % (2 if group == "C2" else 4):
         raise ValueError(f"--hidden {budget.hidden} must be a multiple of |G| = {2 if group == 'C2' else 4}")
-    from .args import check_width_fits, prepare_out_dir
+    from .args import check_out_dir, check_width_fits
 
     check_width_fits("--hidden", budget.hidden, budget.layers, networks=2)  # actor and critic, with Adam
-    prepare_out_dir(args.out)  # a file or FIFO at --out failed only after training
+    check_out_dir(args.out)  # a file or FIFO at --out failed only after training
     rows = run_experiment(methods, list(range(pick["seeds"])), budget, args.out, device=str(device),
                           progress=not args.no_progress, plots=not args.no_plots)
     print(summarize(rows))

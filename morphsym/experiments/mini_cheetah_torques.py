@@ -166,19 +166,25 @@ def run_study(out: str | Path, fractions=(0.1, 1.0), seeds=(0, 1), models=MODELS
     return {**summary, "rows": rows}
 
 
+def _positive_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 1 (this layer may not import morphsym.cli.args)."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m morphsym.experiments.mini_cheetah_torques",
                                 description="Mini-Cheetah torques from state: MLP, MLP-aug, EMLP, RPP under C2")
     p.add_argument("--out", default="runs/mc-torques", help="output folder (default runs/mc-torques)")
     p.add_argument("--data", default=None, help="recording NPZ (default: the shared asphalt_road_train.npz)")
     p.add_argument("--fractions", default="0.1,1.0", help="training fractions, comma list (default 0.1,1.0)")
-    from ..cli.args import positive_int
-
-    p.add_argument("--seeds", type=positive_int, default=2, help="number of seeds 0..N-1 (default 2)")
+    p.add_argument("--seeds", type=_positive_int, default=2, help="number of seeds 0..N-1 (default 2)")
     p.add_argument("--models", default=",".join(MODELS), help=f"comma list of {', '.join(MODELS)}")
-    p.add_argument("--hidden", type=positive_int, default=128, help="hidden width (default 128)")
-    p.add_argument("--max-epochs", type=positive_int, default=40, help="epoch cap (default 40)")
-    p.add_argument("--patience", type=positive_int, default=10, help="early-stopping patience (default 10)")
+    p.add_argument("--hidden", type=_positive_int, default=128, help="hidden width (default 128)")
+    p.add_argument("--max-epochs", type=_positive_int, default=40, help="epoch cap (default 40)")
+    p.add_argument("--patience", type=_positive_int, default=10, help="early-stopping patience (default 10)")
     args = p.parse_args(argv)
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     bad = [m for m in models if m not in MODELS]
