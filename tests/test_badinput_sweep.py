@@ -260,3 +260,254 @@ def test_save_model_refuses_non_finite_parameters(tmp_path):
     save_model(good, tmp_path / "m.pt")
     x = torch.randn(3, R.dim)
     assert torch.allclose(load_model(tmp_path / "m.pt")(x), good.eval()(x))
+
+
+# --- `--ray ADDRESS`: a malformed or unreachable address hung in ray.init's retries (minutes) ----------------------
+# before: `experiment com --ray bogus:1` logged "Failed to connect to GCS at address bogus:1" for minutes after the
+# dataset was built; `--ray http://x:1` or `--ray x:0` went to ray.init as well.
+@pytest.mark.parametrize("address", ["bogus", "http://x:1", "x:0", "x:99999", "", "host:port", "a b:1", "ray://x"])
+def test_malformed_ray_address_fails_at_parse_time(address, capsys, tmp_path, monkeypatch):
+    import subprocess
+
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("Ray was probed"))
+    rc, line = _cli(["experiment", "com", "--quick", "--ray", address, "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "argument --ray: not a Ray address" in line and "HOST:PORT" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_ray_address_is_one_line_before_any_work(capsys, tmp_path, monkeypatch):
+    import socket
+    import subprocess
+
+    with socket.socket() as s:  # a port nothing listens on (bound, then closed)
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail("Ray was started for a closed port"))
+    for address in (f"127.0.0.1:{port}", f"ray://localhost:{port}"):
+        rc, line = _cli(["experiment", "com", "--quick", "--ray", address, "--out", tmp_path / "out"], capsys)
+        assert rc == 2 and line == f"morphsym: error: cannot connect to Ray at {address}: Connection refused", line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ray_probe_failure_and_timeout_are_one_line(monkeypatch):
+    import subprocess
+
+    from morphsym.cli import ray_address as ra
+
+    def fails(*a, **k):
+        return subprocess.CompletedProcess(a, 1, "", "Traceback (most recent call last):\n  File x\n"
+                                                     "ConnectionError: Failed to connect to Ray cluster at auto\n")
+
+    monkeypatch.setattr(subprocess, "run", fails)
+    with pytest.raises(ra.RayConnectError, match=r"^cannot connect to Ray at auto: Failed to connect to Ray cluster"):
+        ra.check_ray_reachable("auto")
+
+    def hangs(*a, **k):
+        raise subprocess.TimeoutExpired(a, k["timeout"])
+
+    monkeypatch.setattr(subprocess, "run", hangs)
+    with pytest.raises(ra.RayConnectError, match=r"^cannot connect to Ray at auto: no Ray cluster answered within 3 s"):
+        ra.check_ray_reachable("auto", probe_timeout=3)
+    assert ra.ray_address(" LOCAL ") == "local" and ra.ray_address("ray://[::1]:10001") == "ray://[::1]:10001"
+
+
+# --- run configs: every numeric field checked on construction, before any simulation or training ------------------
+# before: ContactRunConfig(patience=0 / lr={'cnn': inf} / max_train_windows=2.5 / seeds=[]) was accepted (training
+# then stopped after one epoch, diverged, or ran nothing), max_eval_windows=-1 failed inside np.linspace, and the CLI
+# built the config only after the simulation; TrainConfig took lr=inf, weight_decay=nan and patience=2.5 (as 2).
+@pytest.mark.parametrize("field,value", [
+    ("patience", 0), ("patience", 2.5), ("patience", True), ("epochs", 0), ("epochs", -1), ("batch_size", 0),
+    ("eval_batch_size", 0), ("max_train_windows", 0), ("max_train_windows", 2.5), ("max_eval_windows", -1),
+    ("lr", {"cnn": math.inf, "cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", {"cnn": math.nan, "cnn-aug": 1, "ecnn": 1}),
+    ("lr", {"cnn": 0.0, "cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", {"cnn": "fast", "cnn-aug": 1e-4, "ecnn": 1e-5}),
+    ("lr", {"cnn-aug": 1e-4, "ecnn": 1e-5}), ("lr", 1e-3),
+    ("seeds", []), ("seeds", [-1]), ("seeds", [0, 0]), ("seeds", "0"), ("seeds", [1.5]),
+    ("fractions", []), ("fractions", [math.nan]), ("fractions", [0.0]), ("fractions", [1.5]), ("fractions", [1, 1]),
+    ("models", []), ("models", "cnn"),
+])
+def test_contact_run_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.contact.train import ContactRunConfig
+
+    name = field.replace("models", "model")
+    with pytest.raises(ValueError, match=rf"^(lr\['cnn'\]|lr has no|{name})") as info:
+        ContactRunConfig(**{field: value})
+    assert "\n" not in str(info.value)
+
+
+def test_contact_run_config_keeps_good_values():
+    from morphsym.experiments.contact.train import ContactRunConfig
+
+    cfg = ContactRunConfig(models=["ecnn"], seeds=range(2), fractions=(0.5, 1), lr={"ecnn": np.float32(1e-3)},
+                           max_train_windows=np.int64(100), max_eval_windows=None)
+    assert cfg.seeds == [0, 1] and cfg.fractions == [0.5, 1.0] and cfg.max_train_windows == 100
+    assert cfg.lr == {"ecnn": pytest.approx(1e-3)} and isinstance(cfg.lr["ecnn"], float)
+
+
+@pytest.mark.parametrize("field,value", [("lr", math.inf), ("lr", -1.0), ("patience", 2.5), ("max_epochs", 0),
+                                         ("weight_decay", math.nan), ("weight_decay", -1.0), ("min_delta", math.inf),
+                                         ("batch_size", "64")])
+def test_train_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.common import TrainConfig
+
+    with pytest.raises(ValueError, match=rf"^{field}"):
+        TrainConfig(**{field: value})
+
+
+def test_contact_lr_table_with_a_bad_rate_fails_before_the_simulation(capsys, tmp_path):
+    table = tmp_path / "lr_search.csv"
+    table.write_text("key,lr,val_loss,chosen\necnn,inf,0.5,1\n")
+    rc, line = _cli(["experiment", "contact", "--sim", "--quick", "--lr-from", table, "--data-dir",
+                     tmp_path / "sim", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "morphsym: error:" in line and ("inf" in line or "finite" in line), line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lr_search.csv"]  # nothing simulated
+
+
+# --- library entry points: a falsy value (0, []) is refused, never replaced by the default --------------------------
+# before: bench.layers.run(Namespace(batch=0, repeats=0)) timed at batch 64 / 3 repeats (`args.batch or 64`), its
+# emlp case ran the default widths for widths=[], memory_table([]) built the paper's whole table, InitStudyConfig took
+# width=0 / draws=0 / seed=-1, and mini_cheetah_torques.run_study(fractions=[]) read the recording and trained nothing
+# (fraction=0 trained on one frame).
+def _bench_args(**kw):
+    import argparse
+
+    base = dict(quick=True, batch=None, repeats=None, threads=None, device="cpu", groups=["C2"], cases=["perm"],
+                json=True, no_timing=True, no_progress=True, widths=None, batches=None)
+    return argparse.Namespace(**{**base, **kw})
+
+
+@pytest.mark.parametrize("kw,flag", [({"batch": 0}, "--batch"), ({"repeats": 0}, "--repeats"),
+                                     ({"batch": 2.5}, "--batch"), ({"repeats": True}, "--repeats"),
+                                     ({"cases": ["emlp"], "widths": []}, "--widths"),
+                                     ({"cases": ["emlp"], "batches": []}, "--batches"),
+                                     ({"cases": ["emlp"], "repeats": 0}, "--repeats")])
+def test_bench_layers_run_refuses_falsy_values(kw, flag, capsys):
+    from morphsym.bench.layers import run
+
+    with pytest.raises(ValueError, match=rf"^{flag} (must be an integer >= 1|takes comma-separated positive)"):
+        run(_bench_args(**kw))
+    assert capsys.readouterr().out == ""  # nothing timed
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["bench", "augment", "--n", "0"], "--n"), (["bench", "augment", "--dim", "-3"], "--dim"),
+    (["bench", "augment", "--repeats", "0"], "--repeats"), (["bench", "contention", "--load", "-1"], "--load"),
+    (["bench", "contention", "--hidden", "0"], "--hidden"), (["bench", "contention", "--block-seconds", "nan"],
+                                                             "--block-seconds"),
+    (["bench", "layers", "--isotypic", "--repeats", "0"], "--repeats"),
+    (["bench", "layers", "--isotypic", "--threads", "0"], "--threads"),
+])
+def test_bench_numbers_fail_at_parse_time(argv, flag, capsys):
+    rc, line = _cli(argv, capsys)
+    assert rc == 2 and f"argument {flag}" in line, line
+
+
+@pytest.mark.parametrize("field,value", [("width", 0), ("layers", -1), ("batch", 1), ("seed", -1), ("draws", 0),
+                                         ("max_points", 0), ("layers", 2.0)])
+def test_init_study_config_refuses_each_bad_field(field, value):
+    from morphsym.experiments.init_study import InitStudyConfig
+
+    with pytest.raises(ValueError, match=rf"^{field} must be an integer >= "):
+        InitStudyConfig(**{field: value})
+
+
+def test_memory_table_and_torque_study_refuse_empty_or_bad_settings(tmp_path, monkeypatch):
+    from morphsym.experiments import mini_cheetah_torques as mct
+    from morphsym.experiments.memory_table import memory_table
+
+    with pytest.raises(ValueError, match="layers is empty"):
+        memory_table([])
+    monkeypatch.setattr(mct, "torque_regression_data", lambda path: pytest.fail("the recording was read"))
+    for kw, msg in (({"fractions": []}, "fractions must be a non-empty"), ({"fractions": [0.0]}, "fractions must be"),
+                    ({"fractions": [math.nan]}, "fractions must be"), ({"seeds": [-1]}, "seeds must be"),
+                    ({"models": ["cnn"]}, "unknown model"), ({"max_epochs": 0}, "max_epochs"),
+                    ({"patience": 1.5}, "patience"), ({"hidden": 0}, "hidden")):
+        with pytest.raises(ValueError, match=msg):
+            mct.run_study(tmp_path / "out", **kw)
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- the hostile-input sweep of every command (issue 12 red team, pass 2) ------------------------------------------
+# before, each of these either hung, printed a traceback or failed only after minutes of work:
+# `memory-table --kernel-size 100000000`: torch's DefaultCPUAllocator RuntimeError traceback (the layer memory check
+# ignored the kernel taps); `bench contention --hidden 100000000` and `experiment rl --hidden 100000000` allocated
+# until killed; `experiment com --jobs 100000` spawned a pool of 100000 processes; `--samples 10**12` died in NumPy's
+# MemoryError traceback; a file at `--out` / `--cache` / `--data-dir` failed only after the dataset, the simulation or
+# the training ran; `show --seed -1` said NumPy's "expected non-negative integer"; `view --host bogus.invalid` waited
+# forever; `experiment init --width 6` failed after the folder was made and the study had started.
+def test_huge_conv_kernel_is_refused_before_allocating(monkeypatch, capsys):
+    from morphsym.nn.memory import LayerMemoryError
+
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    R = reps.regular(groups.cyclic(2)) * 27
+    with pytest.raises(LayerMemoryError, match=r"EquivariantConv1d 54 -> 54 \(C2\) needs about 2\.[0-9] TB"):
+        from morphsym.nn import EquivariantConv1d
+
+        EquivariantConv1d(R, R, 100_000_000)
+    rc, line = _cli(["memory-table", "--kernel-size", "100000000", "--no-progress"], capsys)
+    assert rc == 2 and line.startswith("morphsym: error: EquivariantConv1d 54 -> 64 (C2) needs about"), line
+
+
+@pytest.mark.parametrize("argv,expect", [
+    (["bench", "contention", "--hidden", "100000000", "--load", "0", "--threads", "1"], "--hidden 100000000 (2 hidden"),
+    (["experiment", "com", "--quick", "--jobs", "100000"], "--jobs 100000 is more than 4 worker processes per CPU"),
+    (["experiment", "com", "--quick", "--samples", str(10 ** 12)], "--samples 1,000,000,000,000 needs about 96.0 TB"),
+    (["experiment", "init", "--quick", "--width", "6"], "--width must be a multiple of |G| = 4"),
+])
+def test_sizes_that_cannot_run_fail_before_any_work(argv, expect, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    extra = ["--out", tmp_path / "out"] if argv[0] == "experiment" else []
+    rc, line = _cli(argv + extra, capsys)
+    assert rc == 2 and line.startswith(f"morphsym: error: {expect}"), line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_rl_width_and_out_are_checked_before_training(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("rsl_rl")
+    monkeypatch.setenv("MORPHSYM_AVAILABLE_MEMORY", "8G")
+    rc, line = _cli(["experiment", "rl", "--quick", "--hidden", "100000000", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and "--hidden 100000000 (2 hidden layers) needs about" in line, line
+    (tmp_path / "file").write_text("x")
+    rc, line = _cli(["experiment", "rl", "--quick", "--out", tmp_path / "file"], capsys)
+    assert rc == 2 and line == f"morphsym: error: --out {tmp_path / 'file'} exists and is not a directory", line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["experiment", "contact", "--sim", "--quick", "--data-dir", "{tmp}/sim", "--out", "{file}"], "--out"),
+    (["experiment", "contact", "--sim", "--quick", "--data-dir", "{file}", "--out", "{tmp}/out"], "--data-dir"),
+    (["experiment", "com", "--quick", "--cache", "{file}", "--out", "{tmp}/out"], "--cache"),
+    (["experiment", "com", "--quick", "--cache", "{tmp}/cache", "--out", "{file}"], "--out"),
+])
+def test_a_file_where_a_folder_goes_fails_before_any_work(argv, flag, capsys, tmp_path):
+    file = tmp_path / "file"
+    file.write_text("x")
+    rc, line = _cli([a.format(tmp=tmp_path, file=file) for a in argv], capsys)
+    assert rc == 2 and line == f"morphsym: error: {flag} {file} exists and is not a directory", line
+    assert not (tmp_path / "sim").exists() and not (tmp_path / "cache").exists() or flag == "--out"
+    assert not any(p.is_file() for p in tmp_path.rglob("*") if p != file)  # nothing simulated, generated or trained
+
+
+def test_negative_seed_is_refused_at_parse_time(capsys, tmp_path):
+    for argv in (["show", "solo", "--out", tmp_path / "o.png"], ["bench", "augment"], ["experiment", "init", "--out",
+                                                                                      tmp_path / "i"]):
+        rc, line = _cli(argv + ["--seed", "-1"], capsys)
+        assert rc == 2 and "argument --seed: must be >= 0, got -1" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_view_host_that_cannot_be_served_is_one_line(capsys):
+    pytest.importorskip("viser")
+    rc, line = _cli(["view", "solo", "--host", "bogus.invalid", "--port", "8099"], capsys)
+    assert rc == 2 and line.startswith("morphsym: error: --host bogus.invalid: cannot resolve it"), line
+
+
+def test_an_unforeseen_memory_error_is_one_line(capsys, monkeypatch):
+    import morphsym.experiments.memory_table as mt
+
+    def boom(**kw):
+        raise MemoryError("Unable to allocate 87.3 TiB")
+
+    monkeypatch.setattr(mt, "memory_table", boom)
+    rc, line = _cli(["memory-table", "--no-progress"], capsys)
+    assert rc == 2 and line == "morphsym: error: out of memory: Unable to allocate 87.3 TiB", line

@@ -37,7 +37,12 @@ __all__ = [
     "base_text",
     "floats",
     "ints",
+    "check_out_dir",
 ]
+
+class GroupNameError(argparse.ArgumentTypeError, ValueError):
+    """A group name that names nothing (argparse prints its message as is: ``argument --group: empty group name``)."""
+
 
 _FACTOR = re.compile(r"^([A-Za-z])(\d+)(\^\d+)?$")
 
@@ -50,7 +55,7 @@ def canonical_group_name(text: str) -> str:
     """
     text = str(text).strip()
     if not text:
-        raise ValueError("empty group name")
+        raise GroupNameError("empty group name")
     name, sep, rest = text.partition(":")
     factors = re.split(r"(?<=\d)[xX](?=[A-Za-z])", name.strip())
     if all(_FACTOR.match(f) for f in factors):
@@ -151,7 +156,7 @@ def add_device_argument(p, default: str = "auto") -> None:
 
 def add_seed_argument(p, what: str, default: int = 0) -> None:
     """``--seed``: one integer seed (``--seeds`` is the count of seeds 0..N-1 where a command runs several)."""
-    p.add_argument("--seed", type=int, default=default, help=f"seed of {what} (default {default})")
+    p.add_argument("--seed", type=nonnegative_int, default=default, help=f"seed of {what} (default {default})")
 
 
 def add_progress_argument(p, help: str = "no progress bars (for logs and scripts)") -> None:
@@ -183,6 +188,24 @@ def check_width_fits(flag: str, width: int, layers: int, networks: int = 1, byte
     check_fits(f"{flag} {width} ({layers} hidden layers)", weights * bytes_per_weight,
                f"{weights:,} hidden weights at {bytes_per_weight} B each",
                f"use a smaller {flag} or fewer hidden layers")
+
+
+def check_out_dir(path, flag: str = "--out") -> None:
+    """Refuse, before any work, an output folder that cannot be made: a file or FIFO at ``path`` or above it, or
+    an unwritable parent. Nothing is created (a run that fails later leaves no empty folder)."""
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{flag} {path} exists and is not a directory")
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"cannot write {path}: Not a directory ({flag}: {probe} is not a folder)")
+    if probe != path and not os.access(probe, os.W_OK | os.X_OK):
+        raise PermissionError(13, f"cannot write {path}: Permission denied ({flag})")
 
 
 def base_text(floating_base: bool) -> str:

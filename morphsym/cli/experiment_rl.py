@@ -82,6 +82,10 @@ def run(args) -> int:
                     group=group)
     if budget.hidden % (2 if group == "C2" else 4):
         raise ValueError(f"--hidden {budget.hidden} must be a multiple of |G| = {2 if group == 'C2' else 4}")
+    from .args import check_out_dir, check_width_fits
+
+    check_width_fits("--hidden", budget.hidden, budget.layers, networks=2)  # actor and critic, with Adam
+    check_out_dir(args.out)  # a file or FIFO at --out failed only after training
     rows = run_experiment(methods, list(range(pick["seeds"])), budget, args.out, device=str(device),
                           progress=not args.no_progress, plots=not args.no_plots)
     print(summarize(rows))
