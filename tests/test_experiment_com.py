@@ -191,3 +191,14 @@ def test_cli_quick_gets_its_own_folder_and_no_plots_writes_no_png(tmp_path, monk
     assert main(["experiment", "com", *small, "--no-plots", "--out", "np"]) == 0
     assert (tmp_path / "np" / "results.csv").is_file() and not list((tmp_path / "np").glob("*.png"))
     capsys.readouterr()
+
+
+def test_run_sweep_refuses_more_jobs_than_four_per_cpu_before_spawning(tmp_path, monkeypatch):
+    """From Python, run_sweep(jobs=100000) spawned a pool of 100000 processes (the CLI refused it already)."""
+    from morphsym import workers
+
+    monkeypatch.setattr(workers, "available_cpus", lambda: 2)
+    base = _solo_config(tmp_path / "cache", 40, hidden=8, max_epochs=1, patience=1)
+    with pytest.raises(ValueError, match="--jobs 9 is more than 4 worker processes per CPU"):
+        run_sweep(sweep_configs(base, ["mlp"], [8], [1.0], [0]), tmp_path / "out", jobs=9, progress=False)
+    assert not (tmp_path / "out").exists()

@@ -6,7 +6,6 @@ QUICK = {"samples": 5000, "hidden": "64", "fractions": "0.1,1.0", "seeds": 2, "m
 FULL = {"hidden": "128", "fractions": "0.05,0.1,0.25,0.5,1.0", "seeds": 3, "max_epochs": 600, "patience": 50}
 PAPER_HIDDEN = {"solo": [64, 128, 256, 512], "atlas": [256, 512, 1024]}
 #: --jobs above this many worker processes per usable CPU is refused (each is a spawned Python with torch)
-MAX_JOBS_PER_CPU = 4
 #: a lower bound of the bytes per sample while the dataset is generated (12 float64 joint coordinates: Solo's q)
 MIN_BYTES_PER_SAMPLE = 12 * 8
 
@@ -178,11 +177,12 @@ def run(args) -> int:
 
 def _check_resources(args) -> None:
     """--jobs and --samples, before any dataset is generated or model trained."""
+    from morphsym.experiments.com.sweep import MAX_JOBS_PER_CPU
     from morphsym.nn.memory import check_fits
     from morphsym.workers import available_cpus
 
     cpus = available_cpus()
-    if args.jobs > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned a pool of 100000 processes
+    if args.ray is None and args.jobs > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned 100000 processes (Ray: remote)
         raise ValueError(f"--jobs {args.jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU ({cpus} "
                          f"CPUs usable here); give at most {MAX_JOBS_PER_CPU * cpus}")
     if args.samples is not None:  # 10^12 died in NumPy's MemoryError after the robot was loaded

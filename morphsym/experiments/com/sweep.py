@@ -35,6 +35,9 @@ GRID_FIELDS = ("group", "model", "hidden", "fraction", "seed", "aug")
 IGNORED_FIELDS = ("device", "cache_dir")
 
 
+#: at most this many worker processes per usable CPU (``jobs`` above it is refused, not spawned)
+MAX_JOBS_PER_CPU = 4
+
 def sweep_configs(base: RunConfig, models: Sequence[str], hidden: Sequence[int], fractions: Sequence[float],
                   seeds: Sequence[int], groups: Sequence[str] | None = None,
                   augs: Sequence[str] | None = None) -> list[RunConfig]:
@@ -237,6 +240,11 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     out = Path(out)
     if int(jobs) < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    from ...workers import available_cpus
+
+    if not ray_address and int(jobs) > MAX_JOBS_PER_CPU * available_cpus():  # a pool of 100000 processes
+        raise ValueError(f"--jobs {jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU "
+                         f"({available_cpus()} CPUs usable here); give at most {MAX_JOBS_PER_CPU * available_cpus()}")
     shared = runs_dir is not None
     runs_dir = Path(runs_dir) if shared else out / "runs"
     configs = _resolve_model_hashes(configs)
@@ -286,7 +294,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
                                on_epoch=lambda r, c=c: reporter.epoch(c, r)), c)
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(int(jobs), initializer=_worker_init) as pool:
+            with ctx.Pool(max(1, min(int(jobs), len(todo))), initializer=_worker_init) as pool:
                 pending = [(c, pool.apply_async(_run_in_worker, (_plain(c), str(runs_dir)))) for c in todo]
                 for c, res in pending:
                     record(res.get(), c)
