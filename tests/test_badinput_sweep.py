@@ -292,7 +292,7 @@ def test_unreachable_ray_address_is_one_line_before_any_work(capsys, tmp_path, m
 def test_ray_probe_failure_and_timeout_are_one_line(monkeypatch):
     import subprocess
 
-    from morphsym.cli import ray_address as ra
+    from morphsym.experiments import ray_address as ra
 
     def fails(*a, **k):
         return subprocess.CompletedProcess(a, 1, "", "Traceback (most recent call last):\n  File x\n"
@@ -511,3 +511,22 @@ def test_an_unforeseen_memory_error_is_one_line(capsys, monkeypatch):
     monkeypatch.setattr(mt, "memory_table", boom)
     rc, line = _cli(["memory-table", "--no-progress"], capsys)
     assert rc == 2 and line == "morphsym: error: out of memory: Unable to allocate 87.3 TiB", line
+
+
+def test_run_sweep_from_python_probes_the_ray_address_instead_of_hanging(tmp_path):
+    """The CLI probed --ray, but run_sweep(ray_address=...) called ray.init directly, which retries for minutes."""
+    import socket
+
+    from morphsym.experiments.com.sweep import run_sweep, sweep_configs
+    from morphsym.experiments.com.train import RunConfig
+    from morphsym.experiments.ray_address import RayConnectError
+
+    with socket.socket() as s:  # a port nobody listens on: bind, read it, close
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfgs = sweep_configs(RunConfig(robot="solo", samples=40, hidden=8, max_epochs=1, patience=1,
+                                   cache_dir=str(tmp_path / "cache")), ["mlp"], [8], [1.0], [0])
+    with pytest.raises(RayConnectError, match=f"cannot connect to Ray at 127.0.0.1:{port}: "):
+        run_sweep(cfgs, tmp_path / "out", ray_address=f"127.0.0.1:{port}", progress=False, plot=False)
+    with pytest.raises(ValueError, match="not a Ray address: 'bogus'"):
+        run_sweep(cfgs, tmp_path / "out2", ray_address="bogus", progress=False, plot=False)

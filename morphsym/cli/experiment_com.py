@@ -11,6 +11,8 @@ MIN_BYTES_PER_SAMPLE = 12 * 8
 
 
 def register(cli) -> None:
+    from morphsym.experiments.ray_address import ray_address
+
     from .args import (
         add_base_arguments,
         add_device_argument,
@@ -22,7 +24,6 @@ def register(cli) -> None:
         positive_float,
         positive_int,
     )
-    from .ray_address import ray_address
 
     p = cli.subcommand("experiment", "com", help="CoM momentum regression: MLP vs MLP-aug vs EMLP (paper Fig. 2)")
     p.add_argument("--robot", default="solo", help="robot name (solo, atlas, ...) or URDF path (default solo)")
@@ -110,7 +111,7 @@ def _ints(text, what: str) -> list[int]:
 
 def run(args) -> int:
     if args.ray:  # a bad address made ray.init retry for minutes; now one line within seconds, before any work
-        from .ray_address import check_ray_reachable
+        from morphsym.experiments.ray_address import check_ray_reachable
 
         check_ray_reachable(args.ray)
     _check_resources(args)

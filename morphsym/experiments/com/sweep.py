@@ -375,6 +375,10 @@ def _run_ray(todo: Sequence[RunConfig], runs_dir: str, address: str, record) -> 
         raise ValueError("--ray needs the 'ray' package (pip install ray)") from None
     started = False
     if not ray.is_initialized():
+        from ..ray_address import check_ray_reachable, parse_ray_address
+
+        address = parse_ray_address(address)
+        check_ray_reachable(address)  # ray.init on a wrong address retries for minutes
         if address == "local":
             ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
         else:

@@ -18,7 +18,8 @@ import socket
 import subprocess
 import sys
 
-__all__ = ["RayConnectError", "ray_address", "check_ray_reachable", "RAY_CONNECT_TIMEOUT_S", "RAY_PROBE_TIMEOUT_S"]
+__all__ = ["RayConnectError", "parse_ray_address", "ray_address", "check_ray_reachable", "RAY_CONNECT_TIMEOUT_S",
+           "RAY_PROBE_TIMEOUT_S"]
 
 RAY_CONNECT_TIMEOUT_S = 5.0
 RAY_PROBE_TIMEOUT_S = 45.0
@@ -29,6 +30,9 @@ _HOST = r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:
         r"[A-Za-z0-9])?)*)"
 _ADDRESS = re.compile(rf"^(?P<scheme>ray://)?(?P<host>{_HOST}):(?P<port>[0-9]{{1,5}})$")
 _PROBE = "import sys, ray; ray.init(address=sys.argv[1], log_to_driver=False); ray.shutdown()"
+
+
+_REACHABLE: set[str] = set()
 
 
 class RayConnectError(ValueError):
@@ -43,16 +47,24 @@ def _split(address: str) -> tuple[str, str, int] | None:
     return m["scheme"] or "", m["host"].strip("[]"), int(m["port"])
 
 
-def ray_address(text: str) -> str:
-    """An argparse ``type``: ``local``, ``auto`` (any case), ``HOST:PORT`` or ``ray://HOST:PORT`` (port 1..65535)."""
+def parse_ray_address(text: str) -> str:
+    """``local``, ``auto`` (any case), ``HOST:PORT`` or ``ray://HOST:PORT`` (port 1..65535), else ValueError."""
     address = str(text).strip()
     if address.lower() in ("local", "auto"):
         return address.lower()
     if _split(address) is None:
-        raise argparse.ArgumentTypeError(
+        raise ValueError(
             f"not a Ray address: {text!r}; give local (a one-CPU local instance), auto (the running cluster), "
             "HOST:PORT of the head's GCS (e.g. 10.0.0.1:6379) or ray://HOST:PORT (Ray client, e.g. ray://head:10001)")
     return address
+
+
+def ray_address(text: str) -> str:
+    """An argparse ``type``: :func:`parse_ray_address`, its error as argparse's."""
+    try:
+        return parse_ray_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def check_ray_reachable(address: str, connect_timeout: float = RAY_CONNECT_TIMEOUT_S,
@@ -62,7 +74,7 @@ def check_ray_reachable(address: str, connect_timeout: float = RAY_CONNECT_TIMEO
     ``local`` starts its own instance and is not probed. ``HOST:PORT`` gets a TCP connect first (no Ray import),
     then every address but ``local`` one driver connection in a child process.
     """
-    if address == "local":
+    if address == "local" or address in _REACHABLE:
         return
     if importlib.util.find_spec("ray") is None:
         raise ValueError("--ray needs the 'ray' package (pip install ray)")
@@ -86,6 +98,7 @@ def check_ray_reachable(address: str, connect_timeout: float = RAY_CONNECT_TIMEO
                               f"{probe_timeout:g} s (is it a Ray head's GCS port, and the same Ray version?)") from None
     if done.returncode != 0:
         raise RayConnectError(f"cannot connect to Ray at {address}: {_last_error(done.stderr)}")
+    _REACHABLE.add(address)  # probed once per process (the CLI probes, then run_sweep would again)
 
 
 def _last_error(stderr: str) -> str:
