@@ -174,3 +174,13 @@ def test_dae_meshes_load_through_pinocchio_without_pycollada():
     pin.forwardKinematics(robot.model, data, pin.neutral(robot.model))
     pts = np.concatenate([v for v, _ in geometry.world_meshes(data)])
     assert 0.5 < np.ptp(pts, axis=0).max() < 2.0  # a UR5 is about a metre long at rest
+
+
+@pytest.mark.parametrize("bad", [0, -5, 2.5, True, "100"])
+def test_robot_geometry_refuses_a_max_faces_that_is_not_a_positive_integer(bad):
+    """max_faces=0 was silently replaced by the default (``max_faces or MAX_FACES_PER_PART``)."""
+    from morphsym.robots import load_robot
+    from morphsym.viz.show import robot_geometry
+
+    with pytest.raises(ValueError, match="max_faces must be an integer >= 1"):
+        robot_geometry(load_robot("solo"), bad)

@@ -30,10 +30,14 @@ def robot_geometry(robot, max_faces: int | None = None):
     """The robot's visual meshes when its URDF's mesh files exist, else an empty geometry (skeleton)."""
     from .geometry import MAX_FACES_PER_PART, load_geometry, visual_model_from_urdf
 
+    if max_faces is None:
+        max_faces = MAX_FACES_PER_PART
+    elif isinstance(max_faces, bool) or not isinstance(max_faces, (int, np.integer)) or int(max_faces) < 1:
+        raise ValueError(f"max_faces must be an integer >= 1 (faces per mesh part), got {max_faces!r}")
     visual = getattr(robot, "visual_model", None)
     if visual is None and getattr(robot, "urdf_path", None) is not None:
         visual = visual_model_from_urdf(robot.model, robot.urdf_path)
-    return load_geometry(robot.model, visual, max_faces or MAX_FACES_PER_PART)
+    return load_geometry(robot.model, visual, int(max_faces))
 
 
 def _full_from_joints(model, nq_base: int, q_js: np.ndarray) -> np.ndarray:
