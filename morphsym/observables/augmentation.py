@@ -274,7 +274,8 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
             plan.apply(x2[s:e], gc, out2[s:e], bufs)
 
     n_chunks = -(-n // step) if n else 0
-    workers = 1 if not plan.threadable else max(1, min(cpu_threads(), n_chunks))
+    # (one chunk: no thread count needed, so no /proc reads on a training loop's small batches)
+    workers = 1 if not plan.threadable or n_chunks < 2 else max(1, min(cpu_threads(), n_chunks))
     # the caller works too; chunks are handed out dynamically, so a descheduled core only slows its own chunks
     futures = [worker_pool(workers - 1).submit(work) for _ in range(workers - 1)] if workers > 1 else []
     try:
