@@ -5,7 +5,6 @@ from __future__ import annotations
 QUICK = {"samples": 5000, "hidden": "64", "fractions": "0.1,1.0", "seeds": 2, "max_epochs": 40, "patience": 10}
 FULL = {"hidden": "128", "fractions": "0.05,0.1,0.25,0.5,1.0", "seeds": 3, "max_epochs": 600, "patience": 50}
 PAPER_HIDDEN = {"solo": [64, 128, 256, 512], "atlas": [256, 512, 1024]}
-#: --jobs above this many worker processes per usable CPU is refused (each is a spawned Python with torch)
 #: a lower bound of the bytes per sample while the dataset is generated (12 float64 joint coordinates: Solo's q)
 MIN_BYTES_PER_SAMPLE = 12 * 8
 
