@@ -116,6 +116,16 @@ def add_list_argument(p, *flags: str, item: Callable[[str], object] = str, choic
     return p.add_argument(*flags, action=CommaList, item=item, item_choices=choices, nargs=nargs, **kw)
 
 
+def add_lr_search_grid_arguments(p, low: float, high: float, range_text: str, from_help: str) -> None:
+    """``--lr-grid`` / ``--lr-range`` / ``--lr-from`` of a command with ``--lr-search`` (one grammar everywhere)."""
+    p.add_argument("--lr-grid", type=positive_int, default=20,
+                   help="number of log-spaced rates of --lr-search (default 20, as the paper)")
+    add_list_argument(p, "--lr-range", item=float, default=[low, high], metavar="LR",
+                      help=f"LOW,HIGH: the rates of --lr-search (default {range_text}; the paper does not state its "
+                           "range)")
+    p.add_argument("--lr-from", default=None, metavar="FILE", help=from_help)
+
+
 def positive_int(text: str) -> int:
     """An argparse ``type``: an integer >= 1."""
     value = int(text)

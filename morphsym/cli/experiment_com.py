@@ -16,6 +16,7 @@ def register(cli) -> None:
         add_base_arguments,
         add_device_argument,
         add_list_argument,
+        add_lr_search_grid_arguments,
         add_progress_argument,
         canonical_group_name,
         fraction,
@@ -66,13 +67,8 @@ def register(cli) -> None:
                    help="the paper's protocol (supp. E.2): train each model on the full training set at every rate "
                         "of --lr-grid / --lr-range, keep the lowest validation MSE, write OUT/lr_search.csv, "
                         "then run the sweep with the chosen rates")
-    p.add_argument("--lr-grid", type=positive_int, default=20,
-                   help="number of log-spaced rates of --lr-search (default 20, as the paper)")
-    add_list_argument(p, "--lr-range", item=float, default=[1e-5, 1e-1], metavar="LR",
-                      help="LOW,HIGH: the rates of --lr-search (default 1e-5,1e-1; the paper does not state its "
-                           "range)")
-    p.add_argument("--lr-from", default=None, metavar="FILE",
-                   help="take each model's rate from an earlier search's lr_search.csv (its 'chosen' rows)")
+    add_lr_search_grid_arguments(p, 1e-5, 1e-1, "1e-5,1e-1",
+                                 "take each model's rate from an earlier search's lr_search.csv (its 'chosen' rows)")
     add_list_argument(p, "--aug", item=str.lower, choices=("random", "batch", "orbit"), default=["random"],
                       metavar="MODE",
                       help="how mlp-aug augments, comma list of: random (a fresh random g per sample, default), "

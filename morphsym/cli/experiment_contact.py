@@ -28,6 +28,7 @@ def register(cli) -> None:
     from .args import (
         add_device_argument,
         add_list_argument,
+        add_lr_search_grid_arguments,
         add_progress_argument,
         fraction,
         positive_float,
@@ -67,13 +68,8 @@ def register(cli) -> None:
     add_list_argument(p, "--lr-search-models", default=["cnn-aug", "ecnn"], metavar="M",
                       help="comma list of the models searched (default cnn-aug,ecnn: the paper kept Lin et al.'s "
                            "rate for the CNN)")
-    p.add_argument("--lr-grid", type=positive_int, default=20,
-                   help="number of log-spaced rates of --lr-search (default 20, as the paper)")
-    add_list_argument(p, "--lr-range", item=float, default=[1e-6, 1e-2], metavar="LR",
-                      help="LOW,HIGH: the rates of --lr-search (default 1e-6,1e-2; the paper does not state its "
-                           "range)")
-    p.add_argument("--lr-from", default=None, metavar="FILE",
-                   help="take the rates of the models it lists from an earlier search's lr_search.csv")
+    add_lr_search_grid_arguments(p, 1e-6, 1e-2, "1e-6,1e-2",
+                                 "take the rates of the models it lists from an earlier search's lr_search.csv")
     p.add_argument("--max-train-windows", type=positive_int, default=None,
                    help="use at most this many training windows, a strided subsample (default: all; --quick "
                         f"{QUICK['max_train_windows']})")
