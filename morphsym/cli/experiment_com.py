@@ -173,14 +173,10 @@ def run(args) -> int:
 
 def _check_resources(args) -> None:
     """--jobs and --samples, before any dataset is generated or model trained."""
-    from morphsym.experiments.com.sweep import MAX_JOBS_PER_CPU
+    from morphsym.experiments.com.sweep import check_jobs
     from morphsym.nn.memory import check_fits
-    from morphsym.workers import available_cpus
 
-    cpus = available_cpus()
-    if args.ray is None and args.jobs > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned 100000 processes (Ray: remote)
-        raise ValueError(f"--jobs {args.jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU ({cpus} "
-                         f"CPUs usable here); give at most {MAX_JOBS_PER_CPU * cpus}")
+    check_jobs(args.jobs, args.ray)  # before the learning-rate search, which spawns workers too
     if args.samples is not None:  # 10^12 died in NumPy's MemoryError after the robot was loaded
         check_fits(f"--samples {args.samples:,}", args.samples * MIN_BYTES_PER_SAMPLE,
                    f"at least {MIN_BYTES_PER_SAMPLE} B per sample while the dataset is generated",

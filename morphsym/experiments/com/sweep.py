@@ -50,6 +50,18 @@ def sweep_configs(base: RunConfig, models: Sequence[str], hidden: Sequence[int],
             for g, (m, a), h, f, s in itertools.product(groups, variants, hidden, fractions, seeds)]
 
 
+def check_jobs(jobs: int, ray_address: str | None = None) -> None:
+    """Refuse ``jobs`` < 1, and more than ``MAX_JOBS_PER_CPU`` local worker processes per usable CPU (not on Ray)."""
+    from ...workers import available_cpus
+
+    if int(jobs) < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    cpus = available_cpus()
+    if not ray_address and int(jobs) > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned a pool of 100000 processes
+        raise ValueError(f"--jobs {jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU ({cpus} CPUs "
+                         f"usable here); give at most {MAX_JOBS_PER_CPU * cpus}")
+
+
 def _worker_init() -> None:
     import torch
 
@@ -238,13 +250,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     detail; ``lines`` (default: ``not progress``) prints one line per finished run instead.
     """
     out = Path(out)
-    if int(jobs) < 1:
-        raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    from ...workers import available_cpus
-
-    if not ray_address and int(jobs) > MAX_JOBS_PER_CPU * available_cpus():  # a pool of 100000 processes
-        raise ValueError(f"--jobs {jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU "
-                         f"({available_cpus()} CPUs usable here); give at most {MAX_JOBS_PER_CPU * available_cpus()}")
+    check_jobs(jobs, ray_address)
     shared = runs_dir is not None
     runs_dir = Path(runs_dir) if shared else out / "runs"
     configs = _resolve_model_hashes(configs)
