@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["QuadrupedSpec", "DEFAULT_SPEC", "LEG_PREFIX", "quadruped_mjcf", "quadruped_urdf", "leg_ik"]
+__all__ = ["QuadrupedSpec", "DEFAULT_SPEC", "LEG_PREFIX", "quadruped_mjcf", "quadruped_urdf", "leg_ik", "leg_fk",
+           "cartesian_gains"]
 
 #: data leg name -> URDF prefix, in the contact data's leg order
 LEG_PREFIX = {"RF": "FR", "LF": "FL", "RH": "RR", "LH": "RL"}
@@ -188,3 +189,33 @@ def leg_ik(spec: QuadrupedSpec, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarra
     t2 = -np.arccos(c2)
     t1 = np.arctan2(-x, -z) - np.arctan2(L2 * np.sin(t2), L1 + L2 * np.cos(t2))
     return t1, t2
+
+
+def leg_fk(spec: QuadrupedSpec, t1: np.ndarray, t2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Foot (x, z) relative to the hip-pitch joint and the (..., 2, 2) Jacobian d(x, z) / d(t1, t2).
+
+    The forward map of :func:`leg_ik`: x = -L1 sin t1 - L2 sin(t1 + t2), z = -L1 cos t1 - L2 cos(t1 + t2).
+    """
+    L1, L2 = spec.thigh_len, spec.calf_len
+    a, b = np.asarray(t1, dtype=np.float64), np.asarray(t1, dtype=np.float64) + np.asarray(t2, dtype=np.float64)
+    x = -L1 * np.sin(a) - L2 * np.sin(b)
+    z = -L1 * np.cos(a) - L2 * np.cos(b)
+    jac = np.empty(a.shape + (2, 2))
+    jac[..., 0, 0] = -L1 * np.cos(a) - L2 * np.cos(b)
+    jac[..., 0, 1] = -L2 * np.cos(b)
+    jac[..., 1, 0] = L1 * np.sin(a) + L2 * np.sin(b)
+    jac[..., 1, 1] = L2 * np.sin(b)
+    return x, z, jac
+
+
+def cartesian_gains(spec: QuadrupedSpec, kp: float, kd: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal foot stiffness and damping (x, z) of the same size as a joint PD (kp, kd) at the stance pose.
+
+    A joint PD is the foot impedance ``J^-T K J^-1``; for a knee bent backwards it couples the two axes (a
+    vertical load pushes the foot fore-aft; with four such legs that is a net pitching moment). The diagonal
+    of that matrix at the foot straight below the hip, ``height`` down, keeps the stiffness and drops the
+    coupling.
+    """
+    t1, t2 = leg_ik(spec, np.zeros(()), np.full((), -float(height)))
+    jinv = np.linalg.inv(leg_fk(spec, t1, t2)[2])
+    return kp * np.diag(jinv.T @ jinv), kd * np.diag(jinv.T @ jinv)

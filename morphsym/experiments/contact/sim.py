@@ -1,9 +1,13 @@
 """A simulated contact dataset with the layout of Lin et al. (2021): 54 features, 150-step windows, 16 states.
 
-The bundled quadruped (:mod:`.quadruped`) is simulated in MuJoCo (2 ms steps, recorded at 100 Hz) under a
-joint PD controller tracking open-loop gait trajectories: each leg ``k`` follows a periodic foot path in its
-hip frame with phase ``phi_k = f t + offset_k``; the foot is in stance for ``phi mod 1 < duty`` (a straight
-sweep backwards) and swings otherwise (a raised arc forwards), with attitude feedback that levels the trunk.
+The bundled quadruped (:mod:`.quadruped`) is simulated in MuJoCo (2 ms steps, recorded at 100 Hz) on
+periodic gaits: each leg ``k`` has phase ``phi_k = f t + offset_k``; the foot is in stance for
+``phi mod 1 < duty`` (a sweep backwards, and sideways in a turn) and swings otherwise (a raised arc forwards).
+The legs are driven by a joint PD on the foot path with attitude feedback on the foot heights (the default; its
+hind feet carry more of the load in the bound, gallop and pronk: the front/hind imbalance of
+docs/experiment_contact.md) or, ``controller="balance"``, by the stance-force balance controller of
+:mod:`.balance` (the stance feet produce the body wrench that holds height, roll and pitch, ``tau = J^T F``;
+balanced, but not the default: see the docs).
 Gaits (phase offsets RF, LF, RH, LH; duty): walk, trot, pace, bound, pronk and a transverse gallop (which has a
 lead leg: it changes lead halfway through a recording, so a recording holds both chiralities). A recording
 varies the gait, the floor (friction: slippery below 0.45; ``softness``: the contact's solref time constant;
@@ -23,7 +27,8 @@ turning swapped, the stones at -y, the noise and bias the mirror images of the o
 gives exactly :func:`mirror_features` of the original's features and the mirrored labels (tested).
 
 Recordings are stored as NPZ (one per recording, keys as in the ``.mat`` files) plus ``manifest.json`` under
-a cache folder (default ``~/.cache/morphsym/contact_sim``) and reused while the configuration is unchanged.
+a cache folder (default ``~/.cache/morphsym/contact_sim``) and reused while the configuration and the simulator's
+source are unchanged.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ...io import load_npz, save_npz, write_json
+from . import balance
 from .loader import FEATURE_KEYS, ContactDataError, Recording
 from .quadruped import DEFAULT_SPEC, LEG_PREFIX, QuadrupedSpec, leg_ik, quadruped_mjcf, quadruped_urdf
 from .symmetry import LEG_NAMES, state_index
@@ -55,12 +61,16 @@ GAITS = {
 }
 #: gaits with a lead leg: the recording switches to the mirrored phases halfway (both chiralities)
 LEAD_CHANGE = ("gallop",)
-SIM_VERSION = 2
+SIM_VERSION = 3
 RECORD_HZ = 100
 ROLL_GAIN = 1.2
 PITCH_GAIN = 3.0
 ROLL_RATE_GAIN = 0.0
 PITCH_RATE_GAIN = 0.0
+#: seconds of gait before the first recorded sample (balance controller)
+WARMUP = 1.0
+#: swing height of the feet (m)
+SWING_LIFT = 0.06
 #: tangential speed (m/s) of the foot's contact point above which a touching foot slips (label 0)
 SLIP_SPEED = 0.1
 #: sensor noise (white, per sample at 100 Hz) per feature block: rad, rad/s, m/s^2, rad/s, m, m/s
@@ -189,7 +199,7 @@ def _foot_targets(cfg: SimRecordingConfig, t: float, offsets, duty, sides=None):
     stride = cfg.stride * (1.0 - turn * np.asarray(sides)) if sides is not None else cfg.stride
     half = stride / 2
     x = np.where(stance, half - stride * s, -half + stride * (0.5 - 0.5 * np.cos(np.pi * s)))
-    lift = 0.06  # a 5 cm walk swing let the hind feet scuff the ground (and touch longer than the front ones)
+    lift = SWING_LIFT  # a 5 cm walk swing let the hind feet scuff the ground (and touch longer than the front ones)
     z = np.where(stance, -cfg.height, -cfg.height + lift * np.sin(np.pi * s))
     return x, z, stance
 
@@ -228,11 +238,19 @@ def _sensor_noise(cfg: SimRecordingConfig, n: int) -> np.ndarray:
     return mirror_features(noise) if cfg.mirrored else noise
 
 
+#: leg controllers: "joint_pd" (joint PD on the gait's joint targets, attitude feedback on the foot heights) and
+#: "balance" (stance-force balance controller and Cartesian swing PD, :mod:`.balance`)
+CONTROLLERS = ("joint_pd", "balance")
+
+
 def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SPEC, kp: float = 100.0,
-                       kd: float = 2.5, timestep: float = 0.002) -> Recording:
+                       kd: float = 2.5, timestep: float = 0.002, controller: str = "joint_pd") -> Recording:
     """Simulate one recording; returns a :class:`Recording` with features [q, qd, acc, gyro, p, v] and
-    static-friction contact labels."""
+    static-friction contact labels. ``controller``: one of :data:`CONTROLLERS`."""
     import mujoco
+
+    if controller not in CONTROLLERS:
+        raise ContactDataError(f"unknown leg controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
 
     model = mujoco.MjModel.from_xml_string(quadruped_mjcf(spec, cfg.friction, timestep,
                                                           soft_timeconst=cfg.softness, stones=_stones(cfg),
@@ -254,6 +272,13 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     sides = np.array([spec.side(leg) for leg in LEG_NAMES])
     fronts = np.array([1.0 if leg[1] == "F" else -1.0 for leg in LEG_NAMES])
     free = not cfg.air
+    speed = cfg.stride * cfg.frequency / duty  # the stance sweep's speed
+    omega = balance.turn_rate(spec, speed, -cfg.turn if cfg.mirrored else cfg.turn)  # the strides' yaw rate
+    if controller == "balance":
+        x_hips = np.array([spec.leg_origin(leg)[0] for leg in LEG_NAMES])
+        ctrl = balance.BalanceController(model, spec, height=cfg.height, speed=speed, omega=omega, kp=kp, kd=kd,
+                                         sigma=balance.support_fraction(GAITS[cfg.gait][0], duty),
+                                         swing_lift=SWING_LIFT, free=free)
 
     # start standing (on an uneven floor: above its highest point)
     t1, t2 = leg_ik(spec, np.zeros(4), np.full(4, -cfg.height))
@@ -265,35 +290,33 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     mujoco.mj_forward(model, data)
 
     sub = int(round(1.0 / (RECORD_HZ * timestep)))
-    settle = int(1.0 / timestep)
+    # 1 s standing (the gait's foot path blended in over its second half); under the balance controller the gait
+    # then runs WARMUP seconds before the first recorded sample (its first steps from rest are not steady: a pace
+    # rolls 30 degrees)
+    stand = int(1.0 / timestep)
+    settle = stand + (int(round(WARMUP / timestep)) if controller == "balance" else 0)
     n_rec = int(cfg.duration * RECORD_HZ)
-    rows, contacts, touches = [], [], []
+    rows, contacts, touches, yaw_rates = [], [], [], []
     prev_p = None
     step = falls = 0
     # slowly varying perturbations (smooth random walk) of the feet's fore-aft offset, height and abduction
     wobble = np.zeros(3)
     while len(rows) < n_rec:
-        t = max(0.0, (step - settle) * timestep)
-        blend = min(1.0, max(0.0, (step - settle / 2) / (settle / 2)))
+        t = (max(step, stand) - settle) * timestep  # the gait's clock: 0 at the first recorded sample
+        blend = min(1.0, max(0.0, (step - stand / 2) / (stand / 2)))
         if step % sub == 0:
             wobble = 0.98 * wobble + 0.02 * rng.normal(0.0, 1.0, 3)
         x, z, _ = _foot_targets(cfg, t, _offsets(cfg, t), duty, sides)
         x, z = blend * (x + 0.01 * wobble[0]), blend * z + (1 - blend) * (-cfg.height)
         z = z + 0.01 * wobble[1]
-        # attitude feedback: lower the legs on the side/end that is high, keeping the trunk level
-        if free:  # the current attitude (xmat is that of the previous step's forward pass)
-            w, qx, qy, qz = data.qpos[3:7]
-            roll = np.arctan2(2 * (w * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-            pitch = np.arcsin(np.clip(2 * (w * qy - qz * qx), -1, 1))
+        if controller == "balance":
+            phase = (cfg.frequency * t + _offsets(cfg, t)) % 1.0
+            stance = (phase < duty) | (blend < 1)
+            swing_s = np.clip((phase - duty) / (1.0 - duty), 0.0, 1.0)
+            y = blend * balance.lateral_sweep(phase, duty, cfg.frequency, omega, x_hips)
+            tau = ctrl.torques(data, x, y, z, stance, swing_s, blend, wobble)
         else:
-            roll = pitch = 0.0
-        wx, wy = data.sensordata[gyro_adr], data.sensordata[gyro_adr + 1]
-        z = z + (ROLL_GAIN * roll + ROLL_RATE_GAIN * wx) * sides * spec.hip_y \
-            - (PITCH_GAIN * pitch + PITCH_RATE_GAIN * wy) * fronts * spec.hip_x
-        t1, t2 = leg_ik(spec, x, z)
-        abd = 0.03 * wobble[2] * sides
-        q_des = np.stack([abd, t1, t2], axis=1).reshape(-1)
-        tau = kp * (q_des - data.qpos[qadr]) - kd * data.qvel[dadr]
+            tau = _joint_pd_torques(data, spec, x, z, sides, fronts, wobble, free, gyro_adr, qadr, dadr, kp, kd)
         data.ctrl[act] = np.clip(tau, -spec.torque_limit, spec.torque_limit)
         mujoco.mj_step(model, data)
         step += 1
@@ -310,6 +333,7 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
         row = np.concatenate([data.qpos[qadr], data.qvel[dadr], data.sensordata[acc_adr:acc_adr + 3],
                               data.sensordata[gyro_adr:gyro_adr + 3], p.reshape(-1), v.reshape(-1)])
         rows.append(row)
+        yaw_rates.append(data.sensordata[gyro_adr + 2])
         touch, slip = _foot_contacts(model, data, foot_geom, floor)
         touches.append(touch)
         contacts.append(touch & (slip < SLIP_SPEED))
@@ -326,8 +350,28 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     meta = {"falls": falls, "contact_rate": contacts.mean(0).round(3).tolist(),
             "touch_rate": touches.mean(0).round(3).tolist(),
             "slip_rate": (touches.astype(bool) & ~contacts.astype(bool)).mean(0).round(3).tolist(),
-            "state_freq": state_frequencies(state_index(contacts)).round(4).tolist()}
+            "state_freq": state_frequencies(state_index(contacts)).round(4).tolist(),
+            "yaw_rate": round(float(np.mean(yaw_rates)), 3), "turn_rate": round(omega if free else 0.0, 3)}
     return Recording(cfg.name, feats.astype(np.float32), contacts, meta=meta)
+
+
+def _joint_pd_torques(data, spec, x, z, sides, fronts, wobble, free, gyro_adr, qadr, dadr, kp, kd):
+    """Joint PD on the joint targets of the feet's (x, z), with attitude feedback on the foot heights."""
+    # attitude feedback: lower the legs on the side/end that is high, keeping the trunk level
+    if free:  # the current attitude (xmat is that of the previous step's forward pass)
+        w, qx, qy, qz = data.qpos[3:7]
+        roll = np.arctan2(2 * (w * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+        pitch = np.arcsin(np.clip(2 * (w * qy - qz * qx), -1, 1))
+    else:
+        roll = pitch = 0.0
+    wx, wy = data.sensordata[gyro_adr], data.sensordata[gyro_adr + 1]
+    z = z + (ROLL_GAIN * roll + ROLL_RATE_GAIN * wx) * sides * spec.hip_y \
+        - (PITCH_GAIN * pitch + PITCH_RATE_GAIN * wy) * fronts * spec.hip_x
+    t1, t2 = leg_ik(spec, x, z)
+    abd = 0.03 * wobble[2] * sides
+    q_des = np.stack([abd, t1, t2], axis=1).reshape(-1)
+    tau = kp * (q_des - data.qpos[qadr]) - kd * data.qvel[dadr]
+    return tau
 
 
 def _foot_contacts(model, data, foot_geom, floor, min_force: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
@@ -357,16 +401,32 @@ def _foot_contacts(model, data, foot_geom, floor, min_force: float = 1.0) -> tup
     return touch, slip
 
 
-def _config_hash(configs, spec) -> str:
-    blob = json.dumps({"v": SIM_VERSION, "spec": asdict(spec), "recs": [asdict(c) for c in configs]},
-                      sort_keys=True)
+#: the simulator's source files: their content is part of the cache key
+SIMULATOR_SOURCES = (Path(__file__), Path(balance.__file__), Path(quadruped_mjcf.__code__.co_filename))
+
+
+def _simulator_digest() -> str:
+    """Digest of the simulator itself (:data:`SIMULATOR_SOURCES` and MuJoCo's version): a changed simulator gives
+    a new cache key."""
+    import mujoco
+
+    h = hashlib.sha256(mujoco.__version__.encode())
+    for path in SIMULATOR_SOURCES:
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _config_hash(configs, spec, controller: str = "joint_pd") -> str:
+    blob = json.dumps({"v": SIM_VERSION, "sim": _simulator_digest(), "spec": asdict(spec), "controller": controller,
+                       "recs": [asdict(c) for c in configs]}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_RECORDINGS,
                          spec: QuadrupedSpec = DEFAULT_SPEC, duration: float | None = None,
-                         progress: bool = True, force: bool = False) -> Path:
+                         progress: bool = True, force: bool = False, controller: str = "joint_pd") -> Path:
     """Simulate ``configs`` into ``out_dir`` (NPZ per recording + manifest.json + model files); cached.
+    ``controller``: the leg controller of :func:`simulate_recording` (part of the cache key).
 
     Without ``out_dir`` the folder is ``~/.cache/morphsym/contact_sim/<config hash>``; an existing folder whose
     manifest has the same configuration hash is reused as is. Returns the folder.
@@ -379,7 +439,9 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
         configs = tuple(SimRecordingConfig(**{**asdict(c), "duration": float(duration)}) for c in configs)
     if not configs:
         raise ContactDataError("no recordings to simulate")
-    key = _config_hash(configs, spec)
+    if controller not in CONTROLLERS:
+        raise ContactDataError(f"unknown leg controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
+    key = _config_hash(configs, spec, controller)
     out = Path(out_dir) if out_dir is not None else default_cache_dir() / key
     manifest = out / "manifest.json"
     if not force and manifest.is_file():
@@ -394,7 +456,7 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
     names = [c.name for c in configs]
     stats = {}
     for cfg in tqdm(configs, desc="simulating recordings", disable=not progress):
-        rec = simulate_recording(cfg, spec)
+        rec = simulate_recording(cfg, spec, controller=controller)
         stats[cfg.name] = rec.meta
         f = rec.features.astype(np.float64)
         cols = {}
@@ -410,7 +472,8 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
             raise ContactDataError("a simulated dataset needs at least 2 recordings (train and test)")
         k = max(1, (2 * len(names)) // 3)
         train, test = names[:k], names[k:]
-    write_json(manifest, {"config_hash": key, "record_hz": RECORD_HZ, "recordings": [asdict(c) for c in configs],
+    write_json(manifest, {"config_hash": key, "record_hz": RECORD_HZ, "controller": controller,
+                          "recordings": [asdict(c) for c in configs],
                           "train": train, "test": test, "spec": asdict(spec), "stats": stats})
     return out
 
