@@ -218,3 +218,25 @@ def test_dense_reps_beyond_the_orbit_layer_guard():
     lay = IsotypicLinear(a, b)
     assert lay.num_params == hom_dim(a, b) == 40 * 8 * 2
     assert _rel_equiv_error(lay, a, b, torch.randn(4, a.dim)) < 1e-5
+
+
+def test_double_model_is_equivariant_to_float64_precision():
+    """Q and the endomorphism bases are re-cast from their float64 source on .double() (they were kept at their
+    float32 rounding: equivariance 4e-8 - 1.5e-7 in float64), also after a float16 round trip."""
+    from morphsym.nn import make_emlp
+    from morphsym.reps import dense
+
+    C3 = cyclic(3)
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    V = dense(C3, {C3.names[1]: np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])})
+    g = torch.as_tensor(V.matrix(1))
+    for moves in (("double",), ("half", "double"), ("to64",)):
+        torch.manual_seed(0)
+        model = make_emlp(V, V, 2, 1, basis="isotypic")
+        for m in moves:
+            model = model.to(torch.float64) if m == "to64" else getattr(model, m)()
+        x = torch.randn(64, 3, dtype=torch.float64)
+        err = (model(x @ g.T) - model(x) @ g.T).abs().max().item()
+        assert err < 1e-12, (moves, err)
+        for name, buf in model.named_buffers():
+            assert buf.dtype == torch.float64, name

@@ -30,6 +30,7 @@ from ..irreps import real_irreps
 from ..reps import Rep, hom_dim, regular
 from . import init as _init
 from .basis import check_same_group
+from .constants import ExactConstantsMixin
 from .fingerprint import FingerprintMixin
 from .inputs import EquivariantShapeError, check_input
 from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
@@ -62,7 +63,7 @@ def _period_dim(rep: Rep) -> int:
     return rep.dim if cs is None else cs[0].dim
 
 
-class IsotypicLinear(FingerprintMixin, nn.Module):
+class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
     """y = W x + b with W rho_in(g) = rho_out(g) W, computed as per-irrep block products.
 
     Same function class and parameter count as :class:`~morphsym.nn.EquivariantLinear` (dim Hom_G(in, out)
@@ -98,8 +99,7 @@ class IsotypicLinear(FingerprintMixin, nn.Module):
                 if pos_in >= 0:
                     self.register_parameter(f"block_{i}", nn.Parameter(torch.empty(T, Kout, Kin)))
                     if T > 1:
-                        E = torch.as_tensor(irreps[i].endomorphisms, dtype=torch.get_default_dtype())
-                        self.register_buffer(f"endo_{i}", E, persistent=False)
+                        self.register_constant(f"endo_{i}", irreps[i].endomorphisms)
         triv = [K for i, _, _, _, _, K in self._maps if irreps[i].is_trivial]
         self.bias = nn.Parameter(torch.zeros(triv[0])) if bias and triv else None
         self.num_params = sum(T * Kin * Kout for _, pin, _, T, Kin, Kout in self._maps if pin >= 0)

@@ -18,11 +18,12 @@ from torch import nn
 
 from ..irreps import isotypic_decomposition
 from ..reps import Rep
+from .constants import ExactConstantsMixin
 
 __all__ = ["SchurMap", "block_maps", "block_products"]
 
 
-class _Layout(nn.Module):
+class _Layout(ExactConstantsMixin, nn.Module):
     """The change of basis of one rep and its internal tensor layout.
 
     ``copies`` layout (rep = copies(sigma, k), sigma of dim p): internal tensors are (p, batch, k), and
@@ -39,7 +40,7 @@ class _Layout(nn.Module):
         loc = dec.local if self.copies else dec
         self.k = dec.n_copies
         self.p = dec.period
-        self.register_buffer("Q", torch.as_tensor(loc.local_Q, dtype=torch.get_default_dtype()), persistent=False)
+        self.register_constant("Q", loc.local_Q)
         self.slabs = [(ir.index, ir.dim, int(m), int(o), int(K)) for (ir, m, o), K in
                       zip(loc.components(), [K for K in dec.multiplicities if K])]
         self.decomposition = dec
@@ -137,7 +138,7 @@ def block_products(lin: _Layout, lout: _Layout, maps, irreps, h: torch.Tensor, b
     return lout.from_iso(outs)
 
 
-class SchurMap(nn.Module):
+class SchurMap(ExactConstantsMixin, nn.Module):
     """y = W x + b for any orthogonal reps, W and b given by flat orthonormal coefficients (no parameters here).
 
     ``num_params`` = dim Hom_G(in, out) = sum_psi T_psi K_in K_out; ``bias_size`` = multiplicity of the trivial
@@ -158,8 +159,7 @@ class SchurMap(nn.Module):
             self._slices.append((i, o, T, Kout, Kin, 1.0 / math.sqrt(d)))
             o += T * Kout * Kin
             if T > 1:
-                self.register_buffer(f"endo_{i}", torch.as_tensor(self.irreps[i].endomorphisms,
-                                                                  dtype=torch.get_default_dtype()), persistent=False)
+                self.register_constant(f"endo_{i}", self.irreps[i].endomorphisms)
         self.num_params = o
         triv = [K for i, _, _, _, _, K in self.maps if self.irreps[i].is_trivial]
         self.bias_size = triv[0] if triv else 0
