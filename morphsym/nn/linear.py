@@ -24,6 +24,8 @@ from ..reps import Rep, hom_dim
 from ..workers import adaptive_threads, worker_pool
 from . import init as _init
 from .basis import BasisError, check_same_group, coordinate_orbit_basis, copy_blocks, lift_plan, orbit_basis
+from .blocklift import block_lift_buffers, block_lift_plan, block_lifted_linear, register_block_lift
+from .blocklift import transpose_add as _transpose_add
 from .fingerprint import FingerprintMixin
 from .inputs import EquivariantInputError, EquivariantShapeError, check_input
 from .memory import check_fits, format_bytes
@@ -40,6 +42,10 @@ __all__ = ["EquivariantLinear", "EquivariantShapeError", "EquivariantInputError"
 #: output-side lift scaled poorly over threads when first measured under load, hence its large factor.
 LIFT_ROWS_FACTOR = 1.0
 OUT_LIFT_FACTOR = 4.0
+#: block lift (:mod:`morphsym.nn.blocklift`): values it gathers count BLOCK_GATHER_FACTOR times (forward gather,
+#: backward fold); a multiply-add counts 1 / MACS_PER_VALUE of a value touched.
+BLOCK_GATHER_FACTOR = 2.0
+MACS_PER_VALUE = 64.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
@@ -138,17 +144,6 @@ class _LiftedLinear(torch.autograd.Function):
             gx = gz.index_select(1, fold).view(N, d_out, -1).sum(1)
         gb = gy.sum(0) if ctx.needs_input_grad[2] else None
         return gx, gc, gb, None, None, None, None, None
-
-
-def _transpose_add(y: torch.Tensor, bias: torch.Tensor | None, k_out: int, d: int) -> torch.Tensor:
-    """(N, d, k_out) -> (N, k_out * d) in output order (a * d + h), adding the bias in the same pass."""
-    N = y.shape[0]
-    yt = y.transpose(1, 2)
-    if bias is None:
-        return yt.reshape(N, k_out * d)
-    out = y.new_empty((N, k_out, d))
-    torch.add(yt, bias.view(k_out, d), out=out)
-    return out.view(N, k_out * d)
 
 
 class _OutputLiftedLinear(torch.autograd.Function):
@@ -377,6 +372,8 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
                                                       "out_back", "out_sigma", "out_sigma_back"))):
             if b is not None:
                 total += b.numel() * b.element_size()
+        if getattr(self, "_block", None) is not None:
+            total += sum(b.numel() * b.element_size() for b in block_lift_buffers(self, self._block))
         return total + (self.schur.stored_bytes() if self.schur is not None else 0)
 
     @property
@@ -412,9 +409,21 @@ class EquivariantLinear(_EquivariantMap):
                           ("out_sigma", None if plan is None else plan.out_sigma),
                           ("out_sigma_back", None if plan is None else plan.out_sigma_back)):
             self.register_buffer(name, None if arr is None else torch.from_numpy(arr.copy()), persistent=False)
+        self._block = block_lift_plan(in_rep, out_rep) if self._signed and big and plan is None else None
+        if self._block is not None:
+            register_block_lift(self, self._block)
 
     def _train_path(self, rows: int) -> str:
-        """"gather", "lift" or "out_lift": the cheapest by values touched (see LIFT_ROWS_FACTOR)."""
+        """"gather", "lift", "out_lift" or "block": the cheapest by values touched (see LIFT_ROWS_FACTOR).
+
+        The block lift (:mod:`morphsym.nn.blocklift`, only where the lift does not apply) also does fewer
+        multiply-adds than the dense product; each is counted as 1 / MACS_PER_VALUE of a value touched.
+        """
+        if self._block is not None and rows > 0:
+            m, n = self.out_features, self.in_features
+            block = rows * (BLOCK_GATHER_FACTOR * self._block.gathered_per_row + self._block.macs_per_row / MACS_PER_VALUE)
+            gather = LIFT_ROWS_FACTOR * m * n + rows * m * n / MACS_PER_VALUE
+            return "block" if block <= gather else "gather"
         if self._lift is None or rows <= 0:
             return "gather"
         m, n = self.out_features, self.in_features
@@ -430,12 +439,14 @@ class EquivariantLinear(_EquivariantMap):
             y = self.schur(x.reshape(rows, self.in_features), self.coefficients,
                            self.bias_coefficients)  # block products, no W formed
             return y.reshape(x.shape[:-1] + (self.out_features,))
-        path = self._train_path(rows) if self._lift is not None and (
+        path = self._train_path(rows) if (self._lift is not None or self._block is not None) and (
             self.training or torch.is_grad_enabled()) else "gather"
         if path != "gather":
             c, b = self.coefficients, self._expand_bias()
             x2 = x.reshape(rows, self.in_features)
-            if path == "lift":
+            if path == "block":
+                y = block_lifted_linear(x2, c, b, self._block, self)
+            elif path == "lift":
                 y = _LiftedLinear.apply(x2, c, b, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
             else:
                 y = _OutputLiftedLinear.apply(x2, c, b, self.out_gather, self.out_back, self.out_sigma,
