@@ -421,7 +421,8 @@ class EquivariantLinear(_EquivariantMap):
         """
         if self._block is not None and rows > 0:
             m, n = self.out_features, self.in_features
-            block = rows * (BLOCK_GATHER_FACTOR * self._block.gathered_per_row + self._block.macs_per_row / MACS_PER_VALUE)
+            plan = self._block
+            block = rows * (BLOCK_GATHER_FACTOR * plan.gathered_per_row + plan.macs_per_row / MACS_PER_VALUE)
             gather = LIFT_ROWS_FACTOR * m * n + rows * m * n / MACS_PER_VALUE
             return "block" if block <= gather else "gather"
         if self._lift is None or rows <= 0:
