@@ -76,7 +76,8 @@ def _swap_negate(G):
 
 
 def test_block_path_layouts(monkeypatch):
-    """Each plan feature once: two slabs, missing rows (index_add), signs, repeats, columns fed twice."""
+    """Each plan feature at least once: several slabs, rows no slab meets, padded gathers, x columns read
+    several times, slabs of several orbits, signs, an orbit repeated within a row."""
     monkeypatch.setattr(lin_mod, "LIFT_MIN_ENTRIES", 0)
     _, V = vector_rep("D4")
     _, P = vector_rep("D4", pseudo=True)
@@ -88,6 +89,9 @@ def test_block_path_layouts(monkeypatch):
         "D4 vector -> pseudo-vector": (V * 4, P * 3),  # z -> z is forced to zero: row 2 meets no orbit
         "K4 regular -> trivial": (reps.regular(K4) * 3, reps.trivial(K4) * 4),  # one orbit 4 times in a row
         "C2 swap-negate -> trivial": (sn * 3, reps.trivial(C2) * 2),  # repeated orbit with both signs
+        # (a a a a b): one row, two orbits (q = 2), the second padded to the first's 4 repeats
+        "K4 regular + trivial -> trivial": (reps.direct_sum(reps.regular(K4), reps.trivial(K4)) * 3,
+                                            reps.trivial(K4) * 2),
         # (a, -a, b): each x column feeds three Z entries, in two slabs
         "C2 trivial -> swap-negate + trivial": (reps.trivial(C2) * 3, reps.direct_sum(sn, reps.trivial(C2)) * 2),
     }
@@ -95,9 +99,11 @@ def test_block_path_layouts(monkeypatch):
     for label, (in_rep, out_rep) in cases.items():
         plan = block_lift_plan(in_rep, out_rep)
         assert plan is not None, label
-        features = {"slabs": len(plan.slabs) > 1, "rows": not plan.rows_cover, "fold": plan.fold_width > 1,
+        used = np.concatenate([s.cols[s.cols < plan.d_in] for s in plan.slabs])
+        features = {"slabs": len(plan.slabs) > 1, "rows": not plan.rows_cover, "pad": plan.pad,
+                    "shared": np.bincount(used).max() > 1, "q": any(s.q > 1 for s in plan.slabs),
                     "signs": any(s.sign is not None for s in plan.slabs),
-                    "repeats": any(s.index.shape[0] > 1 for s in plan.slabs)}
+                    "repeats": any(s.cols.shape[0] > 1 for s in plan.slabs)}
         seen |= {k for k, v in features.items() if v}
         layer = EquivariantLinear(in_rep, out_rep).double()
         assert layer._block is not None, label
@@ -113,7 +119,7 @@ def test_block_path_layouts(monkeypatch):
                                     .pow(2).sum(), layer.coefficients)[0]
         g_blk = torch.autograd.grad(layer(xc).pow(2).sum(), layer.coefficients)[0]
         assert torch.allclose(g_ref, g_blk, rtol=0, atol=1e-11 * max(1.0, float(g_ref.abs().max())))
-    assert seen == {"slabs", "rows", "signs", "repeats", "fold"}
+    assert seen == {"slabs", "rows", "pad", "shared", "q", "signs", "repeats"}
 
 
 @pytest.mark.parametrize("pseudo", [False, True])
@@ -143,7 +149,7 @@ def test_d4_vector_layer_trains_on_block_path(pseudo):
     with torch.no_grad():  # eval keeps the cached expanded weight
         assert torch.allclose(layer(x), y_ref.detach(), atol=1e-5)
     names = {n for n, _ in layer.named_buffers()}
-    assert "block_fold" in names and not any(n.startswith("block_") for n in layer.state_dict())
+    assert "block_cols0" in names and not any(n.startswith("block_") for n in layer.state_dict())
     plan_bytes = sum(b.numel() * b.element_size() for n, b in layer.named_buffers() if n.startswith("block_"))
     assert layer.stored_bytes() >= layer.basis_index.numel() * 4 + plan_bytes > layer.basis_index.numel() * 4
 

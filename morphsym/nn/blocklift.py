@@ -32,18 +32,19 @@ __all__ = ["BlockLiftPlan", "block_lift_plan", "block_lifted_linear", "register_
 
 @dataclass
 class BlockSlab:
-    """One representative row's part: rows H (small rows met), q orbits, coefficient offset, gathers."""
+    """One representative row's part: small rows H it meets, its q orbits, and the gathers of Z from x."""
 
     rows: np.ndarray  # (|H|,) int64 small rows that meet an orbit of this slab
     start: int  # first small orbit of the slab (its coefficients: columns start*k_in .. (start+q)*k_in)
     q: int  # orbits in the slab
-    index: np.ndarray  # (c, |H| k_in q) int32 into x's columns; n = the appended zero column
-    sign: np.ndarray | None  # (c, |H| k_in q) float32 +-1 (0 where padded), None when all +1
+    cols: np.ndarray  # (c, |H| q) int64 small columns j, (h, t') row-major; d_in = a zero column (padding)
+    sign: np.ndarray | None  # (c, |H| q) float32 +-1 (0 where padded), None when all +1
 
 
 @dataclass
 class BlockLiftPlan:
-    """Index plan of the block-lifted product (module docstring); ``fold`` sums dL/dZ back onto x's columns."""
+    """Index plan of the block-lifted product (module docstring). x is handled as x^T (N, d_in, k_in), so each
+    gather copies whole k_in-long rows and the index tensors have only |H| q entries per slab."""
 
     d_out: int
     d_in: int
@@ -51,10 +52,7 @@ class BlockLiftPlan:
     k_in: int
     r: int  # orbits of the small basis
     slabs: list[BlockSlab]
-    fold: np.ndarray  # (n * f,) int64 into the concatenated signed dL/dZ (+ a zero column at the end)
-    fold_width: int  # f: the most Z entries any x column feeds
-    pad: bool  # some gather reads the zero column appended to x
-    fold_pad: bool  # some fold entry reads the zero column appended to dL/dZ
+    pad: bool  # some gather reads the zero column
     rows_cover: bool  # the slabs' rows, in order, are 0 .. d_out - 1 (assemble by concatenation)
     macs_per_row: int  # multiply-adds per input row (sum_rho |H| k_in q k_out)
     gathered_per_row: int  # values gathered per input row (sum_rho c |H| k_in q)
@@ -82,50 +80,32 @@ def block_lift_plan(in_rep: Rep, out_rep: Rep) -> BlockLiftPlan | None:
     rep_row = first // d_in
     if np.any(np.diff(rep_row) < 0):  # the tiled numbering needs orbits numbered in representative order
         return None
-    n = k_in * d_in
-    slabs, positions, offset = [], [], 0
+    slabs = []
     for rho in np.unique(rep_row):
         orbits = np.flatnonzero(rep_row == rho)
         start, q = int(orbits[0]), int(orbits.size)
         in_slab = (t >= start) & (t < start + q)
         rows = np.flatnonzero(in_slab.any(axis=1))
-        per = np.zeros((rows.size, q), np.int64)  # entries of each (row, orbit) pair
+        entries = [[[] for _ in range(q)] for _ in rows]  # (j, sign) of each (row, orbit) pair
         for hi, h in enumerate(rows):
-            np.add.at(per[hi], t[h, in_slab[h]] - start, 1)
-        c = int(per.max())
-        idx = np.full((c, rows.size, k_in, q), n, np.int64)
-        sgn = np.zeros((c, rows.size, k_in, q), np.float32)
-        for hi, h in enumerate(rows):
-            fill = np.zeros(q, np.int64)
             for j in np.flatnonzero(in_slab[h]):
-                tt = t[h, j] - start
-                idx[fill[tt], hi, :, tt] = np.arange(k_in) * d_in + j
-                sgn[fill[tt], hi, :, tt] = -1.0 if neg[h, j] else 1.0
-                fill[tt] += 1
-        idx, sgn = idx.reshape(c, -1), sgn.reshape(c, -1)
-        used = idx < n
-        all_plus = bool(np.all(sgn[used] == 1.0))
-        slabs.append(BlockSlab(rows, start, q, idx.astype(np.int32), None if all_plus else sgn))
-        for ci in range(c):
-            ok = np.flatnonzero(used[ci])
-            positions.append((idx[ci, ok], offset + ok))
-            offset += idx.shape[1]
-    cols = np.concatenate([p[0] for p in positions])
-    pos = np.concatenate([p[1] for p in positions])
-    order = np.argsort(cols, kind="stable")
-    cols, pos = cols[order], pos[order]
-    count = np.bincount(cols, minlength=n)
-    f = max(int(count.max()), 1)
-    fold = np.full((n, f), offset, np.int64)  # offset = the zero column after the concatenated dL/dZ
-    rank = np.arange(cols.size) - np.repeat(np.cumsum(count) - count, count)
-    fold[cols, rank] = pos
-    pad = any(bool(np.any(s.index == n)) for s in slabs)
+                entries[hi][t[h, j] - start].append((j, -1.0 if neg[h, j] else 1.0))
+        c = max(len(e) for row in entries for e in row)
+        cols = np.full((c, rows.size, q), d_in, np.int64)
+        sgn = np.zeros((c, rows.size, q), np.float32)
+        for hi in range(rows.size):
+            for tt in range(q):
+                for ci, (j, sj) in enumerate(entries[hi][tt]):
+                    cols[ci, hi, tt], sgn[ci, hi, tt] = j, sj
+        cols, sgn = cols.reshape(c, -1), sgn.reshape(c, -1)
+        all_plus = bool(np.all(sgn[cols < d_in] == 1.0))
+        slabs.append(BlockSlab(rows, start, q, cols, None if all_plus else sgn))
+    pad = any(bool(np.any(s.cols == d_in)) for s in slabs)
     row_seq = np.concatenate([s.rows for s in slabs])
     macs = sum(s.rows.size * k_in * s.q * k_out for s in slabs)
-    gathered = sum(s.index.size for s in slabs)
-    return BlockLiftPlan(d_out, d_in, k_out, k_in, r, slabs, fold.reshape(-1).astype(np.int32), f, pad,
-                         bool(np.any(count < f)), bool(np.array_equal(row_seq, np.arange(d_out))), int(macs),
-                         int(gathered))
+    gathered = sum(s.cols.size * k_in for s in slabs)
+    return BlockLiftPlan(d_out, d_in, k_out, k_in, r, slabs, pad, bool(np.array_equal(row_seq, np.arange(d_out))),
+                         int(macs), int(gathered))
 
 
 def transpose_add(y: torch.Tensor, bias: torch.Tensor | None, k_out: int, d: int) -> torch.Tensor:
@@ -143,43 +123,52 @@ def register_block_lift(module: torch.nn.Module, plan: BlockLiftPlan) -> None:
     """Register the plan's index tensors on ``module`` as non-persistent ``block_*`` buffers (they follow .to())."""
     for i, s in enumerate(plan.slabs):
         module.register_buffer(f"block_rows{i}", torch.from_numpy(s.rows.copy()), persistent=False)
-        module.register_buffer(f"block_index{i}", torch.from_numpy(s.index.copy()), persistent=False)
+        module.register_buffer(f"block_cols{i}", torch.from_numpy(s.cols.copy()), persistent=False)
         module.register_buffer(f"block_sign{i}", None if s.sign is None else torch.from_numpy(s.sign.copy()),
                                persistent=False)
-    module.register_buffer("block_fold", torch.from_numpy(plan.fold.copy()), persistent=False)
 
 
 def block_lift_buffers(module: torch.nn.Module, plan: BlockLiftPlan) -> list[torch.Tensor]:
     """The ``block_*`` buffers :func:`register_block_lift` put on ``module`` (None entries left out)."""
-    names = [f"block_{k}{i}" for i in range(len(plan.slabs)) for k in ("rows", "index", "sign")] + ["block_fold"]
+    names = [f"block_{k}{i}" for i in range(len(plan.slabs)) for k in ("rows", "cols", "sign")]
     return [b for b in (getattr(module, k) for k in names) if b is not None]
 
 
-def _gather(x_ext: torch.Tensor, index: torch.Tensor, sign: torch.Tensor | None) -> torch.Tensor:
-    """sum_c sign[c] * x_ext[:, index[c]] (N, P)."""
-    z = x_ext.index_select(1, index[0])
+def _gather(xt: torch.Tensor, cols: torch.Tensor, sign: torch.Tensor | None) -> torch.Tensor:
+    """sum_c sign[c] * xt[:, cols[c], :] (N, |H| q, k_in), whole k_in-long rows at a time."""
+    z = xt.index_select(1, cols[0])
     if sign is not None:
-        z.mul_(sign[0])
-    for ci in range(1, index.shape[0]):
-        zc = x_ext.index_select(1, index[ci])
-        z.add_(zc.mul_(sign[ci]) if sign is not None else zc)
+        z.mul_(sign[0].view(-1, 1))
+    for ci in range(1, cols.shape[0]):
+        zc = xt.index_select(1, cols[ci])
+        z.add_(zc.mul_(sign[ci].view(-1, 1)) if sign is not None else zc)
     return z
 
 
+def _slab_coefficients(cv: torch.Tensor, s: BlockSlab, k_in: int) -> torch.Tensor:
+    """C_rho (k_out, q k_in) in (t', b) column order, the order of Z's columns (a copy only when q > 1)."""
+    cs = cv[:, s.start * k_in:(s.start + s.q) * k_in]
+    return cs if s.q == 1 else cs.reshape(cs.shape[0], k_in, s.q).transpose(1, 2).reshape(cs.shape[0], -1)
+
+
 class _BlockLiftedLinear(torch.autograd.Function):
-    """y = x W^T + b by a :class:`BlockLiftPlan` (module docstring); backward: two matmuls per slab, one gather."""
+    """y = x W^T + b by a :class:`BlockLiftPlan` (module docstring); backward: two matmuls per slab."""
 
     @staticmethod
-    def forward(ctx, x, coeffs, bias, plan: BlockLiftPlan, rows, index, sign, fold):
+    def forward(ctx, x, coeffs, bias, plan: BlockLiftPlan, rows, cols, sign):
         N = x.shape[0]
-        k_in, k_out, r = plan.k_in, plan.k_out, plan.r
-        x_ext = torch.cat([x, x.new_zeros((N, 1))], 1) if plan.pad else x
-        cv = coeffs.view(k_out, k_in * r)
+        k_in, k_out, d_in = plan.k_in, plan.k_out, plan.d_in
+        x3t = x.view(N, k_in, d_in).transpose(1, 2)
+        if plan.pad:
+            xt = x.new_zeros((N, d_in + 1, k_in))
+            xt[:, :d_in].copy_(x3t)
+        else:
+            xt = x3t.contiguous()
+        cv = coeffs.view(k_out, k_in * plan.r)
         zs, parts = [], []
-        for s, idx, sg in zip(plan.slabs, index, sign):
-            z = _gather(x_ext, idx, sg).view(N * s.rows.size, k_in * s.q)
-            cs = cv[:, s.start * k_in:(s.start + s.q) * k_in]
-            parts.append((z @ cs.t()).view(N, s.rows.size, k_out))
+        for s, cl, sg in zip(plan.slabs, cols, sign):
+            z = _gather(xt, cl, sg).view(N * s.rows.size, s.q * k_in)
+            parts.append((z @ _slab_coefficients(cv, s, k_in).t()).view(N, s.rows.size, k_out))
             zs.append(z)
         if plan.rows_cover:
             y3 = torch.cat(parts, 1) if len(parts) > 1 else parts[0]
@@ -187,7 +176,8 @@ class _BlockLiftedLinear(torch.autograd.Function):
             y3 = x.new_zeros((N, plan.d_out, k_out))
             for rw, p in zip(rows, parts):
                 y3.index_add_(1, rw, p)
-        ctx.save_for_backward(cv, fold, *zs, *rows, *(sg if sg is not None else fold.new_empty(0) for sg in sign))
+        empty = cv.new_empty(0)
+        ctx.save_for_backward(cv, *zs, *rows, *cols, *(empty if sg is None else sg for sg in sign))
         ctx.plan = plan
         return transpose_add(y3, bias, k_out, plan.d_out)
 
@@ -196,15 +186,16 @@ class _BlockLiftedLinear(torch.autograd.Function):
     def backward(ctx, gy):
         plan = ctx.plan
         k = len(plan.slabs)
-        cv, fold, *rest = ctx.saved_tensors
-        zs, rows, signs = rest[:k], rest[k:2 * k], rest[2 * k:]
+        cv, *rest = ctx.saved_tensors
+        zs, rows, cols, signs = rest[:k], rest[k:2 * k], rest[2 * k:3 * k], rest[3 * k:]
         N = gy.shape[0]
-        k_in, k_out, n = plan.k_in, plan.k_out, plan.k_in * plan.d_in
+        k_in, k_out, d_in = plan.k_in, plan.k_out, plan.d_in
         gY = gy.reshape(N, k_out, plan.d_out).transpose(1, 2).contiguous()
         need_x, need_c = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        gcs, gzs = [], []
+        gcs = []
+        gxt = gy.new_zeros((N, d_in + int(plan.pad), k_in)) if need_x else None
         h0 = 0
-        for s, z, rw, sg in zip(plan.slabs, zs, rows, signs):
+        for s, z, rw, cl, sg in zip(plan.slabs, zs, rows, cols, signs):
             nh = s.rows.size
             if plan.rows_cover:
                 g = gY[:, h0:h0 + nh].reshape(N * nh, k_out)
@@ -212,26 +203,20 @@ class _BlockLiftedLinear(torch.autograd.Function):
             else:
                 g = gY.index_select(1, rw).view(N * nh, k_out)
             if need_c:  # the slabs partition the coefficient columns in order
-                gcs.append(g.t() @ z)
+                gc = g.t() @ z
+                gcs.append(gc if s.q == 1 else gc.view(k_out, s.q, k_in).transpose(1, 2).reshape(k_out, -1))
             if need_x:
-                gz = (g @ cv[:, s.start * k_in:(s.start + s.q) * k_in]).view(N, -1)
-                if sg.numel():
-                    gzs.extend(gz * sg[ci] for ci in range(sg.shape[0]))
-                else:
-                    gzs.extend([gz] * s.index.shape[0])
+                gz = (g @ _slab_coefficients(cv, s, k_in)).view(N, nh * s.q, k_in)
+                for ci in range(cl.shape[0]):
+                    gxt.index_add_(1, cl[ci], gz * sg[ci].view(-1, 1) if sg.numel() else gz)
         gx = None
         if need_x:
-            if plan.fold_pad:
-                gzs.append(gy.new_zeros((N, 1)))
-            gcat = torch.cat(gzs, 1) if len(gzs) > 1 else gzs[0]
-            gx = gcat.index_select(1, fold)
-            if plan.fold_width > 1:
-                gx = gx.view(N, n, plan.fold_width).sum(2)
+            gx = gxt[:, :d_in].transpose(1, 2).reshape(N, k_in * d_in)
         gc = None
         if need_c:
             gc = (torch.cat(gcs, 1) if len(gcs) > 1 else gcs[0]).reshape(-1)
         gb = gy.sum(0) if ctx.needs_input_grad[2] else None
-        return gx, gc, gb, None, None, None, None, None
+        return gx, gc, gb, None, None, None, None
 
 
 def block_lifted_linear(x: torch.Tensor, coeffs: torch.Tensor, bias: torch.Tensor | None, plan: BlockLiftPlan,
@@ -240,6 +225,6 @@ def block_lifted_linear(x: torch.Tensor, coeffs: torch.Tensor, bias: torch.Tenso
     buffers :func:`register_block_lift` put on ``module``."""
     k = range(len(plan.slabs))
     rows = tuple(getattr(module, f"block_rows{i}") for i in k)
-    index = tuple(getattr(module, f"block_index{i}") for i in k)
+    cols = tuple(getattr(module, f"block_cols{i}") for i in k)
     sign = tuple(getattr(module, f"block_sign{i}") for i in k)
-    return _BlockLiftedLinear.apply(x, coeffs, bias, plan, rows, index, sign, module.block_fold)
+    return _BlockLiftedLinear.apply(x, coeffs, bias, plan, rows, cols, sign)
