@@ -3,8 +3,10 @@
 ``EquivariantLinear(in_rep, out_rep)`` is a drop-in for ``torch.nn.Linear(in_rep.dim, out_rep.dim)`` on the
 last dimension. Its weight is W = sum_k c_k B_k with B the +-1 orbit basis of :mod:`morphsym.nn.basis`,
 expanded by one gather from ``ext = [c, -c, 0]`` through a single int32 index buffer (4 bytes per weight
-entry; unused parts of ext are left out); the backward is one index_add, split over threads on CPU. The
-bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Any other orthogonal rep goes through the
+entry; unused parts of ext are left out); the backward is one index_add, split over threads on CPU. Wide
+layers between copies of small blocks train without forming W: the lift (:class:`~morphsym.nn.basis.LiftPlan`)
+or the block lift (:mod:`morphsym.nn.blocklift`), picked by a cost model (:meth:`EquivariantLinear._train_path`).
+The bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Any other orthogonal rep goes through the
 isotypic (Schur) basis (:class:`~morphsym.nn.schur.SchurMap`): the coefficients are the Schur blocks in an
 orthonormal parameterization, O(r + p^2) memory, no dense nullspace. The state dict carries a fingerprint of
 the group and reps (:mod:`morphsym.nn.fingerprint`); layers that would not fit in memory are refused before
