@@ -192,7 +192,7 @@ class _BlockLiftedLinear(torch.autograd.Function):
         k_in, k_out, d_in = plan.k_in, plan.k_out, plan.d_in
         gY = gy.reshape(N, k_out, plan.d_out).transpose(1, 2).contiguous()
         need_x, need_c = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        gcs = []
+        gc = cv.new_empty(cv.shape) if need_c else None  # slabs write their columns in place (no concatenation)
         gxt = gy.new_zeros((N, d_in + int(plan.pad), k_in)) if need_x else None
         h0 = 0
         for s, z, rw, cl, sg in zip(plan.slabs, zs, rows, cols, signs):
@@ -202,9 +202,12 @@ class _BlockLiftedLinear(torch.autograd.Function):
                 h0 += nh
             else:
                 g = gY.index_select(1, rw).view(N * nh, k_out)
-            if need_c:  # the slabs partition the coefficient columns in order
-                gc = g.t() @ z
-                gcs.append(gc if s.q == 1 else gc.view(k_out, s.q, k_in).transpose(1, 2).reshape(k_out, -1))
+            if need_c:  # the slabs partition the coefficient columns
+                slab = gc[:, s.start * k_in:(s.start + s.q) * k_in]
+                if s.q == 1:
+                    torch.mm(g.t(), z, out=slab)
+                else:
+                    slab.view(k_out, k_in, s.q).copy_((g.t() @ z).view(k_out, s.q, k_in).transpose(1, 2))
             if need_x:
                 gz = (g @ _slab_coefficients(cv, s, k_in)).view(N, nh * s.q, k_in)
                 for ci in range(cl.shape[0]):
@@ -212,11 +215,8 @@ class _BlockLiftedLinear(torch.autograd.Function):
         gx = None
         if need_x:
             gx = gxt[:, :d_in].transpose(1, 2).reshape(N, k_in * d_in)
-        gc = None
-        if need_c:
-            gc = (torch.cat(gcs, 1) if len(gcs) > 1 else gcs[0]).reshape(-1)
         gb = gy.sum(0) if ctx.needs_input_grad[2] else None
-        return gx, gc, gb, None, None, None, None
+        return gx, None if gc is None else gc.view(-1), gb, None, None, None, None
 
 
 def block_lifted_linear(x: torch.Tensor, coeffs: torch.Tensor, bias: torch.Tensor | None, plan: BlockLiftPlan,
