@@ -160,8 +160,9 @@ class _BlockLiftedLinear(torch.autograd.Function):
         k_in, k_out, d_in = plan.k_in, plan.k_out, plan.d_in
         x3t = x.view(N, k_in, d_in).transpose(1, 2)
         if plan.pad:
-            xt = x.new_zeros((N, d_in + 1, k_in))
+            xt = x.new_empty((N, d_in + 1, k_in))
             xt[:, :d_in].copy_(x3t)
+            xt[:, d_in].zero_()
         else:
             xt = x3t.contiguous()
         cv = coeffs.view(k_out, k_in * plan.r)
