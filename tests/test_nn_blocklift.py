@@ -161,3 +161,17 @@ def test_block_plan_absent_where_the_lift_or_nothing_applies():
     assert block_lift_plan(R, R) is None  # one copy each: the untiled basis
     chi = sign_characters(G)[-1]
     assert block_lift_plan(reps.trivial(G) * 4, sign_rep(G, chi) * 4) is None  # every entry forced to zero
+
+
+def test_block_path_cost_model():
+    """Block where it saves multiply-adds and gathers about the input once; gather where it reads x many times."""
+    G = groups.klein4()
+    R = reps.regular(G)
+    chars = sign_characters(G)
+    assert EquivariantLinear(R * 512, reps.trivial(G) * 256)._train_path(256) == "block"  # 1/4 of the MACs
+    six = reps.direct_sum(*(sign_rep(G, chars[i % len(chars)]) for i in range(6)))  # 6 different 1-d blocks, k_out 1
+    wide = EquivariantLinear(R * 4096, six)  # like a wide EMLP's output layer
+    plan = wide._block
+    assert plan is not None and plan.gathered_per_row == 6 * R.dim * 4096  # each output row reads all of x
+    assert all(wide._train_path(n) == "gather" for n in (1, 256, 4096))
+    assert wide._train_path(0) == "gather"
