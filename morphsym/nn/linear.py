@@ -45,7 +45,10 @@ __all__ = ["EquivariantLinear", "EquivariantShapeError", "EquivariantInputError"
 LIFT_ROWS_FACTOR = 1.0
 OUT_LIFT_FACTOR = 4.0
 #: block lift (:mod:`morphsym.nn.blocklift`): values it gathers count BLOCK_GATHER_FACTOR times (forward gather,
-#: backward fold); a multiply-add counts 1 / MACS_PER_VALUE of a value touched.
+#: backward index_add); a multiply-add counts 1 / MACS_PER_VALUE of a value touched. Set from forced-path timings
+#: on the loaded 2-core machine (load 8-9, fwd+bwd, batch 1-4096): the block path was 2-10x faster for D4 vectors
+#: (300 and 700 copies) and K4 regular -> trivial, and 4-10x slower for a 16384 -> 6 EMLP output layer, whose
+#: gathers read the input 6 times; the model picks accordingly. Closer cases are within the machine's noise.
 BLOCK_GATHER_FACTOR = 2.0
 MACS_PER_VALUE = 64.0
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
