@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import morphsym.observables  # noqa: F401  (installs Robot.observation, used below)
 from morphsym import groups, reps
 from morphsym.nn import EMLP, EquivariantConv1d, EquivariantLinear, build_model, make_emlp
 
