@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .memory import check_memory
+
 __all__ = [
     "GroupError",
     "GroupElement",
@@ -31,10 +33,41 @@ __all__ = [
 ]
 
 DEFAULT_MAX_ORDER = 4096
+#: closure tolerances outside this range merge distinct elements (too large) or split equal ones (too small)
+ATOL_RANGE = (1e-12, 1e-3)
 
 
 class GroupError(ValueError):
     """Raised when generators do not define a finite group (or a table is not a group)."""
+
+
+def _integer(value, what: str, minimum: int) -> int:
+    """``value`` as an int >= minimum: an integer or an integral float; a bool, 2.5, NaN or "3" is refused (never
+    truncated)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)) \
+            or value != value or (isinstance(value, (float, np.floating)) and not float(value).is_integer()):
+        raise GroupError(f"{what} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise GroupError(f"{what} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_table_fits(n: int, what: str) -> None:
+    """Refuse (``MemoryLimitError``, a ValueError) an order-n group whose int64 Cayley table and the checks'
+    temporaries (about four n x n arrays) will not fit in memory, before anything is allocated."""
+    check_memory(f"{what} (order {n:,})", 4 * 8 * n * n, "an int64 Cayley table and its check temporaries",
+                 "use a smaller group")
+
+
+def _int_table(table) -> np.ndarray:
+    """A Cayley table as int64; float entries must be integral (0.9 is refused, never truncated to 0)."""
+    raw = np.asarray(table)
+    if raw.dtype.kind == "b" or raw.dtype.kind not in "iuf":
+        raise GroupError(f"Cayley table entries must be integer element indices, got dtype {raw.dtype}")
+    if raw.dtype.kind == "f" and raw.size and not (np.all(np.isfinite(raw)) and np.array_equal(raw, np.round(raw))):
+        raise GroupError("Cayley table entries must be integer element indices, got non-integral or non-finite "
+                         "floats")
+    return np.array(raw, dtype=np.int64)  # a private copy: it is made read-only below
 
 
 @dataclass(frozen=True)
@@ -57,6 +90,8 @@ class GroupElement:
         return self.group.elements[int(self.group.inverse_index[self.index])]
 
     def __pow__(self, k: int) -> GroupElement:
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+            raise GroupError(f"a group element's power must be an integer, got {k!r}")
         out = self.group.identity
         base = self if k >= 0 else self.inverse()
         for _ in range(abs(int(k))):
@@ -100,8 +135,8 @@ class FiniteGroup:
 
     def __init__(self, table, names: Sequence[str] | None = None, generators: Sequence[int] = (),
                  name: str | None = None, realization: np.ndarray | None = None):
-        table = np.array(table, dtype=np.int64)  # a private copy: it is made read-only below
-        n = table.shape[0]
+        table = _int_table(table)
+        n = table.shape[0] if table.ndim else 0
         if table.ndim != 2 or table.shape != (n, n) or n == 0:
             raise GroupError(f"Cayley table must be square and non-empty, got shape {table.shape}")
         if table.min() < 0 or table.max() >= n:
@@ -123,7 +158,10 @@ class FiniteGroup:
         if len(set(self.names)) != n:
             raise GroupError(f"element names must be distinct, got {self.names}")
         self._fingerprint = _structure_fingerprint(table, self.names)
-        self.generator_indices = [int(g) for g in generators]
+        self.generator_indices = [_integer(g, "generator index", 0) for g in generators]
+        bad = [g for g in self.generator_indices if g >= n]
+        if bad:
+            raise GroupError(f"generator index {bad[0]} out of range for a group of order {n}")
         if not self.generator_indices and n > 1:
             self.generator_indices = _greedy_generators(table)
         self._build_words()
@@ -476,6 +514,12 @@ def closure(generators: Sequence, names: Sequence[str] | None = None, *, max_ord
     """
     if len(generators) == 0:
         raise GroupError("need at least one generator")
+    max_order = _integer(max_order, "max_order", 1)
+    lo, hi = ATOL_RANGE
+    if isinstance(atol, bool) or not isinstance(atol, (int, float, np.integer, np.floating)) or \
+            not lo <= atol <= hi:
+        raise GroupError(f"atol must be a number in [{lo:g}, {hi:g}] (larger merges distinct elements, smaller "
+                         f"splits equal ones), got {atol!r}")
     gens = [_normalize(g) for g in generators]
     dims = {A.shape[0] + len(p) for A, p, _ in gens}
     if len(dims) != 1:
@@ -558,9 +602,8 @@ def from_generators(generators: Sequence, names: Sequence[str] | None = None, *,
 # ------------------------------------------------------------------ named groups
 def cyclic(n: int) -> FiniteGroup:
     """The cyclic group C_n = <r | r^n = e>; element k is r^k."""
-    if int(n) < 1:
-        raise GroupError(f"cyclic group order must be >= 1, got {n}")
-    n = int(n)
+    n = _integer(n, "cyclic group order", 1)
+    _check_table_fits(n, f"cyclic group C{n}")
     table = (np.arange(n)[:, None] + np.arange(n)[None, :]) % n
     names = ["e", "r"] + [f"r^{k}" for k in range(2, n)]
     return FiniteGroup(table, names[:n], [1] if n > 1 else [], name=f"C{n}")
@@ -571,19 +614,13 @@ def dihedral(n: int) -> FiniteGroup:
 
     Element index k is r^k and n + k is s r^k, with s r s = r^-1. D_2 is isomorphic to K4.
     """
-    n = int(n)
-    if n < 1:
-        raise GroupError(f"dihedral group needs n >= 1, got {n}")
-
-    def mul(a, b):
-        fa, ka = divmod(a, n)
-        fb, kb = divmod(b, n)
-        # (s^fa r^ka)(s^fb r^kb) = s^(fa+fb) r^((-1)^fb ka + kb)
-        k = ((-ka if fb else ka) + kb) % n
-        return ((fa + fb) % 2) * n + k
-
+    n = _integer(n, "dihedral group n", 1)
     N = 2 * n
-    table = np.array([[mul(a, b) for b in range(N)] for a in range(N)], dtype=np.int64)
+    _check_table_fits(N, f"dihedral group D{n}")
+    f, k = np.divmod(np.arange(N), n)
+    fa, ka, fb, kb = f[:, None], k[:, None], f[None, :], k[None, :]
+    # (s^fa r^ka)(s^fb r^kb) = s^(fa+fb) r^((-1)^fb ka + kb)
+    table = ((fa + fb) % 2) * n + (np.where(fb == 1, -ka, ka) + kb) % n
     rn = ["e", "r"] + [f"r^{k}" for k in range(2, n)]
     sn = ["s"] + [f"s*{x}" for x in rn[1:]]
     gens = [1, n] if n > 1 else [n]
@@ -599,6 +636,7 @@ def klein4() -> FiniteGroup:
 def direct_product(G: FiniteGroup, H: FiniteGroup) -> FiniteGroup:
     """G x H; element (g, h) has index g * |H| + h and name ``"(g,h)"``."""
     ng, nh = len(G), len(H)
+    _check_table_fits(ng * nh, f"{G.name}x{H.name}")
     gi, hi = np.divmod(np.arange(ng * nh), nh)
     table = G.table[gi[:, None], gi[None, :]] * nh + H.table[hi[:, None], hi[None, :]]
     names = [f"({G.names[a]},{H.names[b]})" for a, b in zip(gi, hi)]

@@ -162,26 +162,45 @@ class Rep:
 
     # ---------------------------------------------------------------- checks
     def _check(self, atol: float) -> None:
+        """rho(e) = I, rho(a g) = rho(a) rho(g) for every a and generator g, and rho(g) orthogonal for each generator g.
+
+        Checking the generators suffices (by induction on word length, rho(a w g) = rho(a w) rho(g) = rho(a) rho(w g)):
+        O(|G| |gens| d^3) time and O(|G| d^2) memory instead of O(|G|^2 d^2) for all pairs. Orthogonal generators
+        make every rho(g) orthogonal, which the layers, projections and decompositions assume (rho(g)^-1 = rho(g)^T).
+        """
         G = self.group
         n = len(G)
+        gens = G.generator_indices
+        rows = np.arange(n)
         if self.is_signed_perm:
             if not (np.array_equal(self.perms[0], np.arange(self.dim)) and np.all(self.signs[0] == 1)):
                 raise RepError("rho(e) is not the identity")
             P, S = self.perms, self.signs.astype(np.int64)
-            # composed[a, b, i] = P[b, P[a, i]]
-            comp = P[np.arange(n)[None, :, None], P[:, None, :]]
-            comp_s = S[:, None, :] * S[np.arange(n)[None, :, None], P[:, None, :]]
-            bad = np.any(comp != P[G.table], axis=2) | np.any(comp_s != S[G.table], axis=2)
-        else:
-            M = self._matrices
-            if not np.allclose(M[0], np.eye(self.dim), atol=atol):
-                raise RepError("rho(e) is not the identity")
-            prod = np.einsum("aij,bjk->abik", M, M)
-            bad = ~np.all(np.isclose(prod, M[G.table], atol=atol), axis=(2, 3))
-        if bad.any():
-            a, b = np.argwhere(bad)[0]
-            raise RepError(f"not a homomorphism: rho({G.names[a]}) rho({G.names[b]}) != "
-                           f"rho({G.names[G.table[a, b]]})")
+            for g in gens:
+                # rho(a) rho(g): perm P[g][P[a]], signs S[a] * S[g][P[a]]
+                target = G.table[rows, g]
+                bad = np.any(P[g][P] != P[target], axis=1) | np.any(S * S[g][P] != S[target], axis=1)
+                if bad.any():
+                    a = int(np.argmax(bad))
+                    raise RepError(f"not a homomorphism: rho({G.names[a]}) rho({G.names[g]}) != "
+                                   f"rho({G.names[target[a]]})")
+            return
+        M = self._matrices
+        if not np.allclose(M[0], np.eye(self.dim), atol=atol):
+            raise RepError("rho(e) is not the identity")
+        eye = np.eye(self.dim)
+        for g in gens:
+            dev = float(np.max(np.abs(M[g] @ M[g].T - eye))) if self.dim else 0.0
+            if not dev <= atol:
+                raise RepError(f"rho({G.names[g]}) is not orthogonal (max |rho rho^T - I| = {dev:.2g} > {atol:g}); "
+                               "morphsym needs orthogonal representations (rho(g)^-1 = rho(g)^T): change the basis "
+                               "to an orthonormal one")
+            target = G.table[rows, g]
+            bad = ~np.all(np.isclose(M @ M[g], M[target], atol=atol), axis=(1, 2))
+            if bad.any():
+                a = int(np.argmax(bad))
+                raise RepError(f"not a homomorphism: rho({G.names[a]}) rho({G.names[g]}) != "
+                               f"rho({G.names[target[a]]})")
 
     # ---------------------------------------------------------------- properties
     @property
