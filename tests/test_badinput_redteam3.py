@@ -8,6 +8,8 @@ Expected values are derived independently (dense matrices, group orders from the
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -135,3 +137,84 @@ def test_rep_check_memory_grows_with_the_group_not_its_square():
     finally:
         tracemalloc.stop()
     assert not rep.is_signed_perm and peak < 40 * 2 ** 20, peak
+
+
+# ------------------------------------------------------------------ saved-model files
+def _rotation_model(cls):
+    from morphsym.nn import EMLP, IsotypicEMLP  # noqa: F401
+
+    C3 = groups.cyclic(3)
+    return cls(reps.dense(C3, {"r": _rotation(3)}), reps.regular(C3), 2, 1)
+
+
+@pytest.mark.parametrize("kind", ["emlp", "isotypic"])
+def test_model_with_dense_reps_round_trips(kind, tmp_path):
+    """save_model of a model on a rotation rep raised AttributeError ('function' object has no attribute
+    'tolist': rep.matrices is a method)."""
+    from morphsym.nn import EMLP, IsotypicEMLP
+    from morphsym.nn.export import load_model, save_model
+
+    torch.manual_seed(0)
+    model = _rotation_model(EMLP if kind == "emlp" else IsotypicEMLP).eval()
+    save_model(model, tmp_path / "m.pt")
+    back = load_model(tmp_path / "m.pt")
+    x = torch.randn(4, 2)
+    assert torch.equal(back(x), model(x))
+    assert np.allclose(back.in_rep.matrix(1), _rotation(3))
+
+
+def _tampered(tmp_path, name, edit_spec=None, edit_state=None):
+    import json
+
+    from morphsym.nn import EMLP
+    from morphsym.nn.export import save_model
+
+    G = groups.klein4()
+    r = reps.signed_perm(G, {"a": ([1, 0, 2], [1, 1, -1]), "b": ([0, 1, 2], [-1, -1, 1])})
+    save_model(EMLP(r, r, 2, 1), tmp_path / "ok.pt")
+    good = torch.load(tmp_path / "ok.pt", weights_only=True)
+    spec, state = json.loads(good["spec"]), dict(good["state_dict"])
+    if edit_spec:
+        edit_spec(spec)
+    if edit_state:
+        edit_state(state)
+    path = tmp_path / f"{name}.pt"
+    torch.save({**good, "spec": json.dumps(spec), "state_dict": state}, path)
+    return path
+
+
+def _first_float(state):
+    return next(k for k, v in state.items() if v.is_floating_point())
+
+
+MODEL_FILE_CASES = [
+    ("int-weights", None, lambda s: s.update({_first_float(s): (s[_first_float(s)] * 100).long()}),
+     "has dtype torch.int64, the model needs real floating point"),
+    ("bool-weights", None, lambda s: s.update({_first_float(s): s[_first_float(s)] > 0}), "has dtype torch.bool"),
+    ("complex-weights", None, lambda s: s.update({_first_float(s): s[_first_float(s)] * (1 + 1j)}),
+     "has dtype torch.complex"),
+    ("float-table", lambda sp: sp["group"].update(table=(np.array(sp["group"]["table"]) + 0.4).tolist()), None,
+     "Cayley table entries must be integer element indices"),
+    ("generator-out-of-range", lambda sp: sp["group"].update(generators=[7]), None, "generator index 7 out of range"),
+    ("generator-float", lambda sp: sp["group"].update(generators=[1.7, 2.2]), None, "generator index must be an integer"),
+    ("names-a-string", lambda sp: sp["group"].update(names="eabc"), None, "'names' and 'generators' must be lists"),
+    ("dim-lie", lambda sp: sp["in_rep"].update(dim=7), None, "says dim 7 but its matrices act on R^3"),
+]
+
+
+@pytest.mark.parametrize("case, edit_spec, edit_state, message", MODEL_FILE_CASES, ids=[c[0] for c in MODEL_FILE_CASES])
+def test_tampered_model_file_is_one_named_line(case, edit_spec, edit_state, message, tmp_path, capsys):
+    """Before: int/bool/complex weights were cast (truncated) and loaded, a fractional table or generator was
+    truncated and loaded, an out-of-range generator raised IndexError, a names string was split into
+    characters (an error without the file's name), and a wrong 'dim' was ignored."""
+    from morphsym.cli.main import main
+    from morphsym.nn.export import ModelFileError, load_model
+
+    path = _tampered(tmp_path, case, edit_spec, edit_state)
+    with pytest.raises(ModelFileError, match=re.escape(message)) as info:
+        load_model(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    assert main(["export", str(path), "--torchscript", str(tmp_path / "m.ts")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error: ") and message in err and "Traceback" not in err
+    assert not (tmp_path / "m.ts").exists()

@@ -127,11 +127,15 @@ def _group_from_dict(d) -> FiniteGroup:
     if not isinstance(table, list) or not 0 < len(table) <= MAX_GROUP_ORDER:
         raise ModelFileError(f"spec group table must be a list of 1..{MAX_GROUP_ORDER} rows")
     try:
-        arr = np.asarray(table, dtype=np.int64)
+        arr = np.asarray(table)  # FiniteGroup refuses non-integral entries (never truncated)
+        if arr.dtype.kind not in "iuf":
+            raise TypeError
     except (ValueError, TypeError, OverflowError):
         raise ModelFileError("spec group table is not a square integer array") from None
-    return FiniteGroup(arr, [str(n) for n in d["names"]], [int(g) for g in d.get("generators", [])],
-                       name=str(d.get("name") or "") or None)
+    names, gens = d["names"], d.get("generators", [])
+    if not isinstance(names, list) or not isinstance(gens, list):
+        raise ModelFileError("spec group 'names' and 'generators' must be lists")
+    return FiniteGroup(arr, [str(n) for n in names], gens, name=str(d.get("name") or "") or None)
 
 
 def rep_to_dict(rep: Rep) -> dict:
@@ -140,7 +144,7 @@ def rep_to_dict(rep: Rep) -> dict:
     if rep.is_signed_perm:
         d.update(perms=rep.perms.tolist(), signs=rep.signs.astype(int).tolist())
     else:
-        d["matrices"] = rep.matrices.tolist()
+        d["matrices"] = rep.matrices().tolist()
     return d
 
 
@@ -153,14 +157,20 @@ def rep_from_dict(d, group: FiniteGroup) -> Rep:
         raise ModelFileError(f"spec rep dim must be an integer in 1..65536, got {dim!r}")
     try:
         if "perms" in d:
-            return Rep(group, perms=np.asarray(d["perms"], dtype=np.int64), signs=np.asarray(d["signs"], np.int64),
-                       name=d.get("name"))
-        mats = np.asarray(d["matrices"], dtype=np.float64)
+            rep = Rep(group, perms=np.asarray(d["perms"], dtype=np.int64), signs=np.asarray(d["signs"], np.int64),
+                      name=d.get("name"))
+        else:
+            mats = np.asarray(d["matrices"], dtype=np.float64)
+            if not np.all(np.isfinite(mats)):
+                raise ModelFileError(f"spec rep {d.get('name')!r} has non-finite matrices")
+            rep = Rep(group, matrices=mats, name=d.get("name"))
     except (KeyError, ValueError, TypeError, OverflowError) as exc:
+        if isinstance(exc, ModelFileError):
+            raise
         raise ModelFileError(f"spec rep {d.get('name')!r} is malformed ({exc})") from None
-    if not np.all(np.isfinite(mats)):
-        raise ModelFileError(f"spec rep {d.get('name')!r} has non-finite matrices")
-    return Rep(group, matrices=mats, name=d.get("name"))
+    if rep.dim != dim:
+        raise ModelFileError(f"spec rep {d.get('name')!r} says dim {dim} but its matrices act on R^{rep.dim}")
+    return rep
 
 
 def model_spec(model: nn.Module) -> dict:
@@ -269,7 +279,14 @@ def load_model(path, map_location="cpu") -> nn.Module:
         if tuple(state[k].shape) != tuple(v.shape):
             raise ModelFileError(f"{path}: parameter {k!r} has shape {tuple(state[k].shape)}, the spec needs "
                                  f"{tuple(v.shape)}")
-    model.load_state_dict({k: t.to(expected[k].dtype) for k, t in state.items()})
+        got = state[k].dtype
+        if v.is_floating_point() and (not got.is_floating_point or got.is_complex):
+            raise ModelFileError(f"{path}: parameter {k!r} has dtype {got}, the model needs real floating point "
+                                 f"({v.dtype}); a cast would truncate or drop values")
+    try:
+        model.load_state_dict({k: t.to(expected[k].dtype) for k, t in state.items()})
+    except ValueError as exc:  # the fingerprint or a value check of the layers (StateDictMismatchError, ...)
+        raise ModelFileError(f"{path}: {str(exc).splitlines()[0]}") from None
     return model.eval()
 
 
