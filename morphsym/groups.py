@@ -55,8 +55,10 @@ def _integer(value, what: str, minimum: int) -> int:
 def _check_table_fits(n: int, what: str) -> None:
     """Refuse (``MemoryLimitError``, a ValueError) an order-n group whose int64 Cayley table and the checks'
     temporaries (about four n x n arrays) will not fit in memory, before anything is allocated."""
-    check_memory(f"{what} (order {n:,})", 4 * 8 * n * n, "an int64 Cayley table and its check temporaries",
-                 "use a smaller group")
+    need = 4 * 8 * n * n
+    if need > 1 << 26:  # small tables (order < 1448) are not worth reading /proc/meminfo for
+        check_memory(f"{what} (order {n:,})", need, "an int64 Cayley table and its check temporaries",
+                     "use a smaller group")
 
 
 def _int_table(table) -> np.ndarray:
