@@ -218,3 +218,48 @@ def test_tampered_model_file_is_one_named_line(case, edit_spec, edit_state, mess
     err = capsys.readouterr().err
     assert err.startswith("morphsym: error: ") and message in err and "Traceback" not in err
     assert not (tmp_path / "m.ts").exists()
+
+
+# ------------------------------------------------------------------ RL symmetry pieces
+def _regular_layout(G, kind):
+    from morphsym.observables.spec import Field
+    from morphsym.rl.layout import Layout
+
+    return Layout([Field("x", reps.regular(G))], G, None, kind)
+
+
+def test_mirror_loss_and_equivariance_check_refuse_layouts_of_different_groups():
+    """K4 and C4 both have 4 elements: element index 3 is 'ab' in one and 'r^3' in the other, and mirror_loss
+    used to return a number for the mixed pair."""
+    from morphsym.rl.augmentation import is_equivariant, mirror_loss
+    from morphsym.rl.layout import LayoutError
+
+    obs, act = _regular_layout(groups.klein4(), "observation"), _regular_layout(groups.cyclic(4), "action")
+    policy = torch.nn.Linear(4, 4)
+    with pytest.raises(LayoutError, match="layouts of different groups"):
+        mirror_loss(policy, torch.randn(3, 4), obs, act)
+    with pytest.raises(LayoutError, match="layouts of different groups"):
+        is_equivariant(policy, obs, act)
+
+
+def test_mirror_loss_refuses_policies_of_the_wrong_output_shape_and_empty_batches():
+    """A policy that pooled over the batch (shape (1, na)) gave a NaN loss with only a broadcasting warning, and an
+    empty batch gave NaN."""
+    from morphsym.rl.augmentation import is_equivariant, mirror_loss
+    from morphsym.rl.layout import LayoutError
+
+    G = groups.klein4()
+    obs, act = _regular_layout(G, "observation"), _regular_layout(G, "action")
+    policy = torch.nn.Linear(4, 4)
+    with pytest.raises(LayoutError, match=r"the policy returned shape \(1, 4\) for 12 stacked observations"):
+        mirror_loss(lambda x: policy(x).mean(0, keepdim=True), torch.randn(3, 4), obs, act)
+    with pytest.raises(LayoutError, match="at least one observation"):
+        mirror_loss(policy, torch.randn(0, 4), obs, act)
+    with pytest.raises(LayoutError, match="n .random observations. must be an integer >= 1"):
+        is_equivariant(policy, obs, act, n=0)
+    # a G-equivariant policy has zero mirror loss: a regular-rep EMLP (each output a function of its orbit)
+    from morphsym.nn import EMLP
+
+    emlp = EMLP(reps.regular(G), reps.regular(G), 2, 1)
+    assert float(mirror_loss(emlp, torch.randn(5, 4), obs, act)) < 1e-10
+    assert is_equivariant(emlp, obs, act).ok

@@ -115,12 +115,32 @@ def symmetry_augmentation(robot_or_symmetry, obs_layout, act_layout: Layout, *, 
     return SymmetryAugmentation(layouts, act_layout, elements)
 
 
+def _check_pair(obs_layout: Layout, out_layout: Layout, what: str) -> None:
+    """Both layouts must be Layouts of one group: element indices mean the same elements on both sides."""
+    for name, lay in (("obs_layout", obs_layout), (what, out_layout)):
+        if not isinstance(lay, Layout):
+            raise LayoutError(f"{name} must be a Layout, got {type(lay).__name__}")
+    if obs_layout.group != out_layout.group:
+        raise LayoutError(f"obs_layout and {what} are layouts of different groups ({obs_layout.group.name} and "
+                          f"{out_layout.group.name}): their Cayley tables or element names differ")
+
+
+def _check_output(y, rows: int, dim: int) -> None:
+    if not isinstance(y, torch.Tensor) or y.dim() != 2 or tuple(y.shape) != (rows, dim):
+        raise LayoutError(f"the policy returned shape {tuple(getattr(y, 'shape', ()))} for {rows} stacked "
+                               f"observations, expected ({rows}, {dim})")
+
+
 def mirror_loss(policy: Callable, obs: torch.Tensor, obs_layout: Layout, act_layout: Layout) -> torch.Tensor:
     """mean_g ||pi(g.o) - g.pi(o)||^2 / na over the non-identity elements (target g.pi(o) detached)."""
+    _check_pair(obs_layout, act_layout, "act_layout")
     G = obs_layout.group
     els = np.arange(len(G))
+    if isinstance(obs, torch.Tensor) and obs.dim() == 2 and obs.shape[0] == 0:
+        raise LayoutError("mirror_loss needs at least one observation (an empty batch has no mean)")
     a = policy(stack_orbit(obs, obs_layout, els))
     B = obs.shape[0]
+    _check_output(a, len(G) * B, act_layout.dim)
     target = stack_orbit(a[:B].detach(), act_layout, els)
     return torch.nn.functional.mse_loss(a[B:], target[B:])
 
@@ -154,15 +174,19 @@ def is_equivariant(policy: Callable, obs_layout: Layout, out_layout: Layout, obs
     ``out_layout`` may be an action Layout or an invariant one (a critic: ``trivial`` rep) built with
     :func:`value_layout`.
     """
+    _check_pair(obs_layout, out_layout, "out_layout")
     if obs is None:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise LayoutError(f"n (random observations) must be an integer >= 1, got {n!r}")
         gen = torch.Generator().manual_seed(seed)
         obs = torch.randn(n, obs_layout.dim, generator=gen)
+    elif isinstance(obs, torch.Tensor) and obs.dim() == 2 and obs.shape[0] == 0:
+        raise LayoutError("is_equivariant needs at least one observation")
     G = obs_layout.group
     els = np.arange(len(G))
     B = obs.shape[0]
     y = policy(stack_orbit(obs, obs_layout, els))
-    if y.dim() != 2 or y.shape[0] != len(G) * B or y.shape[1] != out_layout.dim:
-        raise LayoutError(f"the policy returned shape {tuple(y.shape)}, expected ({len(G) * B}, {out_layout.dim})")
+    _check_output(y, len(G) * B, out_layout.dim)
     target = stack_orbit(y[:B], out_layout, els).to(y.dtype)
     err = (y - target).reshape(len(G), B, -1).norm(dim=-1)
     scale = y[:B].norm(dim=-1).mean().clamp_min(1e-12)
