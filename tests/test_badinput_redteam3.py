@@ -263,3 +263,32 @@ def test_mirror_loss_refuses_policies_of_the_wrong_output_shape_and_empty_batche
     emlp = EMLP(reps.regular(G), reps.regular(G), 2, 1)
     assert float(mirror_loss(emlp, torch.randn(5, 4), obs, act)) < 1e-10
     assert is_equivariant(emlp, obs, act).ok
+
+
+# ------------------------------------------------------------------ devices
+@pytest.mark.parametrize("name", ["meta", torch.device("meta")])
+def test_meta_device_is_refused(name):
+    """The meta device holds no data: `bench layers --device meta` printed timings of nothing and
+    `experiment com --device meta` died in a traceback after building its dataset."""
+    from morphsym.experiments.common import choose_device
+
+    with pytest.raises(ValueError, match="holds no data"):
+        choose_device(name)
+
+
+def test_cuda_index_beyond_the_devices_is_refused(monkeypatch):
+    from morphsym.experiments.common import choose_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert choose_device("cuda:0") == torch.device("cuda:0")
+    with pytest.raises(ValueError, match=r"'cuda:1' requested but only 1 CUDA device"):
+        choose_device("cuda:1")
+
+
+def test_bench_on_the_meta_device_is_one_line(capsys):
+    from morphsym.cli.main import main
+
+    assert main(["bench", "layers", "--device", "meta", "--quick", "--no-timing", "--groups", "C2"]) == 2
+    out, err = capsys.readouterr()
+    assert err.startswith("morphsym: error: ") and "holds no data" in err and "Traceback" not in err

@@ -107,7 +107,7 @@ def seed_everything(seed: int, deterministic: bool = False) -> torch.Generator:
 def choose_device(name: str | torch.device | None = "auto") -> torch.device:
     """``"auto"`` picks CUDA, then MPS, then CPU; any other name is passed to ``torch.device`` and checked."""
     if isinstance(name, torch.device):
-        return name
+        name = str(name)
     if name in (None, "", "auto"):
         if torch.cuda.is_available():
             return torch.device("cuda")
@@ -119,8 +119,15 @@ def choose_device(name: str | torch.device | None = "auto") -> torch.device:
         dev = torch.device(name)
     except (RuntimeError, TypeError) as exc:
         raise ValueError(f"unknown device {name!r}: {exc}") from None
+    if dev.type == "meta":
+        raise ValueError(f"device {name!r} holds no data (every figure would be of nothing): use cpu, cuda or mps")
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {name!r} requested but CUDA is not available")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device {name!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist")
+    mps = getattr(torch.backends, "mps", None)
+    if dev.type == "mps" and not (mps is not None and mps.is_available()):
+        raise ValueError(f"device {name!r} requested but MPS is not available")
     return dev
 
 
