@@ -292,3 +292,39 @@ def test_bench_on_the_meta_device_is_one_line(capsys):
     assert main(["bench", "layers", "--device", "meta", "--quick", "--no-timing", "--groups", "C2"]) == 2
     out, err = capsys.readouterr()
     assert err.startswith("morphsym: error: ") and "holds no data" in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------ observables
+def _swap_rep():
+    """C2 swapping coordinates 0 and 1 and flipping coordinate 2."""
+    return reps.signed_perm(groups.cyclic(2), {"r": ([1, 0, 2], [1, 1, -1])})
+
+
+@pytest.mark.parametrize("state, match", [({"mean": [1.0, 0.0, 0.0], "scale": [1.0, 1.0, 1.0]}, "mean is not fixed"),
+                                          ({"mean": [0.0, 0.0, 0.5], "scale": [1.0, 1.0, 1.0]}, "mean is not fixed"),
+                                          ({"mean": [0.0, 0.0, 0.0], "scale": [1.0, 2.0, 1.0]},
+                                           r"scale differs within the coordinate block \[0, 1\]")])
+def test_standardizer_state_that_breaks_equivariance_is_refused(state, match):
+    """from_dict accepted any finite mean and positive scale: z(g.x) = rho(g) z(x) then failed silently (here
+    by 1 for the swapped pair)."""
+    from morphsym.observables import EquivariantStandardizer
+    from morphsym.observables.fields import ObservableError
+
+    rep = _swap_rep()
+    with pytest.raises(ObservableError, match=match):
+        EquivariantStandardizer.from_dict(rep, state)
+    # a fitted state round-trips and commutes with the action (checked against the dense matrix)
+    x = np.random.default_rng(0).normal(size=(50, 3)) + [3.0, -1.0, 2.0]
+    st = EquivariantStandardizer.from_dict(rep, EquivariantStandardizer(rep).fit(x).to_dict())
+    M = rep.matrix(1)
+    assert np.allclose(st.transform(x @ M.T), st.transform(x) @ M.T)
+
+
+def test_standardizer_fit_refuses_data_whose_variance_overflows():
+    """Values of 1e200 square to inf: the scale became inf and every transformed value 0 or NaN."""
+    from morphsym.observables import EquivariantStandardizer
+    from morphsym.observables.fields import ObservableError
+
+    x = np.array([[1e200, -1e200, 1.0], [-1e200, 1e200, 2.0]])
+    with pytest.raises(ObservableError, match="variance overflows"):
+        EquivariantStandardizer(_swap_rep()).fit(x)

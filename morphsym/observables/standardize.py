@@ -89,6 +89,31 @@ class EquivariantStandardizer:
         self.scale = None if scale is None else self._checked(scale, "scale")
         if self.scale is not None and not np.all(self.scale > 0):
             raise ObservableError("standardizer scale must be > 0 everywhere")
+        self._check_equivariant()
+
+    def _check_equivariant(self) -> None:
+        """Given statistics must keep z(g.x) = rho(g) z(x): g.mu = mu for every generator g and s constant on
+        each coordinate block (else the standardized data are no longer equivariant, without any error)."""
+        x0 = np.zeros(self.rep.dim) if self.offset is None else self.offset
+        if self.mean is not None:
+            tol = 1e-9 * (1.0 + float(np.max(np.abs(self.mean))) if self.rep.dim else 1.0)
+            for g in self.rep.group.generators:
+                moved = self.rep.apply(g, self.mean - x0) + x0
+                err = float(np.max(np.abs(moved - self.mean))) if self.rep.dim else 0.0
+                if err > tol:
+                    raise ObservableError(f"standardizer mean is not fixed by element {g.name!r} (|g.mu - mu| = "
+                                          f"{err:.3g}): the standardized data would not be equivariant")
+        if self.scale is not None and self.rep.dim:
+            lo = np.full(int(self.blocks.max()) + 1, np.inf)
+            hi = np.zeros_like(lo)
+            np.minimum.at(lo, self.blocks, self.scale)
+            np.maximum.at(hi, self.blocks, self.scale)
+            bad = np.flatnonzero(hi - lo > 1e-9 * hi)
+            if bad.size:
+                coords = np.flatnonzero(self.blocks == bad[0]).tolist()
+                raise ObservableError(f"standardizer scale differs within the coordinate block {coords[:8]} that "
+                                      f"the group mixes ({lo[bad[0]]:.6g} vs {hi[bad[0]]:.6g}): the standardized "
+                                      "data would not be equivariant")
 
     def _checked(self, values, what: str) -> np.ndarray:
         try:
@@ -121,6 +146,9 @@ class EquivariantStandardizer:
         block_var = np.bincount(self.blocks, weights=sq, minlength=n_blocks) / np.bincount(self.blocks,
                                                                                             minlength=n_blocks)
         block_scale = np.sqrt(block_var)
+        if not np.all(np.isfinite(block_scale)):
+            raise ObservableError("cannot fit a standardizer: the data's variance overflows float64 (values "
+                                  f"up to {float(np.max(np.abs(flat))):.3g})")
         block_scale[~(block_scale > 1e-12)] = 1.0  # constant blocks are left unscaled
         self.scale = block_scale[self.blocks]
         return self
