@@ -140,8 +140,9 @@ class EquivariantStandardizer:
         x0 = np.zeros(self.rep.dim) if self.offset is None else self.offset
         basis = invariant_basis(self.rep)
         centred = flat.mean(axis=0) - x0
-        self.mean = x0 + (basis @ (basis.T @ centred) if basis.shape[1] else 0.0)
-        sq = ((flat - self.mean) ** 2).mean(axis=0)
+        mean = x0 + (basis @ (basis.T @ centred) if basis.shape[1] else 0.0)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
+            sq = ((flat - mean) ** 2).mean(axis=0)
         n_blocks = int(self.blocks.max()) + 1 if self.rep.dim else 0
         block_var = np.bincount(self.blocks, weights=sq, minlength=n_blocks) / np.bincount(self.blocks,
                                                                                             minlength=n_blocks)
@@ -150,7 +151,7 @@ class EquivariantStandardizer:
             raise ObservableError("cannot fit a standardizer: the data's variance overflows float64 (values "
                                   f"up to {float(np.max(np.abs(flat))):.3g})")
         block_scale[~(block_scale > 1e-12)] = 1.0  # constant blocks are left unscaled
-        self.scale = block_scale[self.blocks]
+        self.mean, self.scale = mean, block_scale[self.blocks]
         return self
 
     def _params(self, like):
