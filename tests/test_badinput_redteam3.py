@@ -328,3 +328,34 @@ def test_standardizer_fit_refuses_data_whose_variance_overflows():
     x = np.array([[1e200, -1e200, 1.0], [-1e200, 1e200, 2.0]])
     with pytest.raises(ObservableError, match="variance overflows"):
         EquivariantStandardizer(_swap_rep()).fit(x)
+
+
+def test_field_sizes_are_never_truncated():
+    """point_cloud_rep(E3, 2.5) was a 2-point cloud and (2.5, 3) a 2x3 height map; spacing NaN reported cells
+    'off the grid' and a string spacing raised a bare float() error."""
+    from morphsym.observables import fields as F
+    from morphsym.observables.examples import solo_like_symmetry
+    from morphsym.observables.fields import ObservableError
+
+    E = solo_like_symmetry().rep_E3
+    assert F.point_cloud_rep(E, 3).dim == 9 and F.height_map_rep(E, (3, 5), 0.1).dim == 15
+    for bad in (2.5, True, 0):
+        with pytest.raises(ObservableError, match="n_points must be an integer >= 1"):
+            F.point_cloud_rep(E, bad)
+    with pytest.raises(ObservableError, match="shape entry must be an integer >= 1, got 2.5"):
+        F.height_map_rep(E, (2.5, 3))
+    for spacing in (float("nan"), float("inf"), -0.1):
+        with pytest.raises(ObservableError, match="grid spacing must be finite and positive"):
+            F.height_map_rep(E, (3, 3), spacing)
+    with pytest.raises(ObservableError, match="grid spacing must be one or two numbers"):
+        F.height_map_rep(E, (3, 3), "a")
+
+
+def test_contact_state_index_refuses_legs_beyond_int64():
+    """64 legs overflowed the int64 weights: every all-contact row got index -1."""
+    from morphsym.observables.fields import ObservableError, contact_state_index
+
+    c = np.array([[1, 0, 0, 1], [0, 1, 1, 1]])
+    assert contact_state_index(c).tolist() == [int("1001", 2), int("0111", 2)]
+    with pytest.raises(ObservableError, match="at most 62 legs"):
+        contact_state_index(np.ones((2, 64)))

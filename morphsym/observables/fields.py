@@ -38,6 +38,15 @@ __all__ = [
 ]
 
 
+def _positive_int(value, what: str) -> int:
+    """An integer >= 1 (an integral float too); a bool, 2.5 or NaN is refused, never truncated."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)) \
+            or value != value or (isinstance(value, (float, np.floating)) and not float(value).is_integer()) \
+            or value < 1:
+        raise ObservableError(f"{what} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 class ObservableError(ValueError):
     """Raised for an unknown field, a dimension mismatch, a rep of another group, or an action that is not linear."""
 
@@ -131,9 +140,8 @@ def point_cloud_rep(rep_E3: Rep, n_points: int) -> Rep:
 
     The point order is kept (a point cloud is a set; re-sort downstream if an order matters).
     """
-    if int(n_points) < 1:
-        raise ObservableError(f"a point cloud needs at least one point, got {n_points}")
-    out = copies(vector_rep(rep_E3), int(n_points))
+    n_points = _positive_int(n_points, "a point cloud needs at least one point: n_points")
+    out = copies(vector_rep(rep_E3), n_points)
     out.name = "point_cloud"
     return out
 
@@ -146,6 +154,8 @@ def contact_state_index(contacts) -> np.ndarray:
     if not np.all(np.isin(c, (0, 1))):
         raise ObservableError("contacts must be binary (0 or 1)")
     L = c.shape[-1]
+    if L > 62:
+        raise ObservableError(f"{L} legs give 2^{L} contact states, beyond int64 state indices (at most 62 legs)")
     weights = 2 ** np.arange(L - 1, -1, -1, dtype=np.int64)
     return (c.astype(np.int64) * weights).sum(axis=-1)
 
@@ -182,12 +192,16 @@ def height_map_rep(rep_E3: Rep, shape, spacing=1.0, atol: float = 1e-6) -> Rep:
     grid is not mapped onto itself.
     """
     _check_e3(rep_E3)
-    shape = tuple(int(s) for s in np.atleast_1d(shape))
-    if len(shape) != 2 or min(shape) < 1:
-        raise ObservableError(f"height map shape must be (nx, ny) with positive sizes, got {shape}")
-    dx, dy = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (2,))
-    if dx <= 0 or dy <= 0:
-        raise ObservableError(f"grid spacing must be positive, got {(dx, dy)}")
+    sizes = list(np.atleast_1d(np.asarray(shape, dtype=object)))
+    if len(sizes) != 2:
+        raise ObservableError(f"height map shape must be (nx, ny) with positive sizes, got {shape!r}")
+    shape = tuple(_positive_int(v, "height map shape entry") for v in sizes)
+    try:
+        dx, dy = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (2,))
+    except (TypeError, ValueError):
+        raise ObservableError(f"grid spacing must be one or two numbers, got {spacing!r}") from None
+    if not (np.isfinite(dx) and np.isfinite(dy) and dx > 0 and dy > 0):
+        raise ObservableError(f"grid spacing must be finite and positive, got {(float(dx), float(dy))}")
     nx, ny = shape
     ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     pts = np.stack([(ii.ravel() - (nx - 1) / 2) * dx, (jj.ravel() - (ny - 1) / 2) * dy], axis=1)
