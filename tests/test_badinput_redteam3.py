@@ -359,3 +359,24 @@ def test_contact_state_index_refuses_legs_beyond_int64():
     assert contact_state_index(c).tolist() == [int("1001", 2), int("0111", 2)]
     with pytest.raises(ObservableError, match="at most 62 legs"):
         contact_state_index(np.ones((2, 64)))
+
+
+# ------------------------------------------------------------------ MJCF includes
+_MJCF_MAIN = ('<mujoco model="m"><include file="{inc}"/><worldbody><body><joint type="hinge"/><geom size=".1"/>'
+              '</body></worldbody></mujoco>')
+
+
+def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
+    """A broken or cyclic <include> was reported as '<folder>: an MJCF file is not well-formed XML', naming
+    neither the file that is broken nor the one that includes it."""
+    from morphsym.cli.main import main
+
+    (tmp_path / "notes.xml").write_text("not xml at all")
+    (tmp_path / "a.xml").write_text(_MJCF_MAIN.format(inc="notes.xml"))
+    (tmp_path / "loop.xml").write_text('<mujoco><include file="loop.xml"/></mujoco>')
+    (tmp_path / "b.xml").write_text(_MJCF_MAIN.format(inc="loop.xml"))
+    for main_file, expected in (("a.xml", "notes.xml: not well-formed XML"),
+                                ("b.xml", "loop.xml: <include> nested more than 16 levels")):
+        assert main(["identify", str(tmp_path / main_file)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("morphsym: error: ") and expected in err.splitlines()[0], err

@@ -69,7 +69,7 @@ def load_mjcf(path, *, floating_base: bool | None = None, name: str | None = Non
     if root_element(text) != "mujoco":
         raise MJCFError(f"{path} is not an MJCF file (root element {root_element(text)!r}, expected <mujoco>)")
     assets = {path.name: text.encode()}
-    assets.update(_included_files(path.parent, text))
+    assets.update(_included_files(path.parent, text, source=path))
     notes: list[str] = []
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(notes.append)  # MuJoCo's default writes MUJOCO_LOG.TXT into the working folder
@@ -94,16 +94,16 @@ def _model_name(text: str) -> str | None:
     return m.group(1).strip() or None if m else None
 
 
-def _included_files(model_dir: Path, text: str, _depth: int = 0) -> dict[str, bytes]:
+def _included_files(model_dir: Path, text: str, _depth: int = 0, source: Path | None = None) -> dict[str, bytes]:
     """Every ``<include file>`` (recursively, relative to the main file's folder as in MuJoCo) read through
     :func:`read_regular_file` and keyed for MuJoCo's virtual file system, so MuJoCo compiles only bytes read
     here; referenced asset files (meshes, height fields, textures, skins) that exist must be regular files."""
     if _depth > 16:
-        raise MJCFError(f"{model_dir}: <include> nested more than 16 levels (a cycle?)")
+        raise MJCFError(f"{source or model_dir}: <include> nested more than 16 levels (a cycle?)")
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
-        raise MJCFError(f"{model_dir}: an MJCF file is not well-formed XML ({exc})") from None
+        raise MJCFError(f"{source or model_dir}: not well-formed XML ({exc})") from None
     out: dict[str, bytes] = {}
     for el in root.iter():
         f = el.get("file")
@@ -112,7 +112,8 @@ def _included_files(model_dir: Path, text: str, _depth: int = 0) -> dict[str, by
         if el.tag == "include":
             data = read_regular_file(model_dir / f, what="MJCF include file")
             out[f] = data
-            out.update(_included_files(model_dir, data.decode("utf-8", errors="replace"), _depth + 1))
+            out.update(_included_files(model_dir, data.decode("utf-8", errors="replace"), _depth + 1,
+                                       source=model_dir / f))
         elif el.tag in _ASSET_TAGS:
             for cand in {model_dir / f, *(model_dir / d / f for d in _asset_dirs(root))}:
                 if cand.exists() and not cand.is_file():
