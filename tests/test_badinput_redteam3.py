@@ -380,3 +380,62 @@ def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
         assert main(["identify", str(tmp_path / main_file)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("morphsym: error: ") and expected in err.splitlines()[0], err
+
+
+# ------------------------------------------------------------------ huge robots
+def _generated_urdf(n: int, star: bool) -> str:
+    """n revolute links either all on the base at one point (a star) or in one chain."""
+    inertia = '<inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/>'
+    links = [f'<link name="base"><inertial><mass value="1"/>{inertia}</inertial></link>']
+    joints = []
+    for i in range(n):
+        links.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.1"/>{inertia}</inertial>'
+                     "</link>")
+        parent = "base" if star or i == 0 else f"l{i - 1}"
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+                      '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" '
+                      'velocity="1"/></joint>')
+    return '<robot name="generated">' + "".join(links) + "".join(joints) + "</robot>"
+
+
+def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path):
+    """A 4,000-link chain crashed the process in Pinocchio's recursive URDF parser (SIGSEGV, no message)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from morphsym.robots import load_robot
+    from morphsym.robots.robot import URDFError
+    from morphsym.robots.urdf_check import MAX_TREE_DEPTH
+
+    path = tmp_path / "chain.urdf"
+    path.write_text(_generated_urdf(4000, star=False))
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "PYTHONPATH": str(repo)})
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-500:])
+    assert proc.stderr.startswith("morphsym: error: ") and f"more than {MAX_TREE_DEPTH} links deep" in proc.stderr
+    short = tmp_path / "short.urdf"
+    short.write_text(_generated_urdf(MAX_TREE_DEPTH - 1, star=False))  # base + 999 links: at the limit, loads
+    assert len(load_robot(short).joint_names) == MAX_TREE_DEPTH - 1
+    path.write_text(_generated_urdf(MAX_TREE_DEPTH, star=False))
+    with pytest.raises(URDFError, match="links deep"):
+        load_robot(path)
+
+
+def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_path, monkeypatch, capsys):
+    """n joints at one point give n^2 candidate pairs per action: 1,000 took about 2 minutes and 10,000 grew past
+    10 GB. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
+    import importlib
+
+    from morphsym.cli.main import main
+
+    ident = importlib.import_module("morphsym.robots.identify")  # the module (morphsym.robots.identify is a function)
+
+    path = tmp_path / "star.urdf"
+    path.write_text(_generated_urdf(30, star=True))
+    monkeypatch.setattr(ident, "MAX_CANDIDATE_PAIRS", 500, raising=False)
+    assert main(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err

@@ -66,6 +66,15 @@ SAMPLED_ELEMENTS = 16
 MAX_GROUP_ORDER = 4096
 
 
+#: joint pairs (i the image of k) that the position test may leave as candidates for one action: robots whose
+#: joints nearly all coincide (n joints at one point give n^2 pairs) are refused instead of taking hours and GBs
+MAX_CANDIDATE_PAIRS = 1 << 18
+
+
+class CandidateLimitError(ValueError):
+    """Too many candidate joint pairs for one Euclidean action (joints that nearly all coincide)."""
+
+
 class NoSymmetryError(ValueError):
     """The robot has no non-trivial morphological symmetry (under the given threshold)."""
 
@@ -392,7 +401,12 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
         dI = np.linalg.norm(R @ geo.base_inertia @ R.T - geo.base_inertia) / nI
         if dc > tol["base_com"] or dI > tol["inertia"]:
             return None, None, f"base body not invariant (CoM {dc * L * 1e3:.1f} mm, inertia {dI:.2f} relative)"
-    hits = geo.tree.query_ball_point(geo.pos @ R.T, r=tol["position"] * L)  # per source k: targets i
+    moved = geo.pos @ R.T
+    pairs = int(np.sum(geo.tree.query_ball_point(moved, r=tol["position"] * L, return_length=True)))
+    if pairs > MAX_CANDIDATE_PAIRS:
+        raise CandidateLimitError(f"{pairs:,} candidate joint pairs for {n} joints (over the {MAX_CANDIDATE_PAIRS:,} "
+                                  "limit): the joints nearly all sit at one point, which no real robot does")
+    hits = geo.tree.query_ball_point(moved, r=tol["position"] * L)  # per source k: targets i
     cols = np.repeat(np.arange(n), [len(h) for h in hits])
     rows = np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols))
     ratios = _pair_ratios(geo, R, rows, cols)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["UrdfInfo", "check_urdf_text", "INERTIA_RTOL", "INERTIA_ROBOT_FRACTION"]
+__all__ = ["UrdfInfo", "check_urdf_text", "INERTIA_RTOL", "INERTIA_ROBOT_FRACTION", "MAX_TREE_DEPTH"]
 
 #: relative tolerance of the inertia checks (of the largest principal moment): real URDFs round their
 #: inertias to a few digits, so their triangle inequality or smallest eigenvalue can miss by that much
@@ -33,6 +33,9 @@ INERTIA_RTOL = 1e-2
 #: moment) is tolerated as negligible: real files have such links (anymal_c's hatch, romeo's shoulders, allegro's
 #: finger tips, tiago's antennas, bolt's massless feet with a small inertia)
 INERTIA_ROBOT_FRACTION = 2e-2
+#: the deepest kinematic tree (links from the root to a leaf) accepted: Pinocchio's URDF parser recurses once per
+#: link and overflows the C stack (a segmentation fault, no Python error) at about 3,500 on an 8 MB stack
+MAX_TREE_DEPTH = 1000
 _MOVABLE = ("revolute", "continuous", "prismatic")
 _JOINT_TYPES = _MOVABLE + ("fixed", "floating", "planar")
 
@@ -214,12 +217,16 @@ def _check(text: str) -> UrdfInfo:
         raise _Refused("no root link: every link has a parent joint (the joints form a cycle)")
     if len(roots) > 1:
         raise _Refused(f"{len(roots)} root links ({_names(roots)}): the links do not form one tree")
-    reached, stack = {roots[0]}, [roots[0]]
+    reached, stack = {roots[0]}, [(roots[0], 1)]
     while stack:
-        for _, child in children[stack.pop()]:
+        link, depth = stack.pop()
+        if depth > MAX_TREE_DEPTH:
+            raise _Refused(f"the kinematic tree is more than {MAX_TREE_DEPTH} links deep (at link {link!r}): "
+                           "deeper trees are refused, Pinocchio's URDF parser would overflow the stack")
+        for _, child in children[link]:
             if child not in reached:
                 reached.add(child)
-                stack.append(child)
+                stack.append((child, depth + 1))
     lost = [name for name in links if name not in reached]
     if lost:
         lost_joints = [j for child, (j, _) in parent_of.items() if child not in reached]
