@@ -439,3 +439,15 @@ def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_pat
     assert main(["identify", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err
+
+
+def test_action_layout_size_check_does_not_truncate():
+    """size=12.5 passed the size check of a 12-joint action (int(12.5) == 12), and so did the string '12'."""
+    from morphsym.observables.examples import solo_like_symmetry
+    from morphsym.rl.layout import LayoutError, action_layout
+
+    sym = solo_like_symmetry()
+    assert action_layout(sym, size=12).dim == 12
+    for size in (12.5, "12", True):
+        with pytest.raises(LayoutError, match="has size 12 for robot"):
+            action_layout(sym, size=size)

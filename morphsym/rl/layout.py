@@ -228,8 +228,8 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
         fld = Field(kind, sym.rep_TqQ)
     else:
         raise LayoutError(f"unknown action term {kind!r}; known: {', '.join(ACTION_TERMS)}")
-    if size is not None and int(size) != fld.dim:
-        raise LayoutError(f"action {kind!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size}")
+    if size is not None and (isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size != fld.dim):
+        raise LayoutError(f"action {kind!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size!r}")
     off = fld.offset if fld.offset is not None and np.any(fld.offset != 0) else None
     return Layout([Field(kind, fld.rep, off)], sym.group, sym.robot_name, "action")
 
