@@ -276,9 +276,13 @@ class Rep:
 
     def restrict(self, subgroup: FiniteGroup, embedding) -> Rep:
         """The restriction to a subgroup H, given ``embedding[h]`` = index in this group of h."""
-        emb = np.asarray(embedding, dtype=np.int64)
-        if emb.shape != (len(subgroup),):
-            raise RepError(f"embedding must list {len(subgroup)} parent indices, got shape {emb.shape}")
+        raw = np.asarray(embedding)
+        if raw.shape != (len(subgroup),):
+            raise RepError(f"embedding must list {len(subgroup)} parent indices, got shape {raw.shape}")
+        if raw.dtype.kind not in "iu" or (raw.size and (raw.min() < 0 or raw.max() >= len(self.group))):
+            raise RepError(f"embedding entries must be element indices 0..{len(self.group) - 1} of {self.group.name}, "
+                           f"got {raw.tolist()}")
+        emb = raw.astype(np.int64)
         if self.is_signed_perm:
             return Rep(subgroup, perms=self.perms[emb], signs=self.signs[emb], name=self.name)
         if self._parts is not None and self._dense is None:

@@ -451,3 +451,15 @@ def test_action_layout_size_check_does_not_truncate():
     for size in (12.5, "12", True):
         with pytest.raises(LayoutError, match="has size 12 for robot"):
             action_layout(sym, size=size)
+
+
+def test_restrict_refuses_embeddings_that_are_not_element_indices():
+    """restrict(C2, [0, -1]) wrapped -1 round to the last element of K4 ('ab', not 'a') and [0, 1.9] was truncated
+    to [0, 1]; both gave a valid-looking restriction to the wrong elements."""
+    K4 = groups.klein4()
+    rep = reps.signed_perm(K4, {"a": ([1, 0, 2], [1, 1, -1]), "b": ([0, 1, 2], [-1, -1, 1])})
+    H, emb = K4.subgroup(["a"])
+    assert np.array_equal(rep.restrict(H, emb).matrix(1), rep.matrix("a"))
+    for bad in ([0, -1], [0, 1.9], [0, 4]):
+        with pytest.raises(RepError, match="embedding entries must be element indices 0..3"):
+            rep.restrict(H, bad)
