@@ -463,3 +463,34 @@ def test_restrict_refuses_embeddings_that_are_not_element_indices():
     for bad in ([0, -1], [0, 1.9], [0, 4]):
         with pytest.raises(RepError, match="embedding entries must be element indices 0..3"):
             rep.restrict(H, bad)
+
+
+# ------------------------------------------------------------------ result folders
+_READERS = {
+    "read_run_jsons": "from morphsym.experiments.common import read_run_jsons as f",
+    "com _read_runs": "from morphsym.experiments.com.sweep import _read_runs as f",
+    "contact _read_contact_runs": "from morphsym.experiments.contact.train import _read_contact_runs as f",
+}
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
+@pytest.mark.parametrize("reader", list(_READERS))
+def test_a_fifo_in_a_runs_folder_is_refused_instead_of_blocking(reader, tmp_path):
+    """The runs-folder readers globbed *.json and read each with Path.read_text(): a FIFO named x.json blocked the
+    sweep forever (and a huge file was read whole). Run in a subprocess so that a regression times out."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    os.mkfifo(tmp_path / "x.json")
+    code = (f"{_READERS[reader]}\nfrom pathlib import Path\ntry:\n    f(Path({str(tmp_path)!r}))\n"
+            "except ValueError as exc:\n    print('refused:', exc)\n")
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                              env={**os.environ, "PYTHONPATH": str(repo)})
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{reader} blocked on a FIFO named x.json")
+    assert proc.returncode == 0, proc.stderr[-800:]
+    assert proc.stdout.startswith("refused:") and "x.json" in proc.stdout and "FIFO" in proc.stdout, proc.stdout

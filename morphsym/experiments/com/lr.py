@@ -15,6 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from ...io import read_regular_text
 from ..lr_search import LrTableError, write_lr_table
 from .plots import variant
 from .train import RunConfig, run_id, run_one
@@ -46,7 +47,7 @@ def _stored(path: Path, cfg: RunConfig) -> dict | None:
     if not path.is_file():
         return None
     try:
-        obj = json.loads(path.read_text())
+        obj = json.loads(read_regular_text(path, what="run file"))
         same = _key(_identity(obj["config"])) == _key(_identity(cfg))
         return dict(obj["result"]) if same else None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:

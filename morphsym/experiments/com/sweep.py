@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 
+from ...io import read_regular_text
 from .. import common
 from .dataset import load_dataset, robot_fingerprint
 from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, RunConfig, run_id, run_one
@@ -100,7 +101,7 @@ def _read_runs(runs_dir: Path) -> dict[str, dict]:
     runs = {}
     for p in sorted(runs_dir.glob("*.json")):
         try:
-            obj = json.loads(p.read_text())
+            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
             runs[p.stem] = {"config": dict(obj["config"]), "result": dict(obj["result"]), "path": p}
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...io import load_npz, save_npz, write_json
+from ...io import load_npz, read_regular_text, save_npz, write_json
 from . import balance
 from .loader import FEATURE_KEYS, ContactDataError, Recording
 from .quadruped import DEFAULT_SPEC, LEG_PREFIX, QuadrupedSpec, leg_ik, quadruped_mjcf, quadruped_urdf
@@ -446,9 +446,9 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
     manifest = out / "manifest.json"
     if not force and manifest.is_file():
         try:
-            if json.loads(manifest.read_text()).get("config_hash") == key:
+            if json.loads(read_regular_text(manifest, what="dataset manifest")).get("config_hash") == key:
                 return out
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, AttributeError):  # unreadable or not an object: regenerate
             pass
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "quadruped.xml", quadruped_mjcf(spec))
@@ -484,7 +484,7 @@ def load_sim_dataset(folder: str | Path) -> tuple[dict[str, Recording], list[str
     manifest = folder / "manifest.json"
     if not manifest.is_file():
         raise FileNotFoundError(f"{folder}: no manifest.json (generate with `morphsym experiment contact --sim`)")
-    meta = json.loads(manifest.read_text())
+    meta = json.loads(read_regular_text(manifest, what="dataset manifest"))
     recs = {}
     for c in meta["recordings"]:
         path = folder / f"{c['name']}.npz"

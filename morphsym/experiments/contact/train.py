@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ...io import read_regular_text
 from ..common import EpochThreads, RandomGroupAugment, check_int, check_number, choose_device, seed_everything
 from .loader import ContactSplits, WindowDataset
 from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
@@ -210,7 +211,7 @@ def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
     runs = {}
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
-            obj = json.loads(p.read_text())
+            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
             runs[p.stem] = {"setting": dict(obj["setting"]), "result": dict(obj["result"]),
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
@@ -323,7 +324,7 @@ def run_lr_search(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunCo
         row = None
         if path.is_file():
             try:
-                obj = json.loads(path.read_text())
+                obj = json.loads(read_regular_text(path, what="run file"))
                 row = dict(obj["result"]) if obj["setting"] == setting else None
             except (ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f"malformed run file {path} ({type(exc).__name__}: {exc}); move it away or delete "
