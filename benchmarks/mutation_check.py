@@ -48,6 +48,7 @@ BASIS_TESTS = ("tests/test_nn_dense_basis.py", "tests/test_nn_basis.py", "tests/
 ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.py", "tests/test_robots_bundled.py",
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
+RT3_TESTS = ("tests/test_badinput_redteam3.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -86,8 +87,25 @@ MUTANTS: list[Mutant] = [
            REPS_TESTS, "hom_dim uses chi(g) for chi(g^-1)",
            equivalent="a real representation has a real character, so chi(g^-1) = conj(chi(g)) = chi(g): the two "
                       "sums are equal for every Rep morphsym can build (its matrices are real)"),
-    Mutant("reps_no_homomorphism_check", "morphsym/reps.py", "        if bad.any():\n            a, b = np.argwhere",
-           "        if False:\n            a, b = np.argwhere", REPS_TESTS, "Rep() accepts a non-homomorphism"),
+    Mutant("reps_no_homomorphism_check", "morphsym/reps.py",
+           "                if bad.any():\n                    a = int(np.argmax(bad))",
+           "                if False:\n                    a = int(np.argmax(bad))", REPS_TESTS,
+           "Rep() accepts a signed-permutation non-homomorphism"),
+    Mutant("reps_no_dense_homomorphism_check", "morphsym/reps.py",
+           "            if bad.any():\n                a = int(np.argmax(bad))",
+           "            if False:\n                a = int(np.argmax(bad))", REPS_TESTS + RT3_TESTS,
+           "Rep() accepts dense matrices that are not a homomorphism"),
+    Mutant("reps_no_orthogonality_check", "morphsym/reps.py", "            if not dev <= atol:",
+           "            if False:", REPS_TESTS + RT3_TESTS,
+           "Rep() accepts a non-orthogonal homomorphism (layers built on it are not equivariant)"),
+    Mutant("groups_truncated_order", "morphsym/groups.py", 'n = _integer(n, "cyclic group order", 1)',
+           "n = max(int(n), 1)", RT3_TESTS, "cyclic(2.5) is C2 again"),
+    Mutant("groups_closure_any_atol", "morphsym/groups.py", "not lo <= atol <= hi:", "False:", RT3_TESTS,
+           "closure accepts atol=nan/inf/10, which merges every element (C5 -> C1)"),
+    Mutant("groups_float_table_truncated", "morphsym/groups.py",
+           "    return np.array(raw, dtype=np.int64)  # a private copy",
+           "    return np.array(np.trunc(np.nan_to_num(raw.astype(float))), dtype=np.int64)  # a private copy",
+           RT3_TESTS, "a Cayley table entry 0.9 is truncated to 0 (and bool/str entries converted)"),
     Mutant("reps_tensor_drops_sign", "morphsym/reps.py",
            "signs = a.signs[:, :, None].astype(np.int64) * b.signs[:, None, :]",
            "signs = a.signs[:, :, None].astype(np.int64) * abs(b.signs[:, None, :])", REPS_TESTS,
@@ -187,6 +205,30 @@ MUTANTS: list[Mutant] = [
            "        if not np.all(np.isfinite(self.features)):", "        if False:",
            ("tests/test_experiment_contact_data.py::test_a_recording_with_non_finite_features_is_refused",
             "tests/test_experiment_contact_loader.py"), "contact recordings with NaN/inf features are accepted"),
+    # ---------------------------------------------------------------- third red-team pass (RT3_TESTS)
+    Mutant("export_casts_int_weights", "morphsym/nn/export.py",
+           "if v.is_floating_point() and (not got.is_floating_point or got.is_complex):", "if False:",
+           RT3_TESTS, "load_model casts int/bool/complex weights to float (truncating)"),
+    Mutant("rl_mirror_mixed_groups", "morphsym/rl/augmentation.py",
+           "    if obs_layout.group != out_layout.group:", "    if False:", RT3_TESTS,
+           "mirror_loss / is_equivariant accept layouts of two different groups of one order"),
+    Mutant("rl_mirror_no_output_check", "morphsym/rl/augmentation.py",
+           "    _check_output(a, len(G) * B, act_layout.dim)\n", "", RT3_TESTS,
+           "mirror_loss of a policy that pools over the batch is NaN instead of an error"),
+    Mutant("standardizer_no_equivariance_check", "morphsym/observables/standardize.py",
+           "        self._check_equivariant()\n", "", RT3_TESTS,
+           "a standardizer state with a non-invariant mean or a per-coordinate scale is accepted"),
+    Mutant("urdf_no_depth_limit", "morphsym/robots/urdf_check.py", "        if depth > MAX_TREE_DEPTH:",
+           "        if False:", RT3_TESTS,
+           "a 4,000-link chain reaches Pinocchio's recursive parser (SIGSEGV)"),
+    Mutant("identify_no_pair_limit", "morphsym/robots/identify.py", "    if pairs > MAX_CANDIDATE_PAIRS:",
+           "    if False:", RT3_TESTS,
+           "coincident joints build n^2 candidate pairs per action (minutes, GBs)"),
+    Mutant("runs_folder_read_text", "morphsym/experiments/com/sweep.py",
+           'obj = json.loads(read_regular_text(p, what="run file"))', "obj = json.loads(p.read_text())",
+           RT3_TESTS, "the CoM runs-folder reader blocks on a FIFO named x.json"),
+    Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
+           "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
 ]
 
 

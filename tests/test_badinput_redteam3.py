@@ -106,17 +106,22 @@ def test_non_orthogonal_rep_is_refused_and_orthogonal_ones_still_pass():
 
 
 def test_homomorphism_check_over_generators_still_finds_each_broken_product():
-    """The check runs over (element, generator) pairs: a table entry changed anywhere is still caught."""
+    """The check runs over (element, generator) pairs: an element's matrix changed anywhere is still caught, for
+    signed permutations and for dense matrices (the regular rep in a rotated basis)."""
     G = groups.dihedral(3)
-    good = reps.regular(G).matrices()
-    reps.Rep(G, matrices=good)  # passes
+    swap = [1, 0, 2, 3, 4, 5]
+    Q = np.eye(6)
+    Q[:2, :2] = [[0.8, -0.6], [0.6, 0.8]]
+    perm_mats = reps.regular(G).matrices()
+    good = np.einsum("ij,gjk,lk->gil", Q, perm_mats, Q)
+    assert not reps.Rep(G, matrices=good).is_signed_perm  # passes, kept dense
     for a in range(1, len(G)):
         bad = good.copy()
-        bad[a] = bad[a][[1, 0, 2, 3, 4, 5]]  # another orthogonal (permutation) matrix at element a
+        bad[a] = Q @ perm_mats[a][swap] @ Q.T  # another orthogonal matrix at element a
         with pytest.raises(RepError, match="not a homomorphism"):
             reps.Rep(G, matrices=bad)
         perms = reps.regular(G).perms.copy()
-        perms[a] = perms[a][[1, 0, 2, 3, 4, 5]]
+        perms[a] = perms[a][swap]
         with pytest.raises(RepError, match="not a homomorphism"):
             reps.Rep(G, perms=perms)
 
@@ -196,7 +201,8 @@ MODEL_FILE_CASES = [
     ("float-table", lambda sp: sp["group"].update(table=(np.array(sp["group"]["table"]) + 0.4).tolist()), None,
      "Cayley table entries must be integer element indices"),
     ("generator-out-of-range", lambda sp: sp["group"].update(generators=[7]), None, "generator index 7 out of range"),
-    ("generator-float", lambda sp: sp["group"].update(generators=[1.7, 2.2]), None, "generator index must be an integer"),
+    ("generator-float", lambda sp: sp["group"].update(generators=[1.7, 2.2]), None,
+     "generator index must be an integer"),
     ("names-a-string", lambda sp: sp["group"].update(names="eabc"), None, "'names' and 'generators' must be lists"),
     ("dim-lie", lambda sp: sp["in_rep"].update(dim=7), None, "says dim 7 but its matrices act on R^3"),
 ]
