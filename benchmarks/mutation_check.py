@@ -227,6 +227,9 @@ MUTANTS: list[Mutant] = [
     Mutant("runs_folder_read_text", "morphsym/experiments/com/sweep.py",
            'obj = json.loads(read_regular_text(p, what="run file"))', "obj = json.loads(p.read_text())",
            RT3_TESTS, "the CoM runs-folder reader blocks on a FIFO named x.json"),
+    Mutant("equivariance_error_nan_is_zero", "morphsym/observables/equivariance.py",
+           "    if math.isnan(num) or math.isnan(den):", "    if False:", RT3_TESTS,
+           "equivariance_error reports a NaN-producing model as exactly equivariant (0.0)"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
 ]

@@ -500,3 +500,50 @@ def test_a_fifo_in_a_runs_folder_is_refused_instead_of_blocking(reader, tmp_path
         pytest.fail(f"{reader} blocked on a FIFO named x.json")
     assert proc.returncode == 0, proc.stderr[-800:]
     assert proc.stdout.startswith("refused:") and "x.json" in proc.stdout and "FIFO" in proc.stdout, proc.stdout
+
+
+# ------------------------------------------------------------------ equivariance measures
+class _ZeroOnX(torch.nn.Module):
+    """relu(x0 - x1) on both outputs: zero on samples with x0 <= x1, not on their mirror images."""
+
+    def forward(self, x):
+        return torch.relu(x[:, :1] - x[:, 1:]) * torch.ones(1, 2)
+
+
+class _NaNModel(torch.nn.Module):
+    def forward(self, x):
+        return x * float("nan")
+
+
+def test_equivariance_error_is_never_zero_for_a_model_that_is_not_equivariant():
+    """Both were reported as exactly equivariant (0.0): a model that outputs NaN (NaN > 0 is False) and one that is
+    zero on the samples but not on their images (sum_g ||f(x)||^2 = 0)."""
+    from morphsym.observables import equivariance_error
+
+    swap = reps.signed_perm(groups.cyclic(2), {"r": [1, 0]})
+    x = torch.tensor([[0.0, 1.0], [-1.0, 2.0]])
+    assert _ZeroOnX()(x).abs().max() == 0 and _ZeroOnX()(x.flip(1)).abs().max() > 0
+    assert equivariance_error(_ZeroOnX(), x, swap, swap) == float("inf")
+    assert np.isnan(equivariance_error(_NaNModel(), x, swap, swap))
+    assert equivariance_error(torch.nn.Identity(), x, swap, swap) == 0.0  # exactly equivariant: still 0
+    with pytest.raises(ValueError, match="at least one sample"):
+        equivariance_error(torch.nn.Identity(), x[:0], swap, swap)
+    with pytest.raises(ValueError, match="batch_size must be an integer >= 1, got 2.5"):
+        equivariance_error(torch.nn.Identity(), x, swap, swap, batch_size=2.5)
+
+
+def test_act_refuses_fractional_elements_and_label_maps_must_permute_classes():
+    """act(rep, 1.7, x) acted with element 1; a label map row [0, 0, 0] sent every class to class 0."""
+    from morphsym.observables.equivariance import RandomGroupAugment, act
+
+    swap = reps.signed_perm(groups.cyclic(2), {"r": [1, 0]})
+    x = torch.tensor([[1.0, 2.0]])
+    assert torch.equal(act(swap, 1, x), x.flip(1)) and torch.equal(act(swap, torch.tensor(1), x), x.flip(1))
+    for g in (1.7, True, torch.tensor(1.0)):
+        with pytest.raises(RepError, match="group element index must be an integer"):
+            act(swap, g, x)
+    RandomGroupAugment(swap, np.array([[0, 1, 2], [1, 0, 2]]))  # a permutation of the classes: accepted
+    with pytest.raises(RepError, match=r"label map row 1 is not a permutation of the classes 0..2"):
+        RandomGroupAugment(swap, np.array([[0, 1, 2], [0, 0, 0]]))
+    with pytest.raises(RepError, match="row 0 .the identity."):
+        RandomGroupAugment(swap, np.array([[1, 0], [0, 1]]))

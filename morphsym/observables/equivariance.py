@@ -31,8 +31,12 @@ def act(rep: Rep | ObservationSpec, g, x: torch.Tensor) -> torch.Tensor:
     """rho(g) x along axis 1 (features of (B, C) or channels of (B, C, T)); ``g`` an int or a (B,) LongTensor."""
     import torch
 
-    if not isinstance(g, torch.Tensor) or g.ndim == 0:
+    if isinstance(g, torch.Tensor) and g.ndim == 0:
+        if g.dtype.is_floating_point or g.dtype.is_complex or g.dtype == torch.bool:
+            raise RepError(f"group element index must be an integer, got a tensor of dtype {g.dtype}")
         g = int(g)
+    elif isinstance(g, (bool, float, np.floating, np.bool_)):  # 1.7 was truncated to element 1
+        raise RepError(f"group element index must be an integer, got {g!r}")
     if x.ndim < 2 or x.shape[1] != rep.dim:
         raise RepError(f"batch has shape {tuple(x.shape)}; axis 1 must match the rep's dim {rep.dim}")
     return augment(x.movedim(1, -1), rep, g).movedim(-1, 1)
@@ -66,6 +70,13 @@ class RandomGroupAugment:
             if table.ndim != 2 or table.shape[0] != self.order or not np.issubdtype(table.dtype, np.integer):
                 raise RepError(f"label map must be an integer array (|G|={self.order}, classes), got "
                                f"{table.dtype} of shape {table.shape}")
+            classes = np.arange(table.shape[1])
+            if not np.array_equal(table[0], classes):
+                raise RepError("label map row 0 (the identity) must leave every class unchanged")
+            bad = [a for a in range(self.order) if not np.array_equal(np.sort(table[a]), classes)]
+            if bad:
+                raise RepError(f"label map row {bad[0]} is not a permutation of the classes 0..{len(classes) - 1}: "
+                               f"{table[bad[0]].tolist()[:16]}")
             self._labels = torch.as_tensor(table, dtype=torch.long)
 
     def __call__(self, x: torch.Tensor, y: torch.Tensor, generator: torch.Generator | None = None):
@@ -90,11 +101,14 @@ def equivariance_error(model: torch.nn.Module, x: torch.Tensor, in_rep: Rep | Ob
                        out_rep: Rep | ObservationSpec, batch_size: int = 8192) -> float:
     """Relative equivariance error sqrt(sum_g ||f(rho_in(g) x) - rho_out(g) f(x)||^2 / sum_g ||f(x)||^2).
 
-    About 1e-7 (float32 round-off) for an exactly equivariant model; of order 1 for an unconstrained one. The
-    model is evaluated in eval mode (its mode is restored afterwards).
+    About 1e-7 (float32 round-off) for an exactly equivariant model; of order 1 for an unconstrained one; ``inf``
+    when f(x) = 0 but some f(g x) is not, NaN when the model outputs NaN. The model is evaluated in eval mode (its
+    mode is restored afterwards).
     """
-    if int(batch_size) < 1:
-        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    if x.shape[0] == 0:
+        raise ValueError("equivariance_error needs at least one sample (x is empty)")
     if in_rep.group != out_rep.group:
         raise RepError("input and output reps must be of the same group")
     import torch
@@ -111,4 +125,8 @@ def equivariance_error(model: torch.nn.Module, x: torch.Tensor, in_rep: Rep | Ob
                 den += float((y ** 2).sum())
     finally:
         model.train(was_training)
-    return math.sqrt(num / den) if den > 0 else 0.0
+    if math.isnan(num) or math.isnan(den):  # a model that outputs NaN was reported as exactly equivariant (0.0)
+        return math.nan
+    if den > 0:
+        return math.sqrt(num / den)
+    return 0.0 if num == 0 else math.inf  # f(x) = 0 but f(g x) != 0: not equivariant at all, never 0
