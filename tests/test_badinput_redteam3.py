@@ -547,3 +547,17 @@ def test_act_refuses_fractional_elements_and_label_maps_must_permute_classes():
         RandomGroupAugment(swap, np.array([[0, 1, 2], [0, 0, 0]]))
     with pytest.raises(RepError, match="row 0 .the identity."):
         RandomGroupAugment(swap, np.array([[1, 0], [0, 1]]))
+
+
+def test_act_q_refuses_a_column_vector_instead_of_broadcasting_it():
+    """act_q(g, q) with q of shape (12, 1) broadcast q - q0 to (12, 12) and returned a 12 x 12 array; q = [0.5]
+    was read as twelve 0.5s."""
+    from morphsym.observables.examples import solo_like_symmetry
+
+    sym = solo_like_symmetry(q0=np.linspace(-0.3, 0.3, 12))
+    q = np.random.default_rng(1).normal(size=12)
+    want = sym.rep_Q.matrix(1) @ (q - sym.q0) + sym.q0  # the dense definition
+    assert np.allclose(sym.act_q(1, q), want) and np.allclose(sym.act_q(1, q[None])[0], want)
+    for bad in (q[:, None], [0.5], 0.5):
+        with pytest.raises(ValueError, match="last axis must hold the nq_j = 12 joint coordinates"):
+            sym.act_q(1, bad)

@@ -96,6 +96,8 @@ class RobotSymmetry:
     def act_q(self, g, q: np.ndarray) -> np.ndarray:
         """g.q = rho_Q(g)(q - q0) + q0 on the last axis."""
         q = np.asarray(q, dtype=np.float64)
+        if q.ndim == 0 or q.shape[-1] != self.nq:  # checked before q - q0, which would broadcast (nq, 1) to (nq, nq)
+            raise ValueError(f"q has shape {q.shape}; its last axis must hold the nq_j = {self.nq} joint coordinates")
         return self.rep_Q.apply(g, q - self.q0) + self.q0
 
     def act_v(self, g, v: np.ndarray) -> np.ndarray:
