@@ -561,3 +561,24 @@ def test_act_q_refuses_a_column_vector_instead_of_broadcasting_it():
     for bad in (q[:, None], [0.5], 0.5):
         with pytest.raises(ValueError, match="last axis must hold the nq_j = 12 joint coordinates"):
             sym.act_q(1, bad)
+
+
+def test_observation_fields_with_bad_offsets_or_another_group_are_refused():
+    """A (name, rep, offset) field with a NaN offset made every augmented value NaN; a length-1 offset on a direct
+    ObservationSpec broadcast over the whole field; a field of another group of the same order was accepted."""
+    from morphsym.observables import augment, observation
+    from morphsym.observables.examples import solo_like_symmetry
+    from morphsym.observables.fields import ObservableError
+    from morphsym.observables.spec import Field, ObservationSpec
+
+    sym = solo_like_symmetry()
+    vec = reps.signed_perm(sym.group, {g: (np.arange(3), np.ones(3, int)) for g in sym.group.generators})
+    spec = observation(sym, [("p", vec, [0.1, 0.2, 0.3])])
+    assert np.allclose(augment(np.zeros(3), spec, 1), [0.0, 0.0, 0.0])  # trivial action: x -> (x - x0) + x0
+    with pytest.raises(ObservableError, match="offset has non-finite entries"):
+        observation(sym, [("p", vec, [0.1, float("nan"), 0.3])])
+    with pytest.raises(ObservableError, match=r"offset has shape \(1,\), its rep has dim 3"):
+        ObservationSpec([Field("p", vec, np.array([0.5]))], sym.group)
+    C4 = groups.cyclic(4)  # order 4 like the robot's K4
+    with pytest.raises(ObservableError, match="not of the spec's group"):
+        ObservationSpec([Field("p", reps.regular(C4))], sym.group)

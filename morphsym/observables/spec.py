@@ -133,6 +133,9 @@ def _user_field(item, group: FiniteGroup) -> Field:
         if off.shape != (fld.rep.dim,):
             raise ObservableError(f"field {fld.name!r}: offset has {off.size} entries, its rep has dim "
                                   f"{fld.rep.dim}")
+        if not np.all(np.isfinite(off)):
+            raise ObservableError(f"field {fld.name!r}: offset has non-finite entries (every augmented value "
+                                  "would be NaN)")
         fld = Field(fld.name, fld.rep, off if np.any(off != 0) else None)
     return fld
 
@@ -151,6 +154,12 @@ class ObservationSpec:
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ObservableError(f"duplicate field names in observation: {dup}")
+        for f in fields:
+            if not isinstance(f, Field) or not isinstance(f.rep, Rep):
+                raise ObservableError(f"an ObservationSpec takes Fields with a Rep, got {f!r}")
+            if f.rep.group != group:
+                raise ObservableError(f"field {f.name!r} has a rep of group {f.rep.group.name}, not of the spec's "
+                                      f"group {group.name}: element indices would mean other elements")
         self.group = group
         self.robot_name = robot_name
         self._fields = list(fields)
@@ -166,7 +175,12 @@ class ObservationSpec:
         self.offset = np.zeros(self.dim)
         for f in fields:
             if f.offset is not None:
-                self.offset[self.slices[f.name]] = f.offset
+                off = np.asarray(f.offset, dtype=np.float64)
+                if off.shape != (f.dim,):  # a length-1 offset used to broadcast over the whole field
+                    raise ObservableError(f"field {f.name!r}: offset has shape {off.shape}, its rep has dim {f.dim}")
+                if not np.all(np.isfinite(off)):
+                    raise ObservableError(f"field {f.name!r}: offset has non-finite entries")
+                self.offset[self.slices[f.name]] = off
 
     @property
     def is_affine(self) -> bool:
