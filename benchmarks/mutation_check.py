@@ -229,6 +229,11 @@ MUTANTS: list[Mutant] = [
     Mutant("equivariance_error_nan_is_zero", "morphsym/observables/equivariance.py",
            "    if math.isnan(num) or math.isnan(den):", "    if False:", RT3_TESTS,
            "equivariance_error reports a NaN-producing model as exactly equivariant (0.0)"),
+    Mutant("act_q_broadcasts", "morphsym/robots/symmetry.py", "        if q.ndim == 0 or q.shape[-1] != self.nq:",
+           "        if q.ndim == 0:", RT3_TESTS, "act_q broadcasts a (nq, 1) column against q0 to an (nq, nq) result"),
+    Mutant("spec_offset_broadcasts", "morphsym/observables/spec.py",
+           "                if off.shape != (f.dim,):  # a length-1 offset", "                if False:  # a length-1 offset",
+           RT3_TESTS, "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
 ]
