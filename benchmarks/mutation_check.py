@@ -233,7 +233,8 @@ MUTANTS: list[Mutant] = [
            "        if q.ndim == 0:", RT3_TESTS, "act_q broadcasts a (nq, 1) column against q0 to an (nq, nq) result"),
     Mutant("spec_offset_broadcasts", "morphsym/observables/spec.py",
            "                if off.shape != (f.dim,):  # a length-1 offset",
-           "                if False:  # a length-1 offset", RT3_TESTS, "a length-1 field offset broadcasts over the whole field"),
+           "                if False:  # a length-1 offset", RT3_TESTS,
+           "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
 ]
