@@ -29,6 +29,7 @@ __all__ = [
     "add_seed_argument",
     "add_progress_argument",
     "add_base_arguments",
+    "add_lr_schedule_argument",
     "positive_int",
     "nonnegative_int",
     "positive_float",
@@ -124,6 +125,14 @@ def add_lr_search_grid_arguments(p, low: float, high: float, range_text: str, fr
                       help=f"LOW,HIGH: the rates of --lr-search (default {range_text}; the paper does not state its "
                            "range)")
     p.add_argument("--lr-from", default=None, metavar="FILE", help=from_help)
+
+
+def add_lr_schedule_argument(p) -> None:
+    """``--lr-schedule {constant,plateau}`` of every training command (one flag, one help text)."""
+    p.add_argument("--lr-schedule", type=str.lower, choices=("constant", "plateau"), default="constant",
+                   help="learning-rate schedule: constant (default, the paper's protocol) or plateau (lr x 0.5 "
+                        "whenever the validation loss has not improved by 1e-4 (relative) for patience // 4 epochs, "
+                        "torch's ReduceLROnPlateau; training still ends by early stopping or the epoch cap)")
 
 
 def positive_int(text: str) -> int:

@@ -16,6 +16,7 @@ def register(cli) -> None:
         add_base_arguments,
         add_device_argument,
         add_list_argument,
+        add_lr_schedule_argument,
         add_lr_search_grid_arguments,
         add_progress_argument,
         canonical_group_name,
@@ -58,6 +59,7 @@ def register(cli) -> None:
                         "count full-data epochs, so a run at fraction f trains up to max-epochs / f epochs with "
                         "patience / f, the same optimizer steps at every fraction (the paper's code: "
                         "--budget steps --max-epochs 600 --patience 120)")
+    add_lr_schedule_argument(p)
     p.add_argument("--rpp-prior", type=positive_float, default=30.0, metavar="C",
                    help="rpp: strength of the prior on the free path, c in the L2 penalty c / n_train on its "
                         "weights (default 30; larger is closer to the exact EMLP)")
@@ -145,7 +147,7 @@ def run(args) -> int:
         return RunConfig(robot=robot, group=group or "full", samples=int(samples), data_seed=args.data_seed,
                          symmetrize=args.symmetrize, lr=args.lr, batch_size=args.batch_size,
                          max_epochs=int(pick("max_epochs")), patience=int(pick("patience")), budget=args.budget,
-                         rpp_prior=args.rpp_prior,
+                         rpp_prior=args.rpp_prior, lr_schedule=args.lr_schedule,
                          num_layers=args.num_layers, activation=args.activation, device=args.device,
                          cache_dir=cache, floating_base=args.floating_base)
 

@@ -14,6 +14,9 @@ Public API
 - :class:`EpochThreads`: the torch thread count of each epoch, re-read from the spare cores
   (:func:`morphsym.workers.adaptive_threads`) unless the user pinned it.
 - :func:`check_int`, :func:`check_number`: the field checks of every run config (one line naming the field).
+- :data:`LR_SCHEDULES`, :func:`check_lr_schedule`, :func:`plateau_patience`, :class:`LrSchedule`: the learning-rate
+  schedule of a run (``constant``, or ``plateau``: ReduceLROnPlateau on the validation loss), shared by every
+  experiment's training loop.
 
 Features always sit on axis 1 of a batch (``(N, d)`` or ``(N, d, T, ...)``); statistics reduce over all
 other axes.
@@ -59,6 +62,12 @@ __all__ = [
     "write_results_csv",
     "check_int",
     "check_number",
+    "LR_SCHEDULES",
+    "PLATEAU_FACTOR",
+    "PLATEAU_THRESHOLD",
+    "check_lr_schedule",
+    "plateau_patience",
+    "LrSchedule",
 ]
 
 
@@ -85,6 +94,66 @@ def check_number(name: str, value, low: float = 0.0, high: float = math.inf, low
         span = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open or math.isinf(high) else ']'}"
         raise ValueError(f"{name} must be a finite number in {span}, got {value!r}")
     return v
+
+
+# --------------------------------------------------------------------------- learning-rate schedules
+#: ``constant``: Adam at the given rate throughout (the paper's protocol); ``plateau``: the rate times
+#: :data:`PLATEAU_FACTOR` whenever the validation loss has not improved for :func:`plateau_patience` epochs
+LR_SCHEDULES = ("constant", "plateau")
+#: plateau: lr <- lr * factor at each reduction
+PLATEAU_FACTOR = 0.5
+#: plateau: an epoch improves on the best validation loss L* when val < L* (1 - threshold) (torch's default
+#: relative threshold), for the lr reductions and for early stopping alike; without it a run whose rate has
+#: decayed creeps down by ever smaller steps and never stops early
+PLATEAU_THRESHOLD = 1e-4
+
+
+def check_lr_schedule(value, name: str = "lr_schedule") -> str:
+    """``value`` when it is one of :data:`LR_SCHEDULES`, else a ValueError naming the field."""
+    if not isinstance(value, str) or value not in LR_SCHEDULES:
+        raise ValueError(f"{name} must be one of {', '.join(LR_SCHEDULES)}, got {value!r}")
+    return value
+
+
+def plateau_patience(patience: int) -> int:
+    """Epochs without improvement before a plateau reduction: max(1, patience // 4), so that early stopping
+    (``patience`` epochs without improvement) comes only after about three reductions (lr / 8) failed to help."""
+    return max(1, int(patience) // 4)
+
+
+class LrSchedule:
+    """The learning rate of one training run: ``constant`` (nothing ever changes the optimizer) or ``plateau``
+    (:class:`torch.optim.lr_scheduler.ReduceLROnPlateau`, mode min, relative threshold ``threshold``: lr <- lr *
+    ``factor`` after more than ``patience`` epochs without improvement).
+
+    :meth:`improved` is the one definition of an improvement for early stopping: val < best (1 - delta), with
+    delta = ``min_delta`` (constant) or max(``min_delta``, ``threshold``) (plateau, the scheduler's own test).
+    """
+
+    def __init__(self, optimizer: torch.optim.Optimizer, schedule: str = "constant", patience: int = 1,
+                 factor: float = PLATEAU_FACTOR, threshold: float = PLATEAU_THRESHOLD, min_delta: float = 0.0):
+        self.optimizer, self.schedule = optimizer, check_lr_schedule(schedule)
+        self.scheduler = None
+        self.delta = float(min_delta)
+        if self.schedule == "plateau":
+            self.delta = max(self.delta, float(threshold))
+            self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+                optimizer, mode="min", factor=float(factor), patience=int(patience), threshold=self.delta,
+                threshold_mode="rel")
+
+    @property
+    def lr(self) -> float:
+        """The rate of the optimizer's first parameter group now."""
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def improved(self, val: float, best: float) -> bool:
+        """Whether ``val`` counts as an improvement on ``best`` (a non-finite ``best``: always)."""
+        return val < best * (1.0 - self.delta) or not math.isfinite(best)
+
+    def step(self, val: float) -> None:
+        """After an epoch's validation loss ``val`` (finite): maybe lower the rate."""
+        if self.scheduler is not None:
+            self.scheduler.step(val)
 
 
 # --------------------------------------------------------------------------- seeding and devices
@@ -135,7 +204,10 @@ def choose_device(name: str | torch.device | None = "auto") -> torch.device:
 @dataclass
 class TrainConfig:
     """Optimizer and stopping settings: Adam(lr), mini-batches, stop after ``patience`` epochs without a
-    validation improvement larger than ``min_delta`` (relative), at most ``max_epochs``."""
+    validation improvement larger than ``min_delta`` (relative), at most ``max_epochs``.
+
+    ``lr_schedule``: ``constant`` (default) or ``plateau`` (:class:`LrSchedule`: lr * ``lr_factor`` after more than
+    ``lr_patience`` epochs without improvement, default :func:`plateau_patience` of ``patience``)."""
 
     lr: float = 1e-3
     batch_size: int = 256
@@ -147,9 +219,16 @@ class TrainConfig:
     progress: bool = False
     #: torch CPU threads: None adapts them per epoch (:class:`EpochThreads`), an int pins them
     threads: int | None = None
+    lr_schedule: str = "constant"
+    lr_factor: float = PLATEAU_FACTOR
+    #: plateau: epochs without improvement before a reduction; None: plateau_patience(patience)
+    lr_patience: int | None = None
 
     def __post_init__(self):
         self.threads = check_int("threads", self.threads, allow_none=True)
+        self.lr_schedule = check_lr_schedule(self.lr_schedule)
+        self.lr_factor = check_number("lr_factor", self.lr_factor, 0.0, 1.0, high_open=True)
+        self.lr_patience = check_int("lr_patience", self.lr_patience, allow_none=True)
         for name in ("batch_size", "max_epochs", "eval_batch_size", "patience"):
             setattr(self, name, check_int(name, getattr(self, name)))
         self.lr = check_number("lr (learning rate)", self.lr)
@@ -159,7 +238,8 @@ class TrainConfig:
 
 @dataclass
 class TrainResult:
-    """Outcome of :func:`train`: per-epoch ``history`` rows (epoch, train_loss, val_loss, seconds, threads)."""
+    """Outcome of :func:`train`: per-epoch ``history`` rows (epoch, train_loss, val_loss, seconds, threads, lr: the
+    rate the epoch trained with)."""
 
     history: list[dict] = field(default_factory=list)
     best_epoch: int = 0
@@ -245,6 +325,8 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
     if xtr.shape[0] == 0 or xva.shape[0] == 0:
         raise ValueError("training and validation sets must be non-empty")
     opt = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    lr_patience = config.lr_patience if config.lr_patience is not None else plateau_patience(config.patience)
+    schedule = LrSchedule(opt, config.lr_schedule, lr_patience, config.lr_factor, min_delta=config.min_delta)
     result = TrainResult()
     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     n, bs = xtr.shape[0], config.batch_size
@@ -260,6 +342,7 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
     threads = EpochThreads(config.threads)
     for epoch in epochs:
         n_threads = threads.next_epoch()
+        epoch_lr = schedule.lr
         model.train()
         perm = torch.randperm(n, generator=generator).to(xtr.device)
         running = 0.0
@@ -275,13 +358,13 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
             running += float(loss.detach()) * idx.shape[0]
         val = evaluate(model, xva, yva, loss_fn, config.eval_batch_size)
         row = {"epoch": epoch, "train_loss": running / n, "val_loss": val,
-               "seconds": time.perf_counter() - t0, "threads": n_threads}
+               "seconds": time.perf_counter() - t0, "threads": n_threads, "lr": epoch_lr}
         result.history.append(row)
         if on_epoch is not None:
             on_epoch(row)
         if bar is not None:
             bar.set_postfix(train=f"{row['train_loss']:.3g}", val=f"{val:.3g}")
-        if val < result.best_val_loss * (1.0 - config.min_delta) or not math.isfinite(result.best_val_loss):
+        if schedule.improved(val, result.best_val_loss):
             result.best_val_loss, result.best_epoch, bad_epochs = val, epoch, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         else:
@@ -293,6 +376,7 @@ def train(model: torch.nn.Module, train_data: tuple[torch.Tensor, torch.Tensor],
         if not math.isfinite(val):
             result.stopped = "diverged"
             break
+        schedule.step(val)
     if bar is not None:
         bar.close()
     model.load_state_dict(best_state)

@@ -81,7 +81,8 @@ def _plain(cfg: RunConfig | dict) -> dict:
     return json.loads(json.dumps(asdict(cfg) if isinstance(cfg, RunConfig) else cfg))
 
 
-_DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs", "rpp_prior": RPP_PRIOR_TIMES_N}
+_DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs", "rpp_prior": RPP_PRIOR_TIMES_N,
+             "lr_schedule": "constant"}
 
 
 def _setting(cfg: RunConfig | dict) -> dict:

@@ -67,8 +67,12 @@ class RunConfig:
     aug: str = "random"  # mlp-aug only: one of AUG_MODES
     budget: str = "epochs"  # one of BUDGETS: how max_epochs / patience scale with the training fraction
     rpp_prior: float = RPP_PRIOR_TIMES_N  # rpp only: c in the free path's L2 strength c / n_train
+    #: one of common.LR_SCHEDULES: constant (the paper's protocol) or plateau (lr * 0.5 after patience_epochs // 4
+    #: epochs without a validation improvement; common.LrSchedule)
+    lr_schedule: str = "constant"
 
     def __post_init__(self):
+        common.check_lr_schedule(self.lr_schedule)
         c = self.rpp_prior
         if isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)) or not (
                 math.isfinite(float(c)) and float(c) > 0):
@@ -200,7 +204,7 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
         model.set_prior(cfg.rpp_prior / n_train)
         loss_fn = with_prior(loss_fn, model)
     tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.epoch_cap,
-                              patience=cfg.patience_epochs, progress=progress)
+                              patience=cfg.patience_epochs, progress=progress, lr_schedule=cfg.lr_schedule)
     result = common.train(model, (xtr, ytr), (xva, yva), loss_fn, tcfg, generator=gen,
                           augment=augment, on_epoch=on_epoch)
     # evaluation on the full group orbit of the test set
@@ -228,7 +232,8 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
            "test_mse_raw": test_mse_raw, "stopped": result.stopped,
            "converged": result.stopped == "patience", "lr": float(cfg.learning_rate),
            "patience": int(cfg.patience_epochs), "aug": cfg.aug if cfg.model == "mlp-aug" else "",
-           "budget": cfg.budget, "rpp_prior": float(cfg.rpp_prior)}
+           "budget": cfg.budget, "rpp_prior": float(cfg.rpp_prior), "lr_schedule": cfg.lr_schedule,
+           "lr_final": float(result.history[-1]["lr"]) if result.history else float(cfg.learning_rate)}
     if cfg.model == "rpp":
         gap = model.symmetry_gap()
         row.update(symmetry_gap=gap["gap"], free_to_equivariant=gap["free_to_equivariant"])
