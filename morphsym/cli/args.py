@@ -130,9 +130,10 @@ def add_lr_search_grid_arguments(p, low: float, high: float, range_text: str, fr
 def add_lr_schedule_argument(p) -> None:
     """``--lr-schedule {constant,plateau}`` of every training command (one flag, one help text)."""
     p.add_argument("--lr-schedule", type=str.lower, choices=("constant", "plateau"), default="constant",
-                   help="learning-rate schedule: constant (default, the paper's protocol) or plateau (lr x 0.5 "
-                        "whenever the validation loss has not improved by 1e-4 (relative) for patience // 4 epochs, "
-                        "torch's ReduceLROnPlateau; training still ends by early stopping or the epoch cap)")
+                   help="learning-rate schedule: constant (default, the paper's protocol) or plateau (torch's "
+                        "ReduceLROnPlateau: lr x 0.5 once the validation loss has gone more than patience // 4 "
+                        "epochs without a 1e-4 relative improvement; training still ends by early stopping or the "
+                        "epoch cap)")
 
 
 def positive_int(text: str) -> int:

@@ -28,6 +28,7 @@ def register(cli) -> None:
     from .args import (
         add_device_argument,
         add_list_argument,
+        add_lr_schedule_argument,
         add_lr_search_grid_arguments,
         add_progress_argument,
         fraction,
@@ -56,6 +57,7 @@ def register(cli) -> None:
     p.add_argument("--epochs", type=positive_int, default=None,
                    help=f"max epochs (default 60; --quick {QUICK['epochs']})")
     p.add_argument("--patience", type=positive_int, default=10, help="early-stopping patience in epochs (default 10)")
+    add_lr_schedule_argument(p)
     p.add_argument("--batch-size", type=positive_int, default=30, help="mini-batch size in windows (default 30)")
     p.add_argument("--lr-cnn", type=positive_float, default=None,
                    help="Adam lr of CNN and CNN-aug (default 1e-4 as the paper; --quick 1e-3)")
@@ -144,7 +146,8 @@ def run(args) -> int:
         lr=lr, patience=args.patience,
         max_train_windows=_given(args.max_train_windows, quick.get("max_train_windows")),
         max_eval_windows=_given(args.max_eval_windows, quick.get("max_eval_windows")), device=args.device,
-        progress=not args.no_progress, threads=args.threads)
+        progress=not args.no_progress, threads=args.threads,
+        lr_schedule=args.lr_schedule)
     from .args import check_out_dir
 
     check_out_dir(args.out)

@@ -26,7 +26,17 @@ import torch
 from torch import nn
 
 from ...io import read_regular_text
-from ..common import EpochThreads, RandomGroupAugment, check_int, check_number, choose_device, seed_everything
+from ..common import (
+    EpochThreads,
+    LrSchedule,
+    RandomGroupAugment,
+    check_int,
+    check_lr_schedule,
+    check_number,
+    choose_device,
+    plateau_patience,
+    seed_everything,
+)
 from .loader import ContactSplits, WindowDataset
 from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
 from .models import MODEL_NAMES, build_model
@@ -56,10 +66,13 @@ class ContactRunConfig:
     device: str = "auto"
     progress: bool = True
     threads: int | None = None  # torch CPU threads; None: adapted per epoch to the spare cores (EpochThreads)
+    #: constant (the paper's protocol) or plateau (lr * 0.5 after patience // 4 epochs without improvement)
+    lr_schedule: str = "constant"
 
     def __post_init__(self):
         """Every field checked before any simulation or training: one line naming the field and the value."""
         self.threads = check_int("threads", self.threads, allow_none=True)
+        self.lr_schedule = check_lr_schedule(self.lr_schedule)
         if isinstance(self.models, str) or not self.models:
             raise ValueError(f"models must be a non-empty list of {', '.join(MODEL_NAMES)}, got {self.models!r}")
         bad = [m for m in self.models if m not in MODEL_NAMES]
@@ -124,6 +137,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
     rng = np.random.default_rng(seed)
     model = build_model(model_name, sym.rep_x, sym.rep_y, window=splits.train.window).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=float(cfg.lr[model_name]))
+    schedule = LrSchedule(opt, cfg.lr_schedule, plateau_patience(cfg.patience))
     augment = RandomGroupAugment(sym.rep_x, sym.label_map()) if model_name == "cnn-aug" else None
     tr_idx = _strided(splits.train.subset_indices(fraction), cfg.max_train_windows)
     va_idx = _strided(np.arange(len(splits.val)), cfg.max_eval_windows)
@@ -131,6 +145,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
     best = (np.inf, None, 0, 0.0)  # (val loss, state, epoch, val acc)
     epoch_times, bad, epochs_run = [], 0, 0
     stopped = "cap"  # or "patience" (early stopping) or "diverged"
+    epoch_lr = schedule.lr  # the rate of the last epoch trained
     from tqdm.auto import tqdm
 
     bar = tqdm(range(1, cfg.epochs + 1), desc=f"{model_name} seed={seed} frac={fraction:g}", leave=False,
@@ -138,6 +153,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
     threads = EpochThreads(cfg.threads)
     for epoch in bar:
         n_threads = threads.next_epoch()
+        epoch_lr = schedule.lr
         model.train()
         t0 = time.perf_counter()
         order = rng.permutation(tr_idx)
@@ -157,7 +173,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
         val_acc = float(np.mean(val_pred == splits.val.y[va_idx]))
         epochs_run = epoch
         info = {"epoch": epoch, "train_loss": running / len(order), "val_loss": val_loss, "val_acc": val_acc,
-                "epoch_s": epoch_times[-1], "threads": n_threads}
+                "epoch_s": epoch_times[-1], "threads": n_threads, "lr": epoch_lr}
         bar.set_postfix(loss=f"{info['train_loss']:.3f}", val_loss=f"{val_loss:.3f}", val_acc=f"{val_acc:.3f}",
                         best_val=f"{min(best[0], val_loss):.3f}")
         if on_epoch is not None:
@@ -165,7 +181,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
         if not np.isfinite(val_loss):
             stopped = "diverged"
             break
-        if val_loss < best[0]:
+        if schedule.improved(val_loss, best[0]):
             best = (val_loss, {k: v.detach().clone() for k, v in model.state_dict().items()}, epoch, val_acc)
             bad = 0
         else:
@@ -173,6 +189,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
             if bad >= cfg.patience:
                 stopped = "patience"
                 break
+        schedule.step(val_loss)
     if best[1] is not None:
         model.load_state_dict(best[1])
     _, test_pred = evaluate_windows(model, splits.test, te_idx, device, cfg.eval_batch_size)
@@ -182,7 +199,7 @@ def train_one(model_name: str, seed: int, fraction: float, splits: ContactSplits
            "epoch_s": float(np.mean(epoch_times)), "train_windows": len(tr_idx), "test_windows": len(te_idx),
            "params": sum(p.numel() for p in model.parameters() if p.requires_grad), "stopped": stopped,
            "converged": stopped == "patience", "max_epochs": int(cfg.epochs), "lr": float(cfg.lr[model_name]),
-           "majority_rate": majority_rate(y_test)}
+           "majority_rate": majority_rate(y_test), "lr_schedule": cfg.lr_schedule, "lr_final": float(epoch_lr)}
     return row, confusion_matrix(y_test, test_pred)
 
 
@@ -204,7 +221,13 @@ def run_setting(cfg: ContactRunConfig, sym: ContactSymmetry, splits: ContactSpli
             "group": sym.group.name, "train_windows": len(splits.train), "val_windows": len(splits.val),
             "test_windows": len(splits.test), "epochs": int(cfg.epochs), "batch_size": int(cfg.batch_size),
             "lr": {k: float(v) for k, v in sorted(cfg.lr.items())}, "patience": int(cfg.patience),
-            "max_train_windows": cfg.max_train_windows, "max_eval_windows": cfg.max_eval_windows}
+            "max_train_windows": cfg.max_train_windows, "max_eval_windows": cfg.max_eval_windows,
+            "lr_schedule": cfg.lr_schedule}
+
+
+def _stored_setting(setting: dict) -> dict:
+    """A run file's setting with the keys an older morphsym did not write at their defaults (its behaviour)."""
+    return {"lr_schedule": "constant", **setting}
 
 
 def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
@@ -212,7 +235,7 @@ def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
             obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
-            runs[p.stem] = {"setting": dict(obj["setting"]), "result": dict(obj["result"]),
+            runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])), "result": dict(obj["result"]),
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "
@@ -325,7 +348,7 @@ def run_lr_search(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunCo
         if path.is_file():
             try:
                 obj = json.loads(read_regular_text(path, what="run file"))
-                row = dict(obj["result"]) if obj["setting"] == setting else None
+                row = dict(obj["result"]) if _stored_setting(dict(obj["setting"])) == setting else None
             except (ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f"malformed run file {path} ({type(exc).__name__}: {exc}); move it away or delete "
                                  "it") from None
