@@ -4,6 +4,7 @@ results folder's setting (com and contact alike)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from dataclasses import replace
@@ -170,7 +171,9 @@ def test_com_run_files_without_the_key_read_as_constant(tmp_path):
     del obj["result"]["lr_schedule"]
     path.write_text(json.dumps(obj))
     (row,) = run_sweep(_toy_sweep(tmp_path), out, progress=False, plot=False)
-    assert row == obj["result"]  # reused, not trained again
+    assert row == {**obj["result"], "lr_schedule": "constant"}  # reused, not trained again
+    with open(out / "results.csv") as fh:
+        assert [r["lr_schedule"] for r in csv.DictReader(fh)] == ["constant"]
     with pytest.raises(ValueError, match="lr_schedule 'constant' there, 'plateau' now"):
         run_sweep(_toy_sweep(tmp_path, "plateau"), out, progress=False, plot=False)
 
@@ -211,8 +214,11 @@ def test_contact_plateau_lowers_the_rate_and_the_folder_keeps_one_schedule(tmp_p
     del obj["setting"]["lr_schedule"]
     path.write_text(json.dumps(obj))
     logged = []
-    run_experiment(splits, sym, const, out2, plots=False, log=logged.append)
+    (again,) = run_experiment(splits, sym, const, out2, plots=False, log=logged.append)
     assert any("1 of this call's 1 already done" in line for line in logged)
+    assert again["lr_schedule"] == "constant"
+    with open(out2 / "results.csv") as fh:
+        assert [r["lr_schedule"] for r in csv.DictReader(fh)] == ["constant"]
 
 
 @pytest.mark.parametrize("command", [["experiment", "com"], ["experiment", "contact", "--sim"]])

@@ -103,7 +103,9 @@ def _read_runs(runs_dir: Path) -> dict[str, dict]:
     for p in sorted(runs_dir.glob("*.json")):
         try:
             obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
-            runs[p.stem] = {"config": dict(obj["config"]), "result": dict(obj["result"]), "path": p}
+            # a run written before lr_schedule existed trained at a constant rate
+            runs[p.stem] = {"config": dict(obj["config"]), "result": {"lr_schedule": "constant", **obj["result"]},
+                            "path": p}
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "
                              "it") from None

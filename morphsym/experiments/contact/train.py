@@ -47,7 +47,7 @@ __all__ = ["ContactRunConfig", "RESULT_COLUMNS", "train_one", "run_experiment", 
 
 RESULT_COLUMNS = ("model", "seed", "fraction") + METRIC_COLUMNS + (
     "val_acc", "val_loss", "best_epoch", "epochs_run", "epoch_s", "train_windows", "test_windows", "params",
-    "stopped", "converged", "max_epochs", "lr", "majority_rate")
+    "stopped", "converged", "max_epochs", "lr", "majority_rate", "lr_schedule", "lr_final")
 PAPER_LR = {"cnn": 1e-4, "cnn-aug": 1e-4, "ecnn": 1e-5}
 
 
@@ -235,7 +235,8 @@ def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
             obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
-            runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])), "result": dict(obj["result"]),
+            runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])),
+                            "result": {"lr_schedule": "constant", **dict(obj["result"])},
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "
