@@ -93,12 +93,12 @@ def _expected_lrs(vals, lr0, factor, patience, threshold):
 
 
 def test_plateau_halves_the_rate_after_stalls_and_stops_early():
-    """On pure-noise targets the validation loss stalls at once: the rate halves after every patience // 4 + 1
+    """On pure-noise targets the validation loss stalls at once: the rate halves after every patience // 10 + 1
     stalled epochs, and the run ends by early stopping, not at the cap."""
     cfg = common.TrainConfig(lr=3e-2, batch_size=32, max_epochs=400, patience=8, lr_schedule="plateau")
     res, _ = _train(cfg, noise_only=True)
     lrs = [h["lr"] for h in res.history]
-    assert lrs == _expected_lrs([h["val_loss"] for h in res.history], 3e-2, 0.5, 8 // 4, 1e-4)
+    assert lrs == _expected_lrs([h["val_loss"] for h in res.history], 3e-2, 0.5, 8 // 10 or 1, 1e-4)
     assert min(lrs) <= 3e-2 / 4 and all(b <= a for a, b in zip(lrs, lrs[1:]))
     assert res.stopped == "patience" and res.epochs < 400
     # the constant run of the same problem never changes its rate
@@ -200,7 +200,7 @@ def test_contact_plateau_lowers_the_rate_and_the_folder_keeps_one_schedule(tmp_p
     (row,) = run_experiment(splits, sym, cfg, out, plots=False, log=lambda s: None)
     history = json.loads(next((out / "runs").glob("*.json")).read_text())["history"]
     lrs = [h["lr"] for h in history]
-    assert lrs == _expected_lrs([h["val_loss"] for h in history], 3e-2, 0.5, 2, 1e-4) and min(lrs) < 3e-2
+    assert lrs == _expected_lrs([h["val_loss"] for h in history], 3e-2, 0.5, 1, 1e-4) and min(lrs) < 3e-2
     assert row["lr_schedule"] == "plateau" and row["lr_final"] == lrs[-1]
     with pytest.raises(ValueError, match="lr_schedule 'plateau' there, 'constant' now"):
         run_experiment(splits, sym, replace(cfg, lr_schedule="constant"), out, plots=False, log=lambda s: None)
@@ -239,4 +239,4 @@ def test_cli_help_is_the_same_for_com_and_contact(capsys):
         text = " ".join(capsys.readouterr().out.split())
         start = text.index("--lr-schedule {constant,plateau} ")
         helps.append(text[start:text.index("epoch cap)", start)])
-    assert helps[0] == helps[1] and "ReduceLROnPlateau" in helps[0] and "patience // 4" in helps[0]
+    assert helps[0] == helps[1] and "ReduceLROnPlateau" in helps[0] and "patience // 10" in helps[0]

@@ -131,7 +131,7 @@ def add_lr_schedule_argument(p) -> None:
     """``--lr-schedule {constant,plateau}`` of every training command (one flag, one help text)."""
     p.add_argument("--lr-schedule", type=str.lower, choices=("constant", "plateau"), default="constant",
                    help="learning-rate schedule: constant (default, the paper's protocol) or plateau (torch's "
-                        "ReduceLROnPlateau: lr x 0.5 once the validation loss has gone more than patience // 4 "
+                        "ReduceLROnPlateau: lr x 0.5 once the validation loss has gone more than patience // 10 "
                         "epochs without a 1e-4 relative improvement; training still ends by early stopping or the "
                         "epoch cap)")
 

@@ -116,9 +116,11 @@ def check_lr_schedule(value, name: str = "lr_schedule") -> str:
 
 
 def plateau_patience(patience: int) -> int:
-    """Epochs without improvement before a plateau reduction: max(1, patience // 4), so that early stopping
-    (``patience`` epochs without improvement) comes only after about three reductions (lr / 8) failed to help."""
-    return max(1, int(patience) // 4)
+    """Epochs without improvement before a plateau reduction: max(1, patience // 10). Shorter than the gaps between
+    the noise-driven new minima of a constant-rate run late in training (Solo K4 hc 128 under the paper's budget:
+    up to about patience // 4, which never triggered a reduction there), and a stall of ``patience`` epochs sees
+    about nine reductions (lr / 512) before early stopping ends the run."""
+    return max(1, int(patience) // 10)
 
 
 class LrSchedule:
@@ -221,7 +223,7 @@ class TrainConfig:
     threads: int | None = None
     lr_schedule: str = "constant"
     lr_factor: float = PLATEAU_FACTOR
-    #: plateau: epochs without improvement before a reduction; None: plateau_patience(patience)
+    #: plateau: epochs without improvement before a reduction; None: plateau_patience(patience) = patience // 10
     lr_patience: int | None = None
 
     def __post_init__(self):

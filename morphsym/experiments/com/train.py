@@ -67,7 +67,7 @@ class RunConfig:
     aug: str = "random"  # mlp-aug only: one of AUG_MODES
     budget: str = "epochs"  # one of BUDGETS: how max_epochs / patience scale with the training fraction
     rpp_prior: float = RPP_PRIOR_TIMES_N  # rpp only: c in the free path's L2 strength c / n_train
-    #: one of common.LR_SCHEDULES: constant (the paper's protocol) or plateau (lr * 0.5 after patience_epochs // 4
+    #: one of common.LR_SCHEDULES: constant (the paper's protocol) or plateau (lr * 0.5 after patience_epochs // 10
     #: epochs without a validation improvement; common.LrSchedule)
     lr_schedule: str = "constant"
 

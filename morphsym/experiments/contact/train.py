@@ -66,7 +66,7 @@ class ContactRunConfig:
     device: str = "auto"
     progress: bool = True
     threads: int | None = None  # torch CPU threads; None: adapted per epoch to the spare cores (EpochThreads)
-    #: constant (the paper's protocol) or plateau (lr * 0.5 after patience // 4 epochs without improvement)
+    #: constant (the paper's protocol) or plateau (lr * 0.5 after patience // 10 epochs without improvement)
     lr_schedule: str = "constant"
 
     def __post_init__(self):
