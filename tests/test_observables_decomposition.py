@@ -77,7 +77,7 @@ def test_bad_signals_are_named():
         decompose_signals(x, rep)
     with pytest.raises(ObservableError, match="empty"):
         decompose_signals(np.zeros((0, 2)), rep)
-    with pytest.raises(ObservableError, match="numeric"):
+    with pytest.raises(ObservableError, match="real numbers"):
         decompose_signals(np.array([["a", "b"]]), rep)
     with pytest.raises(ObservableError, match="Rep or an ObservationSpec"):
         decompose_signals(np.zeros((1, 2)), "C2")
@@ -91,6 +91,16 @@ def test_bad_signals_are_named():
         assert decompose_signals(np.zeros((4, 2)), rep, keep_components=False).total_energy == 0
     finally:
         decomposition.MAX_COMPONENT_ENTRIES = old
+
+
+def test_bool_signals_and_overflowing_energies_are_refused():
+    """Bool flags were decomposed as 0/1 signals, and |x| ~ 1e200 gave energies of inf without a word."""
+    rep = reps.regular(groups.cyclic(2))
+    with pytest.raises(ObservableError, match="real numbers.*bool"):
+        decompose_signals(np.array([[True, False], [False, True]]), rep)
+    with pytest.raises(ObservableError, match="overflow float64"):
+        decompose_signals(np.full((4, 2), 1e200), rep)
+    assert np.isfinite(decompose_signals(np.full((4, 2), 1e150), rep).total_energy)
 
 
 def test_spec_fields_split_their_energy_and_affine_offsets_are_the_reference():

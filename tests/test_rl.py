@@ -126,6 +126,12 @@ def test_layout_sizes_and_errors():
         obs_layout(sym, ["joint_pos"], default_pose=[np.nan] * 12)
     with pytest.raises(LayoutError, match="not closed"):
         obs_layout(sym, ["foot_contacts"], feet=["FL_foot"])
+    # a repeated foot was reported as "not closed under" an element; a string was split into letters
+    feet = list(sym.limb_names)
+    with pytest.raises(LayoutError, match="more than once"):
+        obs_layout(sym, ["foot_contacts"], feet=feet + feet[:1])
+    with pytest.raises(LayoutError, match="list of limb names"):
+        obs_layout(sym, ["foot_contacts"], feet=feet[0])
     with pytest.raises(LayoutError, match="unknown action"):
         action_layout(sym, "joint_velocity")
     with pytest.raises(LayoutError, match="positive finite"):

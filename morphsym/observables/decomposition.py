@@ -88,8 +88,8 @@ def _as_signals(x, dim: int) -> np.ndarray:
         arr = np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x)
     except (TypeError, ValueError) as exc:
         raise ObservableError(f"signals must be a numeric array (N, {dim}): {exc}") from None
-    if arr.dtype.kind not in "fiub":
-        raise ObservableError(f"signals must be numeric, got dtype {arr.dtype}")
+    if arr.dtype.kind not in "fiu":  # bool flags have no energy to split
+        raise ObservableError(f"signals must be real numbers (float or int), got dtype {arr.dtype}")
     if arr.ndim == 1 and arr.shape[0] == dim:
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != dim:
@@ -135,6 +135,9 @@ def decompose_signals(x, rep_or_spec: Rep | ObservationSpec, center: bool = Fals
             if comps is not None:
                 comps[i, s:s + _CHUNK] = c
     sq /= n
+    if not np.isfinite(sq).all():
+        raise ObservableError(f"the signals' energies overflow float64 (largest |x - reference| "
+                              f"{np.abs(arr - reference).max():.3g}); rescale the signals")
     return SignalDecomposition(irreps=[name for name, _ in projs], energy=sq.sum(axis=1), reference=reference,
                                fields=fields, field_energy={f: sq[:, sl].sum(axis=1) for f, sl in fields.items()},
                                components=comps, n_samples=n, projectors=[P for _, P in projs])

@@ -98,7 +98,12 @@ def _limb_rep(sym, feet) -> Rep:
         raise LayoutError(f"robot {sym.robot_name!r} has no limb representation; foot terms need one")
     if feet is None:
         return sym.rep_limbs
+    if isinstance(feet, (str, bytes)):
+        raise LayoutError(f"feet must be a list of limb names, got the string {feet!r}")
     names = list(feet)
+    dupes = sorted({f for f in names if names.count(f) > 1}, key=str)
+    if dupes:
+        raise LayoutError(f"feet {names} name {dupes} more than once; each limb may appear once")
     unknown = [f for f in names if f not in sym.limb_names]
     if unknown or not names:
         raise LayoutError(f"unknown feet {unknown or names}; the robot's limbs are {sym.limb_names}")
