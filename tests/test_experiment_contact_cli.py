@@ -102,3 +102,26 @@ def test_quick_run_learns(tmp_path, capsys):
     for r in rows:
         assert float(r["acc"]) >= 2 * float(r["majority_rate"]), r
     assert "majority" in capsys.readouterr().out
+
+
+def test_cli_sim_controller_flag(tmp_path, capsys, monkeypatch):
+    from morphsym.cli.experiment_contact import SIM_CONTROLLERS
+    from morphsym.experiments.contact import sim
+
+    assert SIM_CONTROLLERS == sim.CONTROLLERS  # the CLI's copy (kept for a fast --help) matches the simulator's
+    seen = []
+
+    def fake_generate(out_dir, **kw):  # stop before simulating: only the controller that reaches it matters
+        seen.append(kw["controller"])
+        raise sim.ContactDataError("stop here")
+
+    monkeypatch.setattr(sim, "generate_sim_dataset", fake_generate)
+    base = ["experiment", "contact", "--sim", "--data-dir", str(tmp_path / "sim"), "--no-progress"]
+    assert main(base + ["--sim-controller", "Balance"]) == 2 and "stop here" in capsys.readouterr().err
+    assert main(base) == 2
+    assert seen == ["balance", "joint_pd"]
+    assert main(["experiment", "contact", "--data", str(tmp_path), "--sim-controller", "balance"]) == 2
+    assert "--sim-controller applies to the simulated recordings" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(base + ["--sim-controller", "mpc"])
+    assert "invalid choice" in capsys.readouterr().err

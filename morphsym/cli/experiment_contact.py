@@ -10,6 +10,8 @@ FULL = {"lr_cnn": 1e-4, "lr_ecnn": 1e-5}
 MIN_SIM_SECONDS, MAX_SIM_SECONDS = 10.0, 3600.0
 #: the models of experiments.contact.models.MODEL_NAMES (spelled here so that --help stays fast)
 MODELS = ("cnn", "cnn-aug", "ecnn")
+#: the stand-in's leg controllers (experiments.contact.sim.CONTROLLERS, spelled here so that --help stays fast)
+SIM_CONTROLLERS = ("joint_pd", "balance")
 
 
 def _sim_duration(text: str) -> float:
@@ -46,6 +48,10 @@ def register(cli) -> None:
     p.add_argument("--sim-duration", type=_sim_duration, default=None,
                    help=f"seconds per simulated recording (default 20; {MIN_SIM_SECONDS:g} to {MAX_SIM_SECONDS:g}: "
                         "at least 10 so that the 15%% validation part holds a window)")
+    p.add_argument("--sim-controller", type=str.lower, choices=SIM_CONTROLLERS, default=None,
+                   help="leg controller of the simulation: joint_pd (default; its hind feet carry more of the load "
+                        "in bound, gallop and pronk) or balance (stance-force balance: front and hind balanced, "
+                        "no falls; see docs/experiment_contact.md)")
     add_list_argument(p, "--sim-recordings", default=None, metavar="NAME",
                       help="comma list of simulated recordings to use (default: all; see docs/experiment_contact.md)")
     add_list_argument(p, "--models", item=str.lower, default=list(MODELS), metavar="M",
@@ -153,6 +159,8 @@ def run(args) -> int:
     check_out_dir(args.out)
     if args.sim and args.data_dir is not None:
         check_out_dir(args.data_dir, "--data-dir")
+    if not args.sim and args.sim_controller is not None:
+        raise ValueError("--sim-controller applies to the simulated recordings (--sim), not to --data")
     if args.sim:
         configs = DEFAULT_SIM_RECORDINGS
         if args.sim_recordings:
@@ -163,10 +171,10 @@ def run(args) -> int:
                 raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
             configs = tuple(known[n] for n in wanted)
         folder = generate_sim_dataset(args.data_dir, configs=configs, duration=args.sim_duration,
-                                      progress=not args.no_progress)
+                                      progress=not args.no_progress, controller=args.sim_controller or "joint_pd")
         recs, train_names, test_names = load_sim_dataset(folder)
         splits = make_splits(recs, train_names, test_names)
-        print(f"simulated data: {folder} ({len(recs)} recordings)")
+        print(f"simulated data: {folder} ({len(recs)} recordings, {args.sim_controller or 'joint_pd'} controller)")
     else:
         splits = load_paper_splits(args.data)
     sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
