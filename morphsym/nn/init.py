@@ -49,14 +49,19 @@ class InitError(ValueError):
     """Raised for an unknown initialization mode or nonlinearity."""
 
 
-#: the scalar the init uses (the module table: the second moment for relu/leaky_relu/selu/linear/identity only)
-GAMMA: dict[str, float] = {
+#: the nonlinearities whose init gamma is their second moment E[sigma(z)^2], z ~ N(0, 1) (supp. eq. 15 exactly)
+_SECOND_MOMENT_RULE: dict[str, float] = {
     "relu": 0.5,
     "leaky_relu": (1.0 + 0.01**2) / 2.0,
     "selu": 1.0,
-    "elu": 1.0,
     "linear": 1.0,
     "identity": 1.0,
+}
+
+#: the scalar the init uses (the module table: the second moment for relu/leaky_relu/selu/linear/identity only)
+GAMMA: dict[str, float] = {
+    **_SECOND_MOMENT_RULE,
+    "elu": 1.0,
     "sigmoid": 1.0,
     "tanh": 1.0 / (5.0 / 3.0) ** 2,
     "gelu": 0.5,
@@ -65,12 +70,8 @@ GAMMA: dict[str, float] = {
 
 #: E[sigma(z)^2] for z ~ N(0, 1): supp. eq. 15's gamma at unit pre-activation variance (quadrature, 1e-12)
 SECOND_MOMENT: dict[str, float] = {
-    "relu": 0.5,
-    "leaky_relu": (1.0 + 0.01**2) / 2.0,
-    "selu": 1.0,
+    **_SECOND_MOMENT_RULE,
     "elu": 0.644945417493,
-    "linear": 1.0,
-    "identity": 1.0,
     "sigmoid": 0.293379035858,
     "tanh": 0.394294490398,
     "gelu": 0.425221482570,
