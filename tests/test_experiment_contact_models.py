@@ -24,8 +24,33 @@ def test_cnn_dims_match_lin_et_al():
     assert [(c.in_channels, c.out_channels) for c in convs] == [(54, 64), (64, 64), (64, 128), (128, 128)]
     assert sum(isinstance(mod, torch.nn.Dropout) and mod.p == 0.5 for mod in m.classifier) == 2
     assert m(torch.zeros(2, 54, 150)).shape == (2, 16)
-    with pytest.raises(ValueError, match="expected input"):
+    with pytest.raises(ValueError, match=r"ContactCNN expects inputs \(batch, 54, 150\)"):
         m(torch.zeros(2, 150, 54))
+
+
+@pytest.mark.parametrize("window", [3, 1, 0, -2])
+def test_models_refuse_windows_pooled_below_one_step(sym, window):
+    """Two max-pool(2) blocks leave floor(floor(T / 2) / 2) steps: windows under 4 leave none (a 0-wide flatten)."""
+    assert conv_out_steps(window) < 1 <= conv_out_steps(4)
+    for name in ("cnn", "ecnn"):
+        with pytest.raises(ValueError, match=rf"window {window} is too short.*at least 4 time steps"):
+            build_model(name, sym.rep_x, sym.rep_y, window=window)
+    for bad in (4.0, True, "8"):
+        with pytest.raises(ValueError, match="window must be an integer"):
+            ContactCNN(window=bad)
+
+
+def test_models_smallest_window_and_bad_inputs(sym):
+    torch.manual_seed(0)
+    for m in (ContactCNN(54, 4, 16), ContactECNN(sym.rep_x, sym.rep_y, 4, channels=(8, 8, 8, 8), fc=(8, 8))):
+        name = type(m).__name__
+        assert m.flat_dim == {"ContactCNN": 128, "ContactECNN": 8}[name]
+        assert m.eval()(torch.randn(2, 54, 4)).shape == (2, 16)
+        for shape in [(2, 54, 3), (54, 4), (2, 53, 4), (2, 54, 4, 1)]:  # short, unbatched, channels, rank
+            with pytest.raises(ValueError, match=rf"{name} expects inputs \(batch, 54, 4\).*got shape"):
+                m(torch.randn(*shape))
+        with pytest.raises(TypeError, match=f"{name} expects a torch.Tensor"):
+            m(np.zeros((2, 54, 4), np.float32))
 
 
 @pytest.fixture(scope="module")

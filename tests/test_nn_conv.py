@@ -57,3 +57,25 @@ def test_conv_bad_inputs():
         EquivariantConv1d(R, R, kernel_size=0)
     with pytest.raises(ValueError, match="padding"):
         EquivariantConv1d(R, R, kernel_size=3, padding=-1)
+
+
+@pytest.mark.parametrize("kernel, padding, stride", [(5, 0, 1), (5, 1, 1), (7, 2, 2), (3, 1, 1), (1, 0, 1)])
+def test_conv_input_shorter_than_kernel(kernel, padding, stride):
+    """A sequence shorter than the (padded) kernel is one ValueError naming the length, the minimum and the layer."""
+    R = reps.regular(groups.cyclic(2))
+    conv = EquivariantConv1d(R * 2, R, kernel_size=kernel, padding=padding, stride=stride)
+    minimum = max(1, kernel - 2 * padding)  # conv output length floor((L + 2p - k) / s) + 1 >= 1 iff L + 2p >= k
+    for shape in [(2, 4, minimum - 1), (4, minimum - 1)]:
+        with pytest.raises(EquivariantShapeError, match=rf"EquivariantConv1d\(kernel_size={kernel}, padding={padding}"
+                                                        rf"\).*at least {minimum} time step.*got length {minimum - 1}"):
+            conv(torch.randn(*shape))
+    ref = torch.nn.Conv1d(4, 2, kernel, stride=stride, padding=padding)
+    assert conv(torch.randn(2, 4, minimum)).shape == ref(torch.randn(2, 4, minimum)).shape
+    assert conv.min_length == minimum
+
+
+@pytest.mark.parametrize("shape", [(8,), (1, 2, 4, 8), (2, 3, 8), (3, 8)])
+def test_conv_wrong_rank_or_channels(shape):
+    conv = EquivariantConv1d(reps.regular(groups.cyclic(2)) * 2, reps.regular(groups.cyclic(2)), kernel_size=3)
+    with pytest.raises(EquivariantShapeError, match=r"EquivariantConv1d expects inputs \(batch, 4, time\)"):
+        conv(torch.randn(*shape))

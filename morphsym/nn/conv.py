@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 
 from ..reps import Rep
-from .inputs import EquivariantShapeError, check_input
+from .inputs import EquivariantShapeError, check_input, check_length
 from .linear import _EquivariantMap, check_positive_int
 
 __all__ = ["EquivariantConv1d"]
@@ -35,8 +35,15 @@ class EquivariantConv1d(_EquivariantMap):
         super().__init__(in_rep, out_rep, bias=bias, taps=kernel_size)
         self.in_channels, self.out_channels = self.in_features, self.out_features
 
+    @property
+    def min_length(self) -> int:
+        """Shortest input sequence the layer accepts: max(1, kernel_size - 2 padding) time steps."""
+        return max(1, self.kernel_size - 2 * self.padding)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("EquivariantConv1d", x, self.in_features, self.coefficients.dtype, layout="conv")
+        check_length(f"EquivariantConv1d(kernel_size={self.kernel_size}, padding={self.padding})", x,
+                     self.min_length)
         w, b = self.expanded()
         return F.conv1d(x, w, b, stride=self.stride, padding=self.padding)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["EquivariantShapeError", "EquivariantInputError", "check_input"]
+__all__ = ["EquivariantShapeError", "EquivariantInputError", "check_input", "check_length"]
 
 
 class EquivariantShapeError(ValueError):
@@ -63,3 +63,11 @@ def check_input(owner: str, x, features: int, dtype: torch.dtype | None, layout:
                f"convert the input with x.to(torch.{_dtype_name(dtype)})")
         raise EquivariantInputError(f"{owner} expects {_dtype_name(dtype)} input (the dtype of its parameters), "
                                     f"got {_dtype_name(x.dtype)} ({kind}) of shape {tuple(x.shape)}; {fix}")
+
+
+def check_length(owner: str, x: torch.Tensor, minimum: int) -> None:
+    """Refuse a sequence input (..., channels, time) with fewer than ``minimum`` time steps, naming ``owner``."""
+    if x.shape[-1] < minimum:
+        raise EquivariantShapeError(f"{owner} needs inputs of at least {minimum} time step"
+                                    f"{'s' if minimum != 1 else ''}, got length {x.shape[-1]} (shape "
+                                    f"{tuple(x.shape)})")

@@ -12,21 +12,46 @@ permutation rep. Layers are ``morphsym.nn.EquivariantConv1d`` / ``EquivariantLin
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
-from ...nn import EquivariantConv1d, EquivariantLinear
+from ...nn import EquivariantConv1d, EquivariantLinear, EquivariantShapeError
+from ...nn.inputs import check_input
 from ...reps import Rep, copies, regular, tensor, trivial
 
-__all__ = ["ContactCNN", "ContactECNN", "build_model", "conv_out_steps"]
+__all__ = ["ContactCNN", "ContactECNN", "build_model", "conv_out_steps", "check_window", "MIN_WINDOW"]
 
 CONV_CHANNELS = (64, 64, 128, 128)
 FC_WIDTHS = (2048, 512)
 
 
+#: shortest window the two (conv, conv, max-pool(2)) blocks leave at least one time step of
+MIN_WINDOW = 4
+
+
 def conv_out_steps(window: int) -> int:
     """Time steps after the two (conv, conv, max-pool(2)) blocks: floor(floor(T / 2) / 2)."""
     return (window // 2) // 2
+
+
+def check_window(model: str, window) -> int:
+    """``window`` as an int if the model can classify windows of that many time steps (>= MIN_WINDOW)."""
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)):
+        raise ValueError(f"{model}: window must be an integer number of time steps, got {window!r}")
+    if window < MIN_WINDOW:
+        raise ValueError(f"{model}: window {window} is too short: its two max-pool(2) blocks need at least "
+                         f"{MIN_WINDOW} time steps to leave one")
+    return int(window)
+
+
+def _check_batch(model: str, x, channels: int, window: int, dtype: torch.dtype) -> None:
+    """Refuse anything but a (batch, channels, window) tensor of ``dtype``, naming the model."""
+    if isinstance(x, torch.Tensor) and (x.ndim != 3 or tuple(x.shape[1:]) != (channels, window)):
+        raise EquivariantShapeError(f"{model} expects inputs (batch, {channels}, {window}) ({channels} channels, "
+                                    f"window = {window} time steps fixed by its flatten layer), got shape "
+                                    f"{tuple(x.shape)}")
+    check_input(model, x, channels, dtype, layout="conv", what="input channels")
 
 
 class ContactCNN(nn.Module):
@@ -36,6 +61,7 @@ class ContactCNN(nn.Module):
                  channels=CONV_CHANNELS, fc=FC_WIDTHS):
         super().__init__()
         c1, c2, c3, c4 = channels
+        window = check_window("ContactCNN", window)
         self.in_channels, self.window = in_channels, window
         self.features = nn.Sequential(
             nn.Conv1d(in_channels, c1, 3, padding=1), nn.ReLU(), nn.Conv1d(c1, c2, 3, padding=1), nn.ReLU(),
@@ -50,8 +76,7 @@ class ContactCNN(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.ndim != 3 or x.shape[1] != self.in_channels or x.shape[2] != self.window:
-            raise ValueError(f"expected input (batch, {self.in_channels}, {self.window}), got {tuple(x.shape)}")
+        _check_batch("ContactCNN", x, self.in_channels, self.window, self.features[0].weight.dtype)
         return self.classifier(self.features(x))
 
 
@@ -61,6 +86,7 @@ class ContactECNN(nn.Module):
     def __init__(self, rep_x: Rep, rep_y: Rep, window: int = 150, dropout: float = 0.5,
                  channels=CONV_CHANNELS, fc=FC_WIDTHS):
         super().__init__()
+        window = check_window("ContactECNN", window)
         G = rep_x.group
         n = len(G)
         for w in tuple(channels) + tuple(fc):
@@ -86,8 +112,7 @@ class ContactECNN(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.ndim != 3 or x.shape[1] != self.rep_x.dim or x.shape[2] != self.window:
-            raise ValueError(f"expected input (batch, {self.rep_x.dim}, {self.window}), got {tuple(x.shape)}")
+        _check_batch("ContactECNN", x, self.rep_x.dim, self.window, self.features[0].coefficients.dtype)
         return self.classifier(self.features(x))
 
 
