@@ -9,9 +9,11 @@ dtype passes, as autocast casts it.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 
-__all__ = ["EquivariantShapeError", "EquivariantInputError", "check_input", "check_length"]
+__all__ = ["EquivariantShapeError", "EquivariantInputError", "check_input", "check_length", "quiet_while_tracing"]
 
 
 class EquivariantShapeError(ValueError):
@@ -34,6 +36,20 @@ def _dtype_name(dtype: torch.dtype) -> str:
     return str(dtype).removeprefix("torch.")
 
 
+def quiet_while_tracing(check):
+    """Run a shape check without TracerWarnings under ``torch.jit.trace``: there the sizes are traced values,
+    and the check runs once, on the example input (the traced graph holds no checks)."""
+    def wrapped(*args, **kwargs):
+        if not torch.jit.is_tracing():
+            return check(*args, **kwargs)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            return check(*args, **kwargs)
+    wrapped.__doc__, wrapped.__name__, wrapped.__wrapped__ = check.__doc__, check.__name__, check
+    return wrapped
+
+
+@quiet_while_tracing
 def check_input(owner: str, x, features: int, dtype: torch.dtype | None, layout: str = "last",
                 what: str = "in_rep.dim") -> None:
     """Refuse ``x`` unless it is a tensor of ``dtype`` whose feature axis (per ``layout``) has ``features`` entries.
@@ -65,6 +81,7 @@ def check_input(owner: str, x, features: int, dtype: torch.dtype | None, layout:
                                     f"got {_dtype_name(x.dtype)} ({kind}) of shape {tuple(x.shape)}; {fix}")
 
 
+@quiet_while_tracing
 def check_length(owner: str, x: torch.Tensor, minimum: int) -> None:
     """Refuse a sequence input (..., channels, time) with fewer than ``minimum`` time steps, naming ``owner``."""
     if x.shape[-1] < minimum:

@@ -195,10 +195,10 @@ def signed_gather(coeffs: torch.Tensor, index: torch.Tensor, has_negative: bool 
                   has_zero: bool = True) -> torch.Tensor:
     """``cat([c, -c, 0])[index]`` along dim 0 (parts per the flags).
 
-    Large CPU gathers use :class:`_SignedGather` (threaded index_add backward); small ones and other
-    devices use native autograd ops, which cost less per call.
+    Large CPU gathers use :class:`_SignedGather` (threaded index_add backward); small ones, other devices and
+    ``torch.jit.trace`` use native autograd ops (cheaper per call; TorchScript cannot save a Python Function).
     """
-    if coeffs.device.type == "cpu" and index.shape[0] >= 2 * _PARALLEL_MIN_ENTRIES:
+    if not torch.jit.is_tracing() and coeffs.device.type == "cpu" and index.shape[0] >= 2 * _PARALLEL_MIN_ENTRIES:
         return _SignedGather.apply(coeffs, index, has_negative, has_zero)
     return _extended(coeffs, has_negative, has_zero).index_select(0, index)
 
@@ -334,8 +334,14 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
         return key if cb is None else key + (id(cb), cb._version, cb.data_ptr())
 
     def expanded(self) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(weight, bias) expanded from the coefficients; cached in eval mode when no gradient is needed."""
+        """(weight, bias) expanded from the coefficients; cached in eval mode when no gradient is needed.
+
+        Under ``torch.jit.trace`` always expanded afresh by native ops (no cache, whose tensors the trace would
+        freeze as constants; no custom autograd Function, which TorchScript cannot save).
+        """
         c, cb = self.coefficients, self.bias_coefficients
+        if torch.jit.is_tracing():
+            return self._expand_weight(), self._expand_bias()
         if self.training or (torch.is_grad_enabled() and (c.requires_grad or (cb is not None and cb.requires_grad))):
             return self._expand_weight(), self._expand_bias()
         key = self._key()
@@ -440,6 +446,9 @@ class EquivariantLinear(_EquivariantMap):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("EquivariantLinear", x, self.in_features, self.coefficients.dtype)
+        if torch.jit.is_tracing():  # one traceable path, whatever the mode: W expanded, then F.linear
+            w, b = self.expanded()
+            return F.linear(x, w, b)
         rows = x.numel() // max(self.in_features, 1)
         if self.schur is not None and (self.training or torch.is_grad_enabled()):
             y = self.schur(x.reshape(rows, self.in_features), self.coefficients,

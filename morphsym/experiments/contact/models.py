@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from ...nn import EquivariantConv1d, EquivariantLinear, EquivariantShapeError
-from ...nn.inputs import check_input
+from ...nn.inputs import check_input, quiet_while_tracing
 from ...reps import Rep, copies, regular, tensor, trivial
 
 __all__ = ["ContactCNN", "ContactECNN", "build_model", "conv_out_steps", "check_window", "MIN_WINDOW"]
@@ -45,6 +45,7 @@ def check_window(model: str, window) -> int:
     return int(window)
 
 
+@quiet_while_tracing
 def _check_batch(model: str, x, channels: int, window: int, dtype: torch.dtype) -> None:
     """Refuse anything but a (batch, channels, window) tensor of ``dtype``, naming the model."""
     if isinstance(x, torch.Tensor) and (x.ndim != 3 or tuple(x.shape[1:]) != (channels, window)):
@@ -76,7 +77,7 @@ class ContactCNN(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        _check_batch("ContactCNN", x, self.in_channels, self.window, self.features[0].weight.dtype)
+        _check_batch("ContactCNN", x, self.in_channels, self.window, next(self.parameters()).dtype)
         return self.classifier(self.features(x))
 
 
@@ -112,7 +113,7 @@ class ContactECNN(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        _check_batch("ContactECNN", x, self.rep_x.dim, self.window, self.features[0].coefficients.dtype)
+        _check_batch("ContactECNN", x, self.rep_x.dim, self.window, next(self.parameters()).dtype)
         return self.classifier(self.features(x))
 
 
