@@ -53,7 +53,7 @@ def test_cli_bad_group_and_isotypic_flag(capsys):
     assert "--isotypic" in capsys.readouterr().out
 
 
-TRAIN_PATHS_KEYS = {"group", "n", "m", "batch", "chosen", "fastest", "chosen_is_fastest", "seconds",
+TRAIN_PATHS_KEYS = {"group", "n", "m", "batch", "reps", "chosen", "fastest", "chosen_is_fastest", "seconds",
                     "ratio_to_linear"}
 
 
@@ -92,6 +92,37 @@ def test_train_paths_benchmark_times_paths_that_compute_the_layer():
             bench_paths("C2", 256, 256, 32, repeats=1)
 
 
+def test_train_paths_benchmark_times_the_block_lift():
+    """Layers the lift does not cover (D4 on 3-D vectors, K4 regular -> trivial) time the gather and the block
+    lift side by side; a block path that is off by a factor is refused before anything is timed."""
+    import morphsym.nn.blocklift as block_mod
+    from morphsym.bench.layers import vector_rep
+    from morphsym.bench.train_paths import CASES, QUICK_CASES, bench_paths
+    from morphsym.nn import EquivariantLinear
+
+    assert any(c[-1] == "vector" for c in CASES) and any(c[-1] == "vector" for c in QUICK_CASES)
+    _, V = vector_rep("D4")
+    layer = EquivariantLinear(V * 100, V * 100)
+    assert layer._lift is None and layer._block is not None
+    for case in [("D4", 300, 300, 16, "vector"), ("K4", 2048, 64, 16, "regular->trivial")]:
+        r = bench_paths(*case, repeats=1)
+        assert set(r) == TRAIN_PATHS_KEYS and r["reps"] == case[-1]
+        assert set(r["seconds"]) == {"gather", "block", "dense"} and set(r["ratio_to_linear"]) == {"gather", "block"}
+    assert r["chosen"] == EquivariantLinear(*_k4_regular_to_trivial(2048, 64))._train_path(16)
+    real = block_mod._BlockLiftedLinear.apply
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(block_mod._BlockLiftedLinear, "apply", lambda *a: 2 * real(*a))
+        with pytest.raises(RuntimeError, match="training path 'block' disagrees"):
+            bench_paths("D4", 300, 300, 16, "vector", repeats=1)
+
+
+def _k4_regular_to_trivial(n, m):
+    from morphsym.reps import regular, trivial
+
+    G = groups.klein4()
+    return regular(G) * (n // 4), trivial(G, m)
+
+
 def test_train_paths_benchmark_bad_input():
     from morphsym.bench.train_paths import bench_paths, main
 
@@ -101,5 +132,9 @@ def test_train_paths_benchmark_bad_input():
         bench_paths("K4", 258, 256, 8)
     with pytest.raises(ValueError, match="no lift path"):
         bench_paths("C2", 64, 64, 8)
+    with pytest.raises(ValueError, match="unknown reps"):
+        bench_paths("C2", 256, 256, 8, "pseudo")
+    with pytest.raises(ValueError, match="multiples of 3"):
+        bench_paths("D4", 301, 300, 8, "vector")
     with pytest.raises(SystemExit):
         main(["--repeats", "0"])

@@ -1,8 +1,11 @@
-"""Benchmark of the equivariant layer's training paths (gather vs lift) against nn.Linear, interleaved.
+"""Benchmark of the equivariant layer's training paths (gather, lift, block lift) against nn.Linear, interleaved.
 
-For each case (group, in, out, batch) it times forward + backward of the same :class:`EquivariantLinear` forced
-onto each path, and of ``nn.Linear`` of the same size, in turns (median of ``repeats`` trials), and says which path
-the cost model (``LIFT_ROWS_FACTOR``) picks and whether that is the fastest. ``--emlp`` also times a train step
+For each case (group, in, out, batch, reps) it times forward + backward of the same :class:`EquivariantLinear`
+forced onto each path it has, and of ``nn.Linear`` of the same size, in turns (median of ``repeats`` trials), and
+says which path the cost model (:meth:`EquivariantLinear._train_path`) picks and whether that is the fastest. The
+reps: ``regular`` (copies of regular(G) both sides: gather, lift, output-side lift), ``vector`` (copies of C_n / D_n
+on 3-D vectors) and ``regular->trivial`` (copies of regular(G) to trivial(G, m)), whose bases the lift does not
+cover: gather and the block lift (:mod:`morphsym.nn.blocklift`). ``--emlp`` also times a train step
 (Adam) of the CoM experiment's EMLP on Solo (K4, hidden 512) under two values of ``LIFT_ROWS_FACTOR``, next to the
 MLP of the same width.
 
@@ -18,10 +21,14 @@ import time
 
 __all__ = ["CASES", "QUICK_CASES", "bench_paths", "bench_emlp_step", "main"]
 
-#: (group, in dim, out dim, batch): the sizes where the old (2.0) and current (1.0) factors disagree, and others
-CASES = (("K4", 2048, 512, 256), ("K4", 512, 512, 256), ("C2", 2048, 512, 256), ("C2", 256, 256, 256),
-         ("K4", 1024, 1024, 256), ("C2", 1024, 1024, 1024))
-QUICK_CASES = (("C2", 256, 256, 64),)
+#: (group, in dim, out dim, batch, reps): the sizes where the old (2.0) and current (1.0) lift factors disagree,
+#: others, and block-lift layouts: D4 vectors (300 and 700 copies), K4 regular -> trivial (a wide EMLP's output)
+CASES = (("K4", 2048, 512, 256, "regular"), ("K4", 512, 512, 256, "regular"), ("C2", 2048, 512, 256, "regular"),
+         ("C2", 256, 256, 256, "regular"), ("K4", 1024, 1024, 256, "regular"), ("C2", 1024, 1024, 1024, "regular"),
+         ("D4", 900, 900, 256, "vector"), ("D4", 2100, 2100, 256, "vector"),
+         ("K4", 2048, 64, 256, "regular->trivial"), ("K4", 16384, 6, 256, "regular->trivial"))
+QUICK_CASES = (("C2", 256, 256, 64, "regular"), ("D4", 300, 300, 64, "vector"))
+REPS = ("regular", "vector", "regular->trivial")
 
 
 def _group(name: str):
@@ -32,23 +39,42 @@ def _group(name: str):
     return cyclic(2) if name == "C2" else klein4()
 
 
-def bench_paths(group: str, n: int, m: int, batch: int, repeats: int = 25) -> dict:
+def _reps(group: str, n: int, m: int, reps: str):
+    """(in_rep, out_rep) of dims n, m for a case (module docstring)."""
+    from ..reps import regular, trivial
+
+    if reps not in REPS:
+        raise ValueError(f"unknown reps {reps!r}; use one of {', '.join(REPS)}")
+    if reps == "vector":
+        from .layers import vector_rep
+
+        G, V = vector_rep(group)
+        if n % 3 or m % 3:
+            raise ValueError(f"in and out dims must be multiples of 3 (copies of 3-D vectors), got {n} and {m}")
+        return V * (n // 3), V * (m // 3)
+    G = _group(group)
+    if n % len(G) or (reps == "regular" and m % len(G)):
+        raise ValueError(f"in and out dims must be multiples of |G| = {len(G)}, got {n} and {m}")
+    return regular(G) * (n // len(G)), (regular(G) * (m // len(G)) if reps == "regular" else trivial(G, m))
+
+
+def bench_paths(group: str, n: int, m: int, batch: int, reps: str = "regular", repeats: int = 25) -> dict:
     """Median fwd+bwd seconds of each training path and of nn.Linear, and the path the cost model picks."""
     import torch
 
     from ..nn import EquivariantLinear
-    from ..reps import regular
 
-    G = _group(group)
-    if n % len(G) or m % len(G):
-        raise ValueError(f"in and out dims must be multiples of |G| = {len(G)}, got {n} and {m}")
-    lin = EquivariantLinear(regular(G) * (n // len(G)), regular(G) * (m // len(G)))
-    if lin._lift is None:
-        raise ValueError(f"{group} {n} -> {m} has no lift path (fewer than the minimum number of weight entries)")
+    lin = EquivariantLinear(*_reps(group, n, m, reps))
+    if lin._lift is None and lin._block is None:
+        raise ValueError(f"{group} {n} -> {m} ({reps}) has no lift path and no block-lift path (fewer than the "
+                         "minimum number of weight entries, or reps that are not copies of small blocks)")
     chosen = lin._train_path(batch)
     ref = torch.nn.Linear(n, m)
     x = torch.randn(batch, n, requires_grad=True)
-    paths = ["gather", "lift"] + (["out_lift"] if lin._out_lift is not None else [])
+    if lin._lift is not None:
+        paths = ["gather", "lift"] + (["out_lift"] if lin._out_lift is not None else [])
+    else:
+        paths = ["gather", "block"]
 
     def run(p):
         if p == "dense":
@@ -74,7 +100,7 @@ def bench_paths(group: str, n: int, m: int, batch: int, repeats: int = 25) -> di
         lin.__dict__.pop("_train_path", None)
     med = {p: statistics.median(v) for p, v in times.items()}
     fastest = min(paths, key=med.get)
-    return {"group": group, "n": n, "m": m, "batch": batch, "chosen": chosen, "fastest": fastest,
+    return {"group": group, "n": n, "m": m, "batch": batch, "reps": reps, "chosen": chosen, "fastest": fastest,
             "chosen_is_fastest": chosen == fastest, "seconds": med,
             "ratio_to_linear": {p: med[p] / med["dense"] for p in paths}}
 
@@ -166,8 +192,9 @@ def main(argv=None) -> int:
             continue
         ratios = " ".join(f"{p}={v:.2f}x" for p, v in r["ratio_to_linear"].items())
         verdict = "fastest" if r["chosen_is_fastest"] else f"NOT fastest: {r['fastest']}"
-        print(f"{r['group']} {r['n']:>5} -> {r['m']:<5} batch {r['batch']:<5} vs nn.Linear: {ratios}   "
-              f"cost model picks {r['chosen']} ({verdict})")
+        ms = " ".join(f"{p} {v * 1e3:.2f}" for p, v in r["seconds"].items())
+        print(f"{r['group']} {r['reps']:<16} {r['n']:>5} -> {r['m']:<5} batch {r['batch']:<5} ms: {ms}; "
+              f"vs nn.Linear: {ratios}; cost model picks {r['chosen']} ({verdict})")
     if args.emlp:
         r = bench_emlp_step(repeats=2 if args.quick else repeats)
         if args.json:
