@@ -56,11 +56,11 @@ def run(args) -> int:
     import time
 
     from morphsym.robots import identify, load_robot, symmetrize
-    from morphsym.robots.identify import DEFAULT_THRESHOLD
+    from morphsym.robots.identification import DEFAULT_THRESHOLD
     from morphsym.robots.morphosymm import check_export_format, cross_check_file, export_reference_config
     from morphsym.robots.spec import load_spec, save_spec, symmetry_to_dict
     from morphsym.robots.symmetry import subgroup_selection
-    from morphsym.robots.verify import check_sample_count, check_threshold, identification_tolerances
+    from morphsym.robots.verification import check_sample_count, check_threshold, identification_tolerances
 
     check_sample_count(args.samples, "--samples")
     # `--subgroup ,` must not silently mean the trivial subgroup C1
@@ -139,7 +139,7 @@ CAYLEY_MAX_ORDER = 24
 
 def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = False,
                    tolerances: dict | None = None) -> str:
-    from morphsym.robots.identify import LIMITS_REASON
+    from morphsym.robots.identification import LIMITS_REASON
     from morphsym.robots.spec import rejected_candidates
 
     G = sym.group

@@ -301,7 +301,7 @@ def _to_robot_order(perm: np.ndarray, signs: np.ndarray, f: np.ndarray) -> tuple
 
 def _name(R: np.ndarray) -> str | None:
     """identify.element_name, quiet for the point inversion -I (which it cannot name)."""
-    from .identify import element_name
+    from .identification import element_name
 
     with np.errstate(invalid="ignore", divide="ignore"):
         return element_name(R)
@@ -311,7 +311,7 @@ def reference_generator_actions(data: dict, robot, source: str = "MorphoSymm con
     """Per reference generator of ``data``'s label: (Euclidean action R, joint perm, joint signs) on the robot's
     nv_j coordinates in its joint order, from the TqQ lists (the Q lists when nq_j == nv_j), checked against the
     Q lists."""
-    from .verify import expand_joint_action
+    from .verification import expand_joint_action
 
     label = data.get("group_label")
     if not isinstance(label, str):
@@ -414,7 +414,7 @@ def load_reference_config(path, robot=None, *, verify: bool = True, threshold: f
     describes, verified against ``robot`` (default: the robot its ``name`` names)."""
     from .robot import load_robot
     from .spec import symmetry_from_dict
-    from .verify import verify as _verify
+    from .verification import verify as _verify
 
     data = read_reference_config(path)
     if robot is None:
@@ -456,7 +456,7 @@ def cross_check(data: dict, robot, *, source: str = "MorphoSymm config", thresho
                 n_samples: int = 16, check_limits: bool = True) -> CrossCheck:
     """Compare each generator of a MorphoSymm config with the element of morphsym's identification (at the
     config's ``q_zero``) that has the same Euclidean action: joint by joint, in the robot's joint names."""
-    from .identify import DEFAULT_THRESHOLD, _q0_angles, identify, match_joints, reference_geometry
+    from .identification import DEFAULT_THRESHOLD, _q0_angles, identify, match_joints, reference_geometry
     from .robot import load_robot
 
     robot = load_robot(robot)

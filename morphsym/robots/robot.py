@@ -74,7 +74,7 @@ class Robot:
         """The identified :class:`RobotSymmetry` (``identify(self)`` with default settings, cached). Raises
         :class:`~.identify.NoSymmetryError` for a robot without symmetry (``identify(robot, allow_trivial=True)``
         gives C1 and the rejected candidates; the CLI reports that)."""
-        from .identify import identify
+        from .identification import identify
 
         sym = identify(self)
         sym.robot_source = self.source

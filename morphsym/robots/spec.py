@@ -34,7 +34,7 @@ class SpecError(ValueError):
 
 def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict:
     """The ``morphsym identify --json`` object: robot, joints, group, order, elements, residuals (max), then
-    ``tolerances`` (when given: see :func:`morphsym.robots.verify.identification_tolerances`) and
+    ``tolerances`` (when given: see :func:`morphsym.robots.verification.identification_tolerances`) and
     ``rejected_candidates`` (every candidate action not in G, with its reason)."""
     elements = []
     for g in sym.group:
@@ -195,8 +195,8 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
     failing elements and joints when the robot's dynamics or kinematic tree reject it."""
     from .morphosymm import is_reference_config, load_reference_config
     from .robot import load_robot
-    from .verify import check_sample_count, check_threshold
-    from .verify import verify as _verify
+    from .verification import check_sample_count, check_threshold
+    from .verification import verify as _verify
 
     n = check_sample_count(n, "n")
     threshold = None if threshold is None else check_threshold(threshold)
@@ -224,9 +224,9 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
 def symmetry_from_dict(data: dict, robot, source: str = "spec", check_geometry: bool = False) -> RobotSymmetry:
     """Build a RobotSymmetry from a spec mapping for ``robot``; with ``check_geometry`` each element's joint
     permutation and signs must agree with the kinematic-tree match of its base matrix (else SymmetryError)."""
-    from .identify import _limb_rep
+    from .identification import _limb_rep
     from .spec_input import FieldReader
-    from .verify import expand_joint_action
+    from .verification import expand_joint_action
 
     f = FieldReader(source, SpecError)
     f.mapping(data, "spec")
@@ -351,8 +351,8 @@ def _cayley_table(Rs, perms, signs, names, source) -> np.ndarray:
 
 
 def _check_geometry(robot, names, perms, signs, Rs, q0, source) -> None:
-    from .identify import _q0_angles, reference_geometry
-    from .verify import SymmetryError, _mismatches
+    from .identification import _q0_angles, reference_geometry
+    from .verification import SymmetryError, _mismatches
 
     geo = reference_geometry(robot, q0)
     q0_ang = _q0_angles(robot, q0)

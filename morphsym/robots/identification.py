@@ -14,7 +14,7 @@
    joints (same point, axis line and mass) are told apart by their subtrees, never by a first choice.
 3. Signs: ``s_i = det(R) (R a_pi(i)) . a_i`` for revolute joints, ``(R a_pi(i)) . a_i`` for prismatic ones, so
    that ``(g.q)[i] = s_i (q - q0)[pi(i)] + q0[i]``.
-4. Verification on the dynamics (centroidal momentum and full mass matrix, see :mod:`.verify`), ranking by
+4. Verification on the dynamics (centroidal momentum and full mass matrix, see :mod:`.verification`), ranking by
    residual, acceptance under a relative ``threshold``, and closure into a group with
    :func:`morphsym.groups.closure` (elements hashed as (R, perm, signs), never as dense matrices; a generator
    joins only if its closure stays under the threshold); rho_E3(g) = R.
@@ -46,7 +46,7 @@ from .symmetry import RobotSymmetry, subgroup_selection
 __all__ = ["identify", "Candidate", "NoSymmetryError", "DEFAULT_THRESHOLD", "reference_geometry", "match_joints",
            "element_name", "candidate_actions", "reference_configurations", "MAX_VERIFIED_ELEMENTS"]
 
-#: default acceptance threshold on the relative RMS dynamics residual (see :mod:`.verify`). Signs and permutations
+#: default acceptance threshold on the relative RMS dynamics residual (see :mod:`.verification`). Signs and permutations
 #: come from the exact kinematic-tree match; the residual only measures mass-distribution asymmetry, which for true
 #: symmetries of real URDFs reaches about 0.1 (HyQ: base CoM 21 mm off the sagittal, 56 mm off the transversal
 #: plane), while a wrong action gives about 1.
@@ -600,7 +600,7 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
                         samples=None, actions=None) -> list[Candidate]:
     """Every candidate Euclidean action (:func:`candidate_actions` of the robot's geometry, or ``actions``) with its
     matching result and dynamics residuals, best first."""
-    from .verify import _sample_states, check_sample_count, dynamics_residuals
+    from .verification import _sample_states, check_sample_count, dynamics_residuals
 
     n_samples = check_sample_count(n_samples, "n_samples")
     q0_ang = _q0_angles(robot, q0)
@@ -638,7 +638,7 @@ class _Acceptance:
         self.C: Closure | None = None
 
     def residuals(self, C: Closure, a: int) -> dict:
-        from .verify import dynamics_residuals
+        from .verification import dynamics_residuals
 
         R, p, s = C.matrices[a], C.perms[a], C.signs[a].astype(np.int64)
         key = _elem_key(R, p, s)
@@ -743,7 +743,7 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     Raises :class:`NoSymmetryError` when nothing but the identity is accepted (unless ``allow_trivial``).
     """
     from .robot import load_robot
-    from .verify import _sample_states, check_sample_count, check_threshold, expand_joint_action
+    from .verification import _sample_states, check_sample_count, check_threshold, expand_joint_action
 
     n_samples = check_sample_count(n_samples, "n_samples")
     threshold = check_threshold(threshold)

@@ -51,9 +51,9 @@ def check_threshold(threshold, name: str = "threshold") -> float:
 def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True) -> dict:
     """The tolerances and threshold an identification or verification used (the ``tolerances`` JSON object):
     ``threshold`` on the relative RMS residuals over ``samples`` random states, and the kinematic-tree matching
-    tolerances of :data:`morphsym.robots.identify.MATCH_TOL` (positions and CoMs relative to the robot's size,
+    tolerances of :data:`morphsym.robots.identification.MATCH_TOL` (positions and CoMs relative to the robot's size,
     axes as ``1 - |cos|``, masses, inertias and limit ranges relative)."""
-    from .identify import MATCH_TOL
+    from .identification import MATCH_TOL
 
     return {"threshold": float(threshold), "samples": int(n_samples), "check_limits": bool(check_limits),
             "match": {k: float(v) for k, v in MATCH_TOL.items()}}
@@ -275,11 +275,11 @@ class Verification:
 
 def _mismatches(robot, geo, R, perm, signs, q0_ang) -> tuple[list[str], list[str]]:
     """Joints whose (perm, sign) differ from the kinematic-tree match of R (empty lists when R matches nothing)."""
-    from .identify import match_joints
+    from .identification import match_joints
 
     gp, gs, reason = match_joints(geo, R, q0_ang, check_limits=False)
     if gp is None:
-        from .identify import _name_joints
+        from .identification import _name_joints
 
         return [], [f"(its base matrix maps no kinematic-tree symmetry: {_name_joints(reason, robot.joint_names)})"]
     names = robot.joint_names
@@ -300,10 +300,16 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
     An element fails when a residual exceeds ``threshold`` or its joint permutation/signs disagree with the
     kinematic-tree match of its base matrix; the failing joints are named (from that match, or else the joints
     whose mass-matrix rows disagree most). Groups larger than ``identify.MAX_VERIFIED_ELEMENTS`` are checked on
-    their generators and longest words only (the generators bound the rest, see :mod:`.identify`); the others'
+    their generators and longest words only (the generators bound the rest, see :mod:`.identification`); the others'
     residuals are NaN and ``verified_elements`` names the checked ones.
     """
-    from .identify import DEFAULT_THRESHOLD, MAX_VERIFIED_ELEMENTS, SAMPLED_ELEMENTS, _q0_angles, reference_geometry
+    from .identification import (
+        DEFAULT_THRESHOLD,
+        MAX_VERIFIED_ELEMENTS,
+        SAMPLED_ELEMENTS,
+        _q0_angles,
+        reference_geometry,
+    )
     from .robot import load_robot
 
     robot = load_robot(robot)
@@ -354,7 +360,7 @@ def symmetrize(robot, symmetry):
     inertias at q0 replaced by their orbit averages ``x_i <- (1/|G|) sum_g R_g x_{pi_g(i)}``."""
     import pinocchio as pin
 
-    from .identify import reference_geometry
+    from .identification import reference_geometry
     from .robot import Robot, load_robot
 
     robot = load_robot(robot)
