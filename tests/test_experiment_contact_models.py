@@ -38,6 +38,9 @@ def test_models_refuse_windows_pooled_below_one_step(sym, window):
     for bad in (4.0, True, "8"):
         with pytest.raises(ValueError, match="window must be an integer"):
             ContactCNN(window=bad)
+    for field in ("in_channels", "num_classes"):
+        with pytest.raises(ValueError, match=f"{field} must be a positive integer"):
+            ContactCNN(**{field: 0})
 
 
 def test_models_smallest_window_and_bad_inputs(sym):

@@ -18,6 +18,7 @@ from torch import nn
 
 from ...nn import EquivariantConv1d, EquivariantLinear, EquivariantShapeError
 from ...nn.inputs import check_input, quiet_while_tracing
+from ...nn.linear import check_positive_int
 from ...reps import Rep, copies, regular, tensor, trivial
 
 __all__ = ["ContactCNN", "ContactECNN", "build_model", "conv_out_steps", "check_window", "MIN_WINDOW"]
@@ -63,6 +64,8 @@ class ContactCNN(nn.Module):
         super().__init__()
         c1, c2, c3, c4 = channels
         window = check_window("ContactCNN", window)
+        in_channels, num_classes = check_positive_int("in_channels", in_channels), check_positive_int(
+            "num_classes", num_classes)
         self.in_channels, self.window = in_channels, window
         self.features = nn.Sequential(
             nn.Conv1d(in_channels, c1, 3, padding=1), nn.ReLU(), nn.Conv1d(c1, c2, 3, padding=1), nn.ReLU(),
