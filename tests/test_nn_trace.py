@@ -12,7 +12,15 @@ import torch
 from morphsym.experiments.contact.models import ContactECNN
 from morphsym.groups import dihedral, klein4
 from morphsym.irreps import real_irreps
-from morphsym.nn import EquivariantConv1d, EquivariantLinear, build_model, make_emlp
+from morphsym.nn import (
+    RPPMLP,
+    EquivariantBatchNorm,
+    EquivariantConv1d,
+    EquivariantLinear,
+    InvariantMLP,
+    build_model,
+    make_emlp,
+)
 from morphsym.reps import copies, regular
 
 
@@ -81,3 +89,16 @@ def test_trace_non_signed_perm_layers_and_convolutions():
     rep_x = regular(G) * 2
     ecnn = ContactECNN(rep_x, rep_x, 8, channels=(8, 8, 8, 8), fc=(8, 8)).eval()
     _check_same_function(ecnn, torch.randn(5, 8, 8), torch.randn(3, 8, 8))
+
+
+def test_trace_other_models_in_eval_mode():
+    """Invariant heads, RPP networks and the equivariant batch norm (running statistics of a few train batches)
+    trace with a dynamic batch size too (the batch norm's change of basis once baked the example's)."""
+    torch.manual_seed(3)
+    bn = EquivariantBatchNorm(REP)
+    for _ in range(3):
+        bn(torch.randn(16, REP.dim) * 2 + 1)
+    for model in (bn.eval(), InvariantMLP(REP, 2, 4, 2).eval(), RPPMLP(REP, REP, 4, 2).eval()):
+        _check_same_function(model, torch.randn(5, REP.dim), torch.randn(11, REP.dim))
+    seq = EquivariantBatchNorm(REP).eval()
+    _check_same_function(seq, torch.randn(5, REP.dim, 7), torch.randn(2, REP.dim, 3))

@@ -68,13 +68,13 @@ class IsotypicCoordinates(nn.Module):
         if len(parts) != len(self.slabs):
             raise ValueError(f"expected {len(self.slabs)} irrep blocks, got {len(parts)}")
         lead = parts[0].shape[:-2]
-        B = int(torch.Size(lead).numel())
         Q = self.Q.to(parts[0].dtype)
+        # the batch size as -1, not a Python int, so that torch.jit.trace keeps it dynamic
         if self.copies:
-            cols = [y.reshape(B, d, m, self.k).permute(0, 3, 1, 2).reshape(B, self.k, d * m)
+            cols = [y.reshape(-1, d, m, self.k).permute(0, 3, 1, 2).reshape(-1, self.k, d * m)
                     for (_, d, m, _), y in zip(self.slabs, parts)]
-            x = (torch.cat(cols, dim=2) @ Q.t()).reshape(B, self.dim)
+            x = (torch.cat(cols, dim=2) @ Q.t()).reshape(-1, self.dim)
         else:
-            z = torch.cat([y.reshape(B, d * K) for (_, d, _, K), y in zip(self.slabs, parts)], dim=1)
+            z = torch.cat([y.reshape(-1, d * K) for (_, d, _, K), y in zip(self.slabs, parts)], dim=1)
             x = z @ Q.t()
         return x.reshape(*lead, self.dim)
