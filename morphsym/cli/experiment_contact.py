@@ -220,6 +220,8 @@ def _sim_symmetry(folder):
 def _print_table(rows) -> None:
     import numpy as np
 
+    from ..stats import sample_sd
+
     keys = ("acc", "majority_rate", "f1_lf", "f1_rf", "f1_lh", "f1_rh", "mean_f1", "balanced_acc", "gap_front",
             "gap_hind", "epoch_s")
     print("model     fraction  " + "  ".join(f"{k:>12}" for k in keys) + "  capped")
@@ -229,7 +231,7 @@ def _print_table(rows) -> None:
             cells = []
             for k in keys:
                 v = np.array([r.get(k, np.nan) for r in sel], dtype=float)
-                cells.append(f"{v.mean():6.3f}+-{v.std():.3f}" if k != "epoch_s" else f"{v.mean():12.1f}")
+                cells.append(f"{v.mean():6.3f}+-{sample_sd(v):.3f}" if k != "epoch_s" else f"{v.mean():12.1f}")
             capped = sum(r.get("stopped") != "patience" for r in sel)
             print(f"{m:<9} {f:8g}  " + "  ".join(f"{c:>12}" for c in cells) + f"  {capped}/{len(sel)}")
     total = sum(r.get("stopped") != "patience" for r in rows)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..io import atomic_write_bytes, read_regular_text, save_figure, write_csv, write_json
+from ..stats import sample_sd
 from .layout import LayoutError
 from .train import METHODS, Budget, budget_dict, evaluate_policy, train_run
 
@@ -168,7 +169,8 @@ def plot_curves(curves: dict, path) -> Path:
         vals = np.array([[c["mean_return"] for c in r[:n]] for r in runs], dtype=float)
         with warnings.catch_warnings():  # iterations in which no episode finished are NaN for every seed
             warnings.simplefilter("ignore", RuntimeWarning)
-            mean, sd = np.nanmean(vals, axis=0), np.nanstd(vals, axis=0)
+            mean = np.nanmean(vals, axis=0)  # sample sd (ddof=1) over the seeds; NaN (no band) where one seed is finite
+            sd = np.nanstd(vals, axis=0, ddof=1) if len(runs) > 1 else np.zeros_like(mean)
         ax.plot(steps, mean, label=method)
         ax.fill_between(steps, mean - sd, mean + sd, alpha=0.2)
     ax.set_xlabel("environment steps")
@@ -189,6 +191,6 @@ def summarize(rows: list[dict]) -> str:
         cells = []
         for k in keys:
             v = np.array([r[k] for r in sel], dtype=float)
-            cells.append(f"{v.mean():.4g} +- {v.std():.2g}")
+            cells.append(f"{v.mean():.4g} +- {sample_sd(v):.2g}")
         lines.append(f"{m:<12} {len(sel):>5} " + " ".join(f"{c:>22}" for c in cells))
     return "\n".join(lines)

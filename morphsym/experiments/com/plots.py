@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...stats import mean_sd
 from ..convergence import capped_note, capped_runs, is_capped
 
 __all__ = ["aggregate", "plot_sample_efficiency", "variant", "capped_runs", "capped_note"]
@@ -27,7 +28,8 @@ def variant(row: dict) -> str:
 
 def aggregate(rows: Sequence[dict], metric: str = "test_mse", keys=("model", "group", "hidden", "n_train"),
               with_capped: bool = False):
-    """``{key tuple: (mean, sd, count)}`` of ``metric`` over the rows sharing ``keys`` (sd with ddof=0);
+    """``{key tuple: (mean, sd, count)}`` of ``metric`` over the rows sharing ``keys`` (sample sd, ddof=1:
+    :func:`morphsym.stats.sample_sd`);
     the ``model`` key is the :func:`variant`. ``with_capped=True`` adds a fourth entry: how many of the runs
     hit their epoch cap (:func:`is_capped`)."""
     groups: dict[tuple, list[float]] = defaultdict(list)
@@ -39,8 +41,8 @@ def aggregate(rows: Sequence[dict], metric: str = "test_mse", keys=("model", "gr
         groups[key].append(float(r[metric]))
         capped[key] += int(is_capped(r))
     if with_capped:
-        return {k: (float(np.mean(v)), float(np.std(v)), len(v), capped[k]) for k, v in groups.items()}
-    return {k: (float(np.mean(v)), float(np.std(v)), len(v)) for k, v in groups.items()}
+        return {k: (*mean_sd(v), len(v), capped[k]) for k, v in groups.items()}
+    return {k: (*mean_sd(v), len(v)) for k, v in groups.items()}
 
 
 def _as_float(v) -> float:

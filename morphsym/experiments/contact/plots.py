@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...stats import sample_sd
 from ..convergence import capped_note
 
 __all__ = ["plot_metric_bars", "plot_confusion", "plot_sample_efficiency", "plot_all"]
@@ -32,7 +33,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_metric_bars(rows: Sequence[Mapping], path: str | Path, fraction: float | None = None) -> Path:
-    """Grouped bars (mean +- std over seeds) of accuracy and per-leg F1 per model at one training fraction."""
+    """Grouped bars (mean +- sample sd over seeds) of accuracy and per-leg F1 per model at one training fraction."""
     plt = _plt()
     fraction = max(r["fraction"] for r in rows) if fraction is None else fraction
     sel = [r for r in rows if r["fraction"] == fraction]
@@ -42,7 +43,7 @@ def plot_metric_bars(rows: Sequence[Mapping], path: str | Path, fraction: float 
     xs = np.arange(len(BAR_METRICS))
     for k, m in enumerate(models):
         vals = np.array([[r[key] for key, _ in BAR_METRICS] for r in sel if r["model"] == m])
-        ax.bar(xs + (k - (len(models) - 1) / 2) * width, vals.mean(0), width, yerr=vals.std(0), capsize=2,
+        ax.bar(xs + (k - (len(models) - 1) / 2) * width, vals.mean(0), width, yerr=sample_sd(vals, axis=0), capsize=2,
                label=f"{LABELS.get(m, m)} (n={len(vals)})")
     ax.set_xticks(xs, [lab for _, lab in BAR_METRICS])
     lo = min(r[key] for r in sel for key, _ in BAR_METRICS)
@@ -86,7 +87,7 @@ def plot_sample_efficiency(rows: Sequence[Mapping], path: str | Path) -> Path:
         for ax, key in zip(axes, ("acc", "mean_f1")):
             vals = [[r[key] for r in mine if r["train_windows"] == n] for n in ns]
             mean = np.array([np.mean(v) for v in vals])
-            std = np.array([np.std(v) for v in vals])
+            std = np.array([sample_sd(v) for v in vals])
             ax.plot(ns, mean, "o-", label=LABELS.get(m, m))
             ax.fill_between(ns, mean - std, mean + std, alpha=0.2)
     axes[0].set_xscale("log")
