@@ -133,10 +133,12 @@ def test_turning_stance_feet_stay_fixed_on_the_ground():
 
 
 def test_a_turning_trot_tracks_its_yaw_rate_without_falling():
-    """A short left circle of the default set: no fall, and the measured mean yaw rate is the strides' one."""
+    """A short left circle of the default set: no fall, and the measured mean yaw rate is the strides' one (both
+    averaged over the recording, its stand at the start included)."""
     cfg = {c.name: c for c in sim.DEFAULT_SIM_RECORDINGS}["concrete_left_circle"]
-    meta = sim.simulate_recording(replace(cfg, duration=4.0), controller="balance").meta
-    assert meta["turn_rate"] > 1.0  # a tight circle (radius ~0.3 m)
+    meta = sim.simulate_recording(replace(cfg, duration=5.0), controller="balance").meta
+    assert balance.turn_rate(SPEC, cfg.stride * cfg.frequency / sim.GAITS["trot"][1], cfg.turn) > 1.0  # radius ~0.3 m
+    assert 0.2 < meta["standing"] < 0.3 and meta["turn_rate"] > 0.6  # seed 5: 1.26 s standing
     assert meta["falls"] == 0
     assert meta["yaw_rate"] == pytest.approx(meta["turn_rate"], rel=0.2)
     touch = np.array(meta["touch_rate"])
@@ -144,7 +146,8 @@ def test_a_turning_trot_tracks_its_yaw_rate_without_falling():
 
 
 @pytest.mark.parametrize("kw", [
-    {"gait": "trot", "roughness": 0.03, "softness": 0.05, "turn": 0.3, "friction": 0.4},  # uneven, soft, turning
+    # uneven, soft, turning; 8 s: the stand, a start, speed changes, a stop (seed 5: the gait from 1.3 s to 7.0 s)
+    {"gait": "trot", "roughness": 0.03, "softness": 0.05, "turn": 0.3, "friction": 0.4, "duration": 8.0},
     {"gait": "gallop", "frequency": 2.4},  # a chiral gait that changes lead halfway
     {"gait": "walk", "roughness": 0.03, "softness": 0.05, "friction": 0.6},  # 3-foot stances, footholds on stones
 ], ids=["trot-uneven-soft-turn", "gallop-lead-change", "walk-uneven-soft"])
@@ -153,7 +156,7 @@ def test_the_balance_controller_simulates_the_mirrored_recording(kw):
     world gives rho_x(g) of the original's features and the mirrored labels."""
     from morphsym.experiments.contact.symmetry import contact_symmetry
 
-    cfg = sim.SimRecordingConfig("a", **{"friction": 0.8, "stride": 0.08, "duration": 2.5, "seed": 5, **kw})
+    cfg = sim.SimRecordingConfig("a", **{"friction": 0.8, "stride": 0.08, "duration": 3.0, "seed": 5, **kw})
     a = sim.simulate_recording(cfg, controller="balance")
     b = sim.simulate_recording(replace(cfg, mirrored=True), controller="balance")
     sym = contact_symmetry("mini_cheetah")

@@ -90,12 +90,14 @@ def test_cli_lr_flag_errors(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_quick_run_learns(tmp_path, capsys):
-    """--quick must show learning: every model's test accuracy at least twice the majority-class rate (CPU time
-    on an idle 2-core machine: about 2 minutes, see docs/experiment_contact.md)."""
+@pytest.mark.parametrize("controller", ["joint_pd", "balance"])
+def test_quick_run_learns(tmp_path, capsys, controller):
+    """--quick must show learning, on the data of either leg controller: every model's test accuracy at least twice
+    the majority-class rate (CPU time on an idle 2-core machine: about 2 minutes each, see
+    docs/experiment_contact.md)."""
     out = tmp_path / "quick"
     assert main(["experiment", "contact", "--sim", "--quick", "--no-progress", "--no-plots", "--out", str(out),
-                 "--data-dir", str(tmp_path / "sim")]) == 0
+                 "--data-dir", str(tmp_path / "sim"), "--sim-controller", controller]) == 0
     with open(out / "results.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert sorted(r["model"] for r in rows) == ["cnn", "cnn-aug", "ecnn"]

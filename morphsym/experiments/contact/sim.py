@@ -7,7 +7,9 @@ The legs are driven by a joint PD on the foot path with attitude feedback on the
 hind feet carry more of the load in the bound, gallop and pronk: the front/hind imbalance of
 docs/experiment_contact.md) or, ``controller="balance"``, by the stance-force balance controller of
 :mod:`.balance` (the stance feet produce the body wrench that holds height, roll and pitch, ``tau = J^T F``;
-balanced, but not the default: see the docs).
+balanced, but not the default: see the docs). The balance controller's recordings are driven as a joystick drives
+a real robot (:mod:`.bouts`): they start standing (four feet down; legs still in the air), stop and start again,
+and their speed varies within a gait bout (cadence and stride each times ``sqrt(k)``).
 Gaits (phase offsets RF, LF, RH, LH; duty): walk, trot, pace, bound, pronk and a transverse gallop (which has a
 lead leg: it changes lead halfway through a recording, so a recording holds both chiralities). A recording
 varies the gait, the floor (friction: slippery below 0.45; ``softness``: the contact's solref time constant;
@@ -41,7 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from ...io import load_npz, read_regular_text, save_npz, write_json
-from . import balance
+from . import balance, bouts
+from .bouts import GaitSchedule
 from .loader import FEATURE_KEYS, ContactDataError, Recording
 from .quadruped import DEFAULT_SPEC, LEG_PREFIX, QuadrupedSpec, leg_ik, quadruped_mjcf, quadruped_urdf
 from .symmetry import LEG_NAMES, state_index
@@ -67,10 +70,11 @@ ROLL_GAIN = 1.2
 PITCH_GAIN = 3.0
 ROLL_RATE_GAIN = 0.0
 PITCH_RATE_GAIN = 0.0
-#: seconds of gait before the first recorded sample (balance controller)
-WARMUP = 1.0
 #: swing height of the feet (m)
 SWING_LIFT = 0.06
+#: gait amplitude (bouts.GaitSchedule) below which a start's or a stop's swing clearance shrinks with it (a
+#: clearance shrinking all along a stop tripped a walk on a stone: it fell while standing after the stop)
+LIFT_RAMP = 0.3
 #: tangential speed (m/s) of the foot's contact point above which a touching foot slips (label 0)
 SLIP_SPEED = 0.1
 #: sensor noise (white, per sample at 100 Hz) per feature block: rad, rad/s, m/s^2, rad/s, m, m/s
@@ -186,20 +190,25 @@ def _offsets(cfg: SimRecordingConfig, t: float) -> np.ndarray:
     return offsets[_LEG_SWAP] if flip else offsets
 
 
-def _foot_targets(cfg: SimRecordingConfig, t: float, offsets, duty, sides=None):
+def _foot_targets(cfg: SimRecordingConfig, t: float, offsets, duty, sides=None, scale: float = 1.0,
+                  lift: float = SWING_LIFT, cycles: float | None = None):
     """Foot (x, z) targets relative to each hip-pitch joint and stance flags, legs in data order.
 
-    Stance (phase < duty) sweeps x from +stride/2 to -stride/2 at z = -height; swing returns on a raised arc.
-    Turning scales leg k's stride by ``1 - turn * side_k`` (side +1 left; the mirror world negates ``turn``).
+    Stance (phase < duty) sweeps x from +stride/2 to -stride/2 at z = -height; swing returns on a raised arc
+    ``lift`` high. Turning scales leg k's stride by ``1 - turn * side_k`` (side +1 left; the mirror world negates
+    ``turn``); ``scale`` scales every stride (a start, a stop, a change of speed). The phase is
+    ``cycles + offset_k`` (``cycles``: the gait cycles run so far, by default ``frequency * t``).
     """
-    phase = (cfg.frequency * t + np.asarray(offsets)) % 1.0
+    cycles = cfg.frequency * t if cycles is None else cycles
+    phase = (cycles + np.asarray(offsets)) % 1.0
     stance = phase < duty
     s = np.where(stance, phase / duty, (phase - duty) / max(1.0 - duty, 1e-9))
     turn = -cfg.turn if cfg.mirrored else cfg.turn
     stride = cfg.stride * (1.0 - turn * np.asarray(sides)) if sides is not None else cfg.stride
+    stride = stride * scale
     half = stride / 2
     x = np.where(stance, half - stride * s, -half + stride * (0.5 - 0.5 * np.cos(np.pi * s)))
-    lift = SWING_LIFT  # a 5 cm walk swing let the hind feet scuff the ground (and touch longer than the front ones)
+    # (SWING_LIFT: a 5 cm walk swing let the hind feet scuff the ground and touch longer than the front ones)
     z = np.where(stance, -cfg.height, -cfg.height + lift * np.sin(np.pi * s))
     return x, z, stance
 
@@ -290,38 +299,55 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     mujoco.mj_forward(model, data)
 
     sub = int(round(1.0 / (RECORD_HZ * timestep)))
-    # 1 s standing (the gait's foot path blended in over its second half); under the balance controller the gait
-    # then runs WARMUP seconds before the first recorded sample (its first steps from rest are not steady: a pace
-    # rolls 30 degrees)
+    # 1 s standing, not recorded (the drop onto the floor). Joint PD: the gait's foot path is blended in over its
+    # second half and the gait runs from the first recorded sample on. Balance: the recording follows a GaitSchedule
+    # (it starts standing, then gait bouts with stops, starts and speed changes, as a joystick drives the robot; a
+    # standing robot has all four feet in stance, with the support fraction 1 in the weight's feed-forward)
     stand = int(1.0 / timestep)
-    settle = stand + (int(round(WARMUP / timestep)) if controller == "balance" else 0)
     n_rec = int(cfg.duration * RECORD_HZ)
-    rows, contacts, touches, yaw_rates = [], [], [], []
+    schedule = GaitSchedule(cfg.seed, cfg.duration) if controller == "balance" else None
+    rows, contacts, touches, yaw_rates, amplitudes, commanded_yaw = [], [], [], [], [], []
     prev_p = None
     step = falls = 0
+    fall_times = []
+    amp, k, cycles = 1.0, 1.0, 0.0
     # slowly varying perturbations (smooth random walk) of the feet's fore-aft offset, height and abduction
     wobble = np.zeros(3)
     while len(rows) < n_rec:
-        t = (max(step, stand) - settle) * timestep  # the gait's clock: 0 at the first recorded sample
-        blend = min(1.0, max(0.0, (step - stand / 2) / (stand / 2)))
+        t = (max(step, stand) - stand) * timestep  # the gait's clock: 0 at the first recorded sample
         if step % sub == 0:
             wobble = 0.98 * wobble + 0.02 * rng.normal(0.0, 1.0, 3)
-        x, z, _ = _foot_targets(cfg, t, _offsets(cfg, t), duty, sides)
-        x, z = blend * (x + 0.01 * wobble[0]), blend * z + (1 - blend) * (-cfg.height)
-        z = z + 0.01 * wobble[1]
         if controller == "balance":
-            phase = (cfg.frequency * t + _offsets(cfg, t)) % 1.0
-            stance = (phase < duty) | (blend < 1)
+            # the speed factor k is shared by the cadence and the stride (each times sqrt(k)); the phase integrates
+            # the cadence
+            t_schedule = (step - stand) * timestep  # < 0 while settling
+            amp, k = schedule.amplitude(t_schedule), schedule.speed(t_schedule)
+            frequency = cfg.frequency * np.sqrt(k)
+            cycles += frequency * timestep
+            scale = amp * np.sqrt(k)
+            lift = SWING_LIFT * min(1.0, amp / LIFT_RAMP)  # full clearance until the last steps of a stop
+            x, z, _ = _foot_targets(cfg, t, _offsets(cfg, t), duty, sides, scale=scale, lift=lift, cycles=cycles)
+            x, z = x + 0.01 * wobble[0], z + 0.01 * wobble[1]
+            phase = (cycles + _offsets(cfg, t)) % 1.0
+            standing = amp <= 0.0
+            stance = (phase < duty) | standing
             swing_s = np.clip((phase - duty) / (1.0 - duty), 0.0, 1.0)
-            y = blend * balance.lateral_sweep(phase, duty, cfg.frequency, omega, x_hips)
-            tau = ctrl.torques(data, x, y, z, stance, swing_s, blend, wobble)
+            ctrl.speed, ctrl.omega, ctrl.swing_lift = speed * amp * k, omega * amp * k, lift
+            y = balance.lateral_sweep(phase, duty, frequency, omega * amp * k, x_hips)
+            tau = ctrl.torques(data, x, y, z, stance, swing_s, 0.0 if standing else 1.0, wobble)
         else:
+            blend = min(1.0, max(0.0, (step - stand / 2) / (stand / 2)))
+            x, z, _ = _foot_targets(cfg, t, _offsets(cfg, t), duty, sides)
+            x, z = blend * (x + 0.01 * wobble[0]), blend * z + (1 - blend) * (-cfg.height)
+            z = z + 0.01 * wobble[1]
             tau = _joint_pd_torques(data, spec, x, z, sides, fronts, wobble, free, gyro_adr, qadr, dadr, kp, kd)
         data.ctrl[act] = np.clip(tau, -spec.torque_limit, spec.torque_limit)
         mujoco.mj_step(model, data)
         step += 1
-        if step < settle or step % sub:
+        if step < stand or step % sub:
             continue
+        amplitudes.append(amp)
+        commanded_yaw.append(omega * amp * k if controller == "balance" else omega)
         R = data.xmat[trunk].reshape(3, 3)
         foot = data.site_xpos[foot_site]
         hips = data.xpos[hip_body]
@@ -339,6 +365,7 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
         contacts.append(touch & (slip < SLIP_SPEED))
         if free and R[2, 2] < 0.3:  # fell over: stand up again in place (counted in the manifest)
             falls += 1
+            fall_times.append(round(len(rows) / RECORD_HZ, 2))
             data.qpos[3:7] = (1, 0, 0, 0)
             data.qpos[2] = z0
             data.qvel[:] = 0
@@ -347,11 +374,13 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     feats = np.asarray(rows, dtype=np.float64) + _sensor_noise(cfg, len(rows))
     contacts = np.asarray(contacts, dtype=np.uint8)
     touches = np.asarray(touches, dtype=np.uint8)
-    meta = {"falls": falls, "contact_rate": contacts.mean(0).round(3).tolist(),
+    meta = {"falls": falls, "fall_s": fall_times, "contact_rate": contacts.mean(0).round(3).tolist(),
             "touch_rate": touches.mean(0).round(3).tolist(),
             "slip_rate": (touches.astype(bool) & ~contacts.astype(bool)).mean(0).round(3).tolist(),
             "state_freq": state_frequencies(state_index(contacts)).round(4).tolist(),
-            "yaw_rate": round(float(np.mean(yaw_rates)), 3), "turn_rate": round(omega if free else 0.0, 3)}
+            "yaw_rate": round(float(np.mean(yaw_rates)), 3),
+            "turn_rate": round(float(np.mean(commanded_yaw)) if free else 0.0, 3),
+            "standing": round(float(np.mean(np.asarray(amplitudes) <= 0.0)), 3)}
     return Recording(cfg.name, feats.astype(np.float32), contacts, meta=meta)
 
 
@@ -402,7 +431,8 @@ def _foot_contacts(model, data, foot_geom, floor, min_force: float = 1.0) -> tup
 
 
 #: the simulator's source files: their content is part of the cache key
-SIMULATOR_SOURCES = (Path(__file__), Path(balance.__file__), Path(quadruped_mjcf.__code__.co_filename))
+SIMULATOR_SOURCES = (Path(__file__), Path(balance.__file__), Path(bouts.__file__),
+                     Path(quadruped_mjcf.__code__.co_filename))
 
 
 def _simulator_digest() -> str:
