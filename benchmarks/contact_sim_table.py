@@ -1,6 +1,6 @@
 """Per-recording table of the simulated contact set: touch, contact and slip rates per leg, the front/hind touch
-ratio, falls, the yaw rate (measured / commanded) and the share of the recording spent standing, as a markdown
-table (docs/experiment_contact.md).
+ratio (while the gait runs), falls, the yaw rate (measured / commanded) and the share of the recording spent
+standing, as a markdown table (docs/experiment_contact.md).
 
     python benchmarks/contact_sim_table.py [--controller balance|joint_pd] [--duration 20] [--recordings a,b]
     python benchmarks/contact_sim_table.py --manifest ~/.cache/morphsym/contact_sim/<hash>/manifest.json
@@ -32,7 +32,8 @@ def table(controller: str = "balance", duration: float = 20.0, names=None, stats
         else:
             meta = sim.simulate_recording(replace(cfg, duration=duration), controller=controller).meta
         touch = np.array(meta["touch_rate"])
-        ratio = touch[:2].mean() / max(touch[2:].mean(), 1e-9)
+        gait_touch = np.array(meta.get("gait_touch_rate", touch))  # F/H while the gait runs (not standing)
+        ratio = gait_touch[:2].mean() / max(gait_touch[2:].mean(), 1e-9)
         rows.append(f"| {cfg.name} | {cfg.gait} | {fmt(touch)} | {ratio:.2f} | {fmt(meta['contact_rate'])} | "
                     f"{fmt(meta['slip_rate'])} | {meta['falls']} | {meta['yaw_rate']:+.2f} / "
                     f"{meta['turn_rate']:+.2f} | {meta.get('standing', 0.0):.2f} |")

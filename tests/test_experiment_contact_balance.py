@@ -141,7 +141,7 @@ def test_a_turning_trot_tracks_its_yaw_rate_without_falling():
     assert 0.2 < meta["standing"] < 0.3 and meta["turn_rate"] > 0.6  # seed 5: 1.26 s standing
     assert meta["falls"] == 0
     assert meta["yaw_rate"] == pytest.approx(meta["turn_rate"], rel=0.2)
-    touch = np.array(meta["touch_rate"])
+    touch = np.array(meta["gait_touch_rate"])  # while walking: the stand's four feet down would pull it to 1
     assert 0.85 < touch[:2].mean() / touch[2:].mean() < 1.15  # front/hind balanced
 
 

@@ -32,12 +32,6 @@ def test_the_schedule_starts_standing_ramps_and_stays_in_range():
     assert again.bouts == s.bouts and again.speed(7.3) == s.speed(7.3)
 
 
-def test_a_trunk_in_the_air_has_no_stands():
-    s = GaitSchedule(seed=3, duration=20.0, stands=False)
-    assert all(s.amplitude(t) == 1.0 for t in np.linspace(0, 20, 101))
-    assert s.amplitude(-bouts.RAMP) == 0.0 and 0 < s.amplitude(-bouts.RAMP / 2) < 1
-
-
 def test_a_balanced_recording_stands_on_four_feet_then_walks_and_stops():
     """A trot under the balance controller: standing samples (the schedule's amplitude 0) are state 15 (four
     static contacts) with the joints still; the gait bout holds the trot's diagonal states; the stop stands again."""
@@ -68,3 +62,6 @@ def test_the_joint_pd_recordings_keep_running_their_gait():
     assert np.mean(rec.labels[: sim.RECORD_HZ] == 15) < 0.2
     balanced = sim.simulate_recording(replace(cfg, duration=1.0), controller="balance")
     assert balanced.meta["standing"] == 1.0  # the schedule's first stand is at least a second long
+    in_air = sim.simulate_recording(replace(cfg, duration=1.0, air=True), controller="balance")
+    assert in_air.meta["standing"] == 1.0 and np.all(in_air.labels == 0)  # legs held still, touching nothing
+    assert np.abs(in_air.features[:, 12:24]).std() < 0.2

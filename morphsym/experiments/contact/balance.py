@@ -227,6 +227,9 @@ class BalanceController:
         f = stance_forces(r, stance, np.array([max(f_z, 0.0), m_x, m_y]), f_x, f_lat)
         g = f[:, 2]
         stance_force = np.stack([-f[:, 0] - g * R[2, 0], -g * R[2, 2]], axis=1)  # the leg's: -(f_x, 0) + R^T (0, 0, -g)
+        if blend < 1:  # standing: a vertical spring to the stand pose as well, so a foot still in the air after a stop
+            # is put down (a force alone extends it; the bound then stood on its front feet and fell at its restart)
+            stance_force[:, 1] += k_foot[1] * (z - fz) - d_foot[1] * vel[:, 1]
         tau[:, 0] += np.where(stance, fz * f[:, 1], 0.0)  # the abduction's share: (r x (-f_y e_y))_x = r_z f_y
         # swing: the gait's fore-aft target (plus Raibert's step into the speed error) and a clearance above the last
         # foothold, both in the heading frame (horizontal, vertical), converted to the leg's frame

@@ -37,20 +37,16 @@ SPEED_HZ = (0.05, 0.3)
 class GaitSchedule:
     """Amplitude and speed factor of a recording's gait over ``duration`` seconds, drawn from ``seed``.
 
-    ``stands=False`` (a trunk held in the air: there is no floor to stand on): one gait bout, ramped up in the
-    :data:`RAMP` seconds before ``t = 0``, the speed still varying.
+    The same schedule serves a trunk held in the air: its "stand" is the legs held still at the standing pose.
     """
 
-    def __init__(self, seed: int, duration: float, stands: bool = True):
+    def __init__(self, seed: int, duration: float):
         rng = np.random.default_rng([int(seed), 29])
-        if stands:
-            bouts, t = [], float(rng.uniform(*STAND_BOUT))
-            while t < duration:
-                length = float(rng.uniform(*GAIT_BOUT))
-                bouts.append((t, t + length))
-                t += length + float(rng.uniform(*STAND_BOUT))
-        else:
-            bouts = [(-RAMP, np.inf)]
+        bouts, t = [], float(rng.uniform(*STAND_BOUT))
+        while t < duration:
+            length = float(rng.uniform(*GAIT_BOUT))
+            bouts.append((t, t + length))
+            t += length + float(rng.uniform(*STAND_BOUT))
         self.bouts = tuple(bouts)
         c = rng.uniform(-1.0, 1.0, SPEED_TERMS)
         self.speed_coef = c / np.sum(np.abs(c))

@@ -311,6 +311,7 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     step = falls = 0
     fall_times = []
     amp, k, cycles = 1.0, 1.0, 0.0
+    joined, prev_phase = np.zeros(4, bool), np.zeros(4)  # balance: the legs that have joined the running gait
     # slowly varying perturbations (smooth random walk) of the feet's fore-aft offset, height and abduction
     wobble = np.zeros(3)
     while len(rows) < n_rec:
@@ -327,10 +328,14 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
             scale = amp * np.sqrt(k)
             lift = SWING_LIFT * min(1.0, amp / LIFT_RAMP)  # full clearance until the last steps of a stop
             x, z, _ = _foot_targets(cfg, t, _offsets(cfg, t), duty, sides, scale=scale, lift=lift, cycles=cycles)
-            x, z = x + 0.01 * wobble[0], z + 0.01 * wobble[1]
             phase = (cycles + _offsets(cfg, t)) % 1.0
             standing = amp <= 0.0
-            stance = (phase < duty) | standing
+            # a start lifts no leg mid-cycle: each leg joins the gait when its next stance begins (its phase wraps)
+            joined = np.zeros(4, bool) if standing else joined | (phase < prev_phase)
+            prev_phase = phase
+            x, z = np.where(joined, x, 0.0), np.where(joined, z, -cfg.height)
+            x, z = x + 0.01 * wobble[0], z + 0.01 * wobble[1]
+            stance = ((phase < duty) & joined) | ~joined
             swing_s = np.clip((phase - duty) / (1.0 - duty), 0.0, 1.0)
             ctrl.speed, ctrl.omega, ctrl.swing_lift = speed * amp * k, omega * amp * k, lift
             y = balance.lateral_sweep(phase, duty, frequency, omega * amp * k, x_hips)
@@ -374,8 +379,10 @@ def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SP
     feats = np.asarray(rows, dtype=np.float64) + _sensor_noise(cfg, len(rows))
     contacts = np.asarray(contacts, dtype=np.uint8)
     touches = np.asarray(touches, dtype=np.uint8)
+    gait = np.asarray(amplitudes) > 0.0  # the samples not standing
     meta = {"falls": falls, "fall_s": fall_times, "contact_rate": contacts.mean(0).round(3).tolist(),
             "touch_rate": touches.mean(0).round(3).tolist(),
+            "gait_touch_rate": touches[gait].mean(0).round(3).tolist() if gait.any() else [0.0] * 4,
             "slip_rate": (touches.astype(bool) & ~contacts.astype(bool)).mean(0).round(3).tolist(),
             "state_freq": state_frequencies(state_index(contacts)).round(4).tolist(),
             "yaw_rate": round(float(np.mean(yaw_rates)), 3),
