@@ -121,7 +121,8 @@ def test_cli_sim_controller_flag(tmp_path, capsys, monkeypatch):
     base = ["experiment", "contact", "--sim", "--data-dir", str(tmp_path / "sim"), "--no-progress"]
     assert main(base + ["--sim-controller", "Balance"]) == 2 and "stop here" in capsys.readouterr().err
     assert main(base) == 2
-    assert seen == ["balance", "joint_pd"]
+    assert main(base + ["--sim-controller", "joint_pd"]) == 2
+    assert seen == ["balance", "balance", "joint_pd"]  # balance is the default
     assert main(["experiment", "contact", "--data", str(tmp_path), "--sim-controller", "balance"]) == 2
     assert "--sim-controller applies to the simulated recordings" in capsys.readouterr().err
     with pytest.raises(SystemExit):

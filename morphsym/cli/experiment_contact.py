@@ -12,6 +12,8 @@ MIN_SIM_SECONDS, MAX_SIM_SECONDS = 10.0, 3600.0
 MODELS = ("cnn", "cnn-aug", "ecnn")
 #: the stand-in's leg controllers (experiments.contact.sim.CONTROLLERS, spelled here so that --help stays fast)
 SIM_CONTROLLERS = ("joint_pd", "balance")
+#: the controller of `--sim` without `--sim-controller`
+DEFAULT_SIM_CONTROLLER = "balance"
 
 
 def _sim_duration(text: str) -> float:
@@ -49,9 +51,10 @@ def register(cli) -> None:
                    help=f"seconds per simulated recording (default 20; {MIN_SIM_SECONDS:g} to {MAX_SIM_SECONDS:g}: "
                         "at least 10 so that the 15%% validation part holds a window)")
     p.add_argument("--sim-controller", type=str.lower, choices=SIM_CONTROLLERS, default=None,
-                   help="leg controller of the simulation: joint_pd (default; its hind feet carry more of the load "
-                        "in bound, gallop and pronk) or balance (stance-force balance: front and hind balanced, "
-                        "no falls; see docs/experiment_contact.md)")
+                   help="leg controller of the simulation: balance (default; stance-force balance: front and hind "
+                        "balanced, no falls; the recordings stand, stop, start and change speed) or joint_pd (the "
+                        "earlier default: its hind feet carry more of the load in bound, gallop and pronk; see "
+                        "docs/experiment_contact.md)")
     add_list_argument(p, "--sim-recordings", default=None, metavar="NAME",
                       help="comma list of simulated recordings to use (default: all; see docs/experiment_contact.md)")
     add_list_argument(p, "--models", item=str.lower, default=list(MODELS), metavar="M",
@@ -170,11 +173,12 @@ def run(args) -> int:
             if unknown:
                 raise ValueError(f"unknown simulated recordings {unknown}; choose from {', '.join(known)}")
             configs = tuple(known[n] for n in wanted)
+        controller = args.sim_controller or DEFAULT_SIM_CONTROLLER
         folder = generate_sim_dataset(args.data_dir, configs=configs, duration=args.sim_duration,
-                                      progress=not args.no_progress, controller=args.sim_controller or "joint_pd")
+                                      progress=not args.no_progress, controller=controller)
         recs, train_names, test_names = load_sim_dataset(folder)
         splits = make_splits(recs, train_names, test_names)
-        print(f"simulated data: {folder} ({len(recs)} recordings, {args.sim_controller or 'joint_pd'} controller)")
+        print(f"simulated data: {folder} ({len(recs)} recordings, {controller} controller)")
     else:
         splits = load_paper_splits(args.data)
     sym = contact_symmetry("mini_cheetah") if not args.sim else _sim_symmetry(folder)
