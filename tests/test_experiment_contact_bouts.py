@@ -55,9 +55,9 @@ def test_a_balanced_recording_stands_on_four_feet_then_walks_and_stops():
 
 
 def test_the_joint_pd_recordings_keep_running_their_gait():
-    """The default controller's data is not scheduled: no stand after its start."""
+    """The joint-PD controller's data (the earlier default) is not scheduled: no stand after its start."""
     cfg = sim.SimRecordingConfig("t", "trot", friction=0.9, frequency=2.2, stride=0.1, seed=5, duration=3.0)
-    rec = sim.simulate_recording(cfg)
+    rec = sim.simulate_recording(cfg, controller="joint_pd")
     assert rec.meta["standing"] == 0.0
     assert np.mean(rec.labels[: sim.RECORD_HZ] == 15) < 0.2
     balanced = sim.simulate_recording(replace(cfg, duration=1.0), controller="balance")

@@ -107,10 +107,11 @@ def test_quick_run_learns(tmp_path, capsys, controller):
 
 
 def test_cli_sim_controller_flag(tmp_path, capsys, monkeypatch):
-    from morphsym.cli.experiment_contact import SIM_CONTROLLERS
+    from morphsym.cli.experiment_contact import DEFAULT_SIM_CONTROLLER, SIM_CONTROLLERS
     from morphsym.experiments.contact import sim
 
     assert SIM_CONTROLLERS == sim.CONTROLLERS  # the CLI's copy (kept for a fast --help) matches the simulator's
+    assert DEFAULT_SIM_CONTROLLER == sim.DEFAULT_CONTROLLER == "balance"  # one default, library and CLI
     seen = []
 
     def fake_generate(out_dir, **kw):  # stop before simulating: only the controller that reaches it matters

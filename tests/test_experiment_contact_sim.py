@@ -51,7 +51,8 @@ def test_leg_ik_round_trip():
 
 @pytest.fixture(scope="module")
 def pace():
-    return simulate_recording(SimRecordingConfig("pace", "pace", 0.8, 2.0, 0.08, 0.30, duration=3.0, seed=3))
+    return simulate_recording(SimRecordingConfig("pace", "pace", 0.8, 2.0, 0.08, 0.30, duration=3.0, seed=3),
+                              controller="joint_pd")
 
 
 def test_signals_have_the_real_layout(pace):
@@ -73,8 +74,8 @@ def test_mirrored_gait_gives_mirrored_data(pace, monkeypatch):
     the labels."""
     monkeypatch.setitem(sim.GAITS, "pace_mirrored", ((0.5, 0.0, 0.5, 0.0), sim.GAITS["pace"][1]))
     cfg = SimRecordingConfig("a", "pace", 0.8, 2.0, 0.08, 0.30, duration=3.0, seed=3, noise=False)
-    a = simulate_recording(cfg)
-    b = simulate_recording(replace(cfg, gait="pace_mirrored"))
+    a = simulate_recording(cfg, controller="joint_pd")
+    b = simulate_recording(replace(cfg, gait="pace_mirrored"), controller="joint_pd")
     sym = contact_symmetry("mini_cheetah")
     mirrored = sym.rep_x.apply(1, a.features)
     scale = np.abs(a.features).max(0) + 1e-6
@@ -105,8 +106,8 @@ def test_the_mirror_world_simulates_the_mirrored_recording(kw):
     """Symmetric by construction: the mirror world (gait phases, turning, stones, noise and bias mirrored) gives
     rho_x(g) of the original's features and the mirrored labels."""
     cfg = SimRecordingConfig("a", **{"friction": 0.8, "stride": 0.08, "duration": 2.5, "seed": 5, **kw})
-    a = simulate_recording(cfg)
-    b = simulate_recording(replace(cfg, mirrored=True))
+    a = simulate_recording(cfg, controller="joint_pd")
+    b = simulate_recording(replace(cfg, mirrored=True), controller="joint_pd")
     sym = contact_symmetry("mini_cheetah")
     scale = np.abs(a.features).max(0) + 1e-6
     assert np.max(np.abs(sym.rep_x.apply(1, a.features) - b.features) / scale) < 1e-4
@@ -118,19 +119,20 @@ def test_the_mirror_world_simulates_the_mirrored_recording(kw):
 def test_labels_are_static_friction_contacts():
     """A leg is in contact when its foot touches AND does not slip: on a slippery floor some touching feet
     slip (label 0); in the air nothing is in contact; the slip fraction is what separates touch from label."""
-    slippery = simulate_recording(SimRecordingConfig("s", "trot", 0.3, 2.0, 0.10, 0.30, duration=4.0, seed=3))
+    slippery = simulate_recording(SimRecordingConfig("s", "trot", 0.3, 2.0, 0.10, 0.30, duration=4.0, seed=3),
+                                  controller="joint_pd")
     touch, contact = np.array(slippery.meta["touch_rate"]), np.array(slippery.meta["contact_rate"])
     assert np.all(contact <= touch) and np.all(touch - contact > 0.01)
     np.testing.assert_allclose(touch - contact, slippery.meta["slip_rate"], atol=2e-3)
-    air = simulate_recording(SimRecordingConfig("a", "trot", duration=2.0, seed=1, air=True))
+    air = simulate_recording(SimRecordingConfig("a", "trot", duration=2.0, seed=1, air=True), controller="joint_pd")
     assert air.contacts.sum() == 0 and np.all(np.abs(air.features[:, 24:27].mean(0) - [0, 0, 9.81]) < 0.5)  # + bias
     assert sum(air.meta["state_freq"]) == pytest.approx(1.0) and air.meta["state_freq"][0] == 1.0
 
 
 def test_sensor_noise_has_the_stated_size_and_is_mirror_invariant():
     cfg = SimRecordingConfig("n", "trot", duration=3.0, seed=2)
-    clean = simulate_recording(replace(cfg, noise=False)).features.astype(np.float64)
-    noisy = simulate_recording(cfg).features.astype(np.float64)
+    clean = simulate_recording(replace(cfg, noise=False), controller="joint_pd").features.astype(np.float64)
+    noisy = simulate_recording(cfg, controller="joint_pd").features.astype(np.float64)
     d = noisy - clean
     o = 0
     for name, dim in sim._BLOCK_DIMS:
@@ -165,11 +167,11 @@ def test_bad_simulation_settings_are_refused(kw, match):
 def test_generate_is_cached(tmp_path):
     cfgs = (SimRecordingConfig("w", "walk", 0.8, 1.2, 0.1, 0.3, duration=1.6, seed=1),
             SimRecordingConfig("t", "trot", 0.5, 2.0, 0.1, 0.3, duration=1.6, seed=2))
-    out = sim.generate_sim_dataset(tmp_path, configs=cfgs, progress=False)
+    out = sim.generate_sim_dataset(tmp_path, configs=cfgs, progress=False, controller="joint_pd")
     meta = json.loads((out / "manifest.json").read_text())
     assert meta["train"] == ["w"] and meta["test"] == ["t"]
     stamp = (out / "w.npz").stat().st_mtime_ns
-    sim.generate_sim_dataset(tmp_path, configs=cfgs, progress=False)
+    sim.generate_sim_dataset(tmp_path, configs=cfgs, progress=False, controller="joint_pd")
     assert (out / "w.npz").stat().st_mtime_ns == stamp  # reused, not re-simulated
     recs, train, test = sim.load_sim_dataset(out)
     assert recs["w"].features.shape == (160, 54) and train == ["w"] and test == ["t"]

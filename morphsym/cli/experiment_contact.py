@@ -12,7 +12,7 @@ MIN_SIM_SECONDS, MAX_SIM_SECONDS = 10.0, 3600.0
 MODELS = ("cnn", "cnn-aug", "ecnn")
 #: the stand-in's leg controllers (experiments.contact.sim.CONTROLLERS, spelled here so that --help stays fast)
 SIM_CONTROLLERS = ("joint_pd", "balance")
-#: the controller of `--sim` without `--sim-controller`
+#: the controller of `--sim` without `--sim-controller` (= experiments.contact.sim.DEFAULT_CONTROLLER)
 DEFAULT_SIM_CONTROLLER = "balance"
 
 

@@ -250,10 +250,12 @@ def _sensor_noise(cfg: SimRecordingConfig, n: int) -> np.ndarray:
 #: leg controllers: "joint_pd" (joint PD on the gait's joint targets, attitude feedback on the foot heights) and
 #: "balance" (stance-force balance controller and Cartesian swing PD, :mod:`.balance`)
 CONTROLLERS = ("joint_pd", "balance")
+#: the controller of every function here and of `morphsym experiment contact --sim` when none is named
+DEFAULT_CONTROLLER = "balance"
 
 
 def simulate_recording(cfg: SimRecordingConfig, spec: QuadrupedSpec = DEFAULT_SPEC, kp: float = 100.0,
-                       kd: float = 2.5, timestep: float = 0.002, controller: str = "joint_pd") -> Recording:
+                       kd: float = 2.5, timestep: float = 0.002, controller: str = DEFAULT_CONTROLLER) -> Recording:
     """Simulate one recording; returns a :class:`Recording` with features [q, qd, acc, gyro, p, v] and
     static-friction contact labels. ``controller``: one of :data:`CONTROLLERS`."""
     import mujoco
@@ -453,7 +455,7 @@ def _simulator_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def _config_hash(configs, spec, controller: str = "joint_pd") -> str:
+def _config_hash(configs, spec, controller: str = DEFAULT_CONTROLLER) -> str:
     blob = json.dumps({"v": SIM_VERSION, "sim": _simulator_digest(), "spec": asdict(spec), "controller": controller,
                        "recs": [asdict(c) for c in configs]}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -461,7 +463,7 @@ def _config_hash(configs, spec, controller: str = "joint_pd") -> str:
 
 def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_RECORDINGS,
                          spec: QuadrupedSpec = DEFAULT_SPEC, duration: float | None = None,
-                         progress: bool = True, force: bool = False, controller: str = "joint_pd") -> Path:
+                         progress: bool = True, force: bool = False, controller: str = DEFAULT_CONTROLLER) -> Path:
     """Simulate ``configs`` into ``out_dir`` (NPZ per recording + manifest.json + model files); cached.
     ``controller``: the leg controller of :func:`simulate_recording` (part of the cache key).
 
