@@ -163,20 +163,27 @@ def _build_mlp(in_rep, out_rep, hidden, num_layers, activation="relu", **kwargs)
     return MLP(_dim(in_rep), _dim(out_rep), hidden, num_layers, activation)
 
 
-def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
-    if kwargs:
-        raise ModelError(f"emlp takes no options {sorted(kwargs)}")
+def regular_copies(name: str, in_rep, out_rep, hidden, options: dict) -> int:
+    """The regular copies ``hidden // |G|`` of an equivariant builder ``name`` (hidden features -> copies of the
+    regular rep), after refusing unknown ``options``, non-Rep in/out reps and widths below one copy."""
+    if options:
+        raise ModelError(f"{name} takes no options {sorted(options)}")
     if not isinstance(in_rep, Rep) or not isinstance(out_rep, Rep):
-        raise ModelError("emlp needs in_rep and out_rep as morphsym Reps")
+        raise ModelError(f"{name} needs in_rep and out_rep as morphsym Reps")
     order = len(in_rep.group)
     hidden = check_positive_int("hidden", hidden)
     if hidden < order:
-        raise ModelError(f"emlp hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
+        raise ModelError(f"{name} hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
+    return hidden // order
+
+
+def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
+    copies = regular_copies("emlp", in_rep, out_rep, hidden, kwargs)
     if basis == "orbit":
-        return EMLP(in_rep, out_rep, hidden // order, num_layers, activation)
+        return EMLP(in_rep, out_rep, copies, num_layers, activation)
     from .isotypic import make_emlp  # the isotypic module builds on this one
 
-    return make_emlp(in_rep, out_rep, hidden // order, num_layers, activation, basis=basis)
+    return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis)
 
 
 MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp, "emlp": _build_emlp}

@@ -28,7 +28,7 @@ from ..reps import Rep, regular
 from .basis import check_same_group
 from .inputs import check_input
 from .linear import EquivariantLinear, check_positive_int
-from .models import ModelError, _check_layers, make_activation, register_model
+from .models import ModelError, _check_layers, make_activation, register_model, regular_copies
 
 __all__ = ["RPPLinear", "RPPMLP", "DEFAULT_PRIOR", "DEFAULT_EQ_PRIOR", "with_prior", "equivariant_projection"]
 
@@ -237,16 +237,8 @@ def with_prior(loss_fn: Callable, model: nn.Module) -> Callable:
 
 def _build_rpp(in_rep, out_rep, hidden, num_layers, activation="relu", prior=DEFAULT_PRIOR, eq_prior=DEFAULT_EQ_PRIOR,
                free_std=0.0, **kwargs):
-    if kwargs:
-        raise ModelError(f"rpp takes no options {sorted(kwargs)}")
-    if not isinstance(in_rep, Rep) or not isinstance(out_rep, Rep):
-        raise ModelError("rpp needs in_rep and out_rep as morphsym Reps")
-    order = len(in_rep.group)
-    hidden = check_positive_int("hidden", hidden)
-    if hidden < order:
-        raise ModelError(f"rpp hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
-    return RPPMLP(in_rep, out_rep, hidden // order, num_layers, activation, prior=prior, eq_prior=eq_prior,
-                  free_std=free_std)
+    copies = regular_copies("rpp", in_rep, out_rep, hidden, kwargs)
+    return RPPMLP(in_rep, out_rep, copies, num_layers, activation, prior=prior, eq_prior=eq_prior, free_std=free_std)
 
 
 register_model("rpp", _build_rpp)
