@@ -21,11 +21,11 @@ import yaml
 
 from morphsym.cli.main import main
 from morphsym.robots import identify, load_robot, verify
-from morphsym.robots.identify import evaluate_candidates  # noqa: E402
+from morphsym.robots.identification import evaluate_candidates  # noqa: E402
 from morphsym.robots.library import resolve  # noqa: E402
 from morphsym.robots.robot import URDFError  # noqa: E402
 from morphsym.robots.spec import SpecError, load_spec, save_spec  # noqa: E402
-from morphsym.robots.verify import dynamics_residuals  # noqa: E402
+from morphsym.robots.verification import dynamics_residuals  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -379,7 +379,7 @@ def test_mass_perturbed_robot_is_rejected_with_one_sample(solo_text, tmp_path, c
 
 # ------------------------------------------------------------------ results: tolerances, C1
 def test_success_reports_tolerances(tmp_path, capsys, monkeypatch):
-    from morphsym.robots.identify import MATCH_TOL
+    from morphsym.robots.identification import MATCH_TOL
 
     monkeypatch.chdir(tmp_path)
     rc, out, _ = _cli(["identify", "bolt", "--samples", "5", "--threshold", "0.3"], capsys, tmp_path)

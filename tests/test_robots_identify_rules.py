@@ -18,7 +18,7 @@ import pytest
 
 from morphsym.robots import NoSymmetryError, identify, load_robot, verify
 from morphsym.robots import synthetic as syn
-from morphsym.robots.identify import evaluate_candidates
+from morphsym.robots.identification import evaluate_candidates
 
 
 def _world_axes(robot) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from morphsym.robots import identify, load_robot, verify
-from morphsym.robots.identify import reference_configurations, reference_geometry
+from morphsym.robots.identification import reference_configurations, reference_geometry
 
 
 def test_ur5_c2_found_by_the_reference_configuration_search():

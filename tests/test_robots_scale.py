@@ -12,7 +12,7 @@ import pytest
 from morphsym.groups import closure, from_generators
 from morphsym.robots import identify, load_robot, verify
 from morphsym.robots import synthetic as syn
-from morphsym.robots.identify import MAX_VERIFIED_ELEMENTS, SAMPLED_ELEMENTS, element_name
+from morphsym.robots.identification import MAX_VERIFIED_ELEMENTS, SAMPLED_ELEMENTS, element_name
 
 
 def _radial(tmp_path, n, **kw):
@@ -128,7 +128,7 @@ def test_numpy_dynamics_match_pinocchio(tmp_path, which):
 def test_sparse_residuals_match_the_dense_formula():
     """M(g.q) vs T M(q) T^T on the sparsity pattern equals the dense Frobenius residual, also for permutations
     that move entries out of the pattern (a wrong action)."""
-    from morphsym.robots.verify import _act_states, _sample_states, dynamics_residuals, expand_joint_action
+    from morphsym.robots.verification import _act_states, _sample_states, dynamics_residuals, expand_joint_action
 
     robot = load_robot("solo")
     S = _sample_states(robot, 3, 0)

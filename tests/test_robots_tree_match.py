@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from morphsym.robots import identify, load_robot
-from morphsym.robots.identify import match_joints, reference_geometry
+from morphsym.robots.identification import match_joints, reference_geometry
 from morphsym.robots.tree_match import tree_depths, tree_matching
-from morphsym.robots.verify import dynamics_residuals, symmetrize
+from morphsym.robots.verification import dynamics_residuals, symmetrize
 
 MIRROR_Y = np.diag([1.0, -1.0, 1.0])
 
