@@ -146,9 +146,9 @@ class FiniteGroup:
         ident = np.arange(n)
         if not (np.array_equal(table[0], ident) and np.array_equal(table[:, 0], ident)):
             raise GroupError("element 0 must be the identity of the Cayley table")
-        for a in range(n):
-            if len(np.unique(table[a])) != n or len(np.unique(table[:, a])) != n:
-                raise GroupError(f"Cayley table is not a Latin square (row/column {a})")
+        bad = _latin_defect(table)
+        if bad is not None:
+            raise GroupError(f"Cayley table is not a Latin square (row/column {bad})")
         self.table = table
         self.table.flags.writeable = False
         self.inverse_index = np.argmax(table == 0, axis=1)
@@ -348,14 +348,33 @@ def _structure_fingerprint(table: np.ndarray, names: list[str]) -> str:
     return h.hexdigest()
 
 
+def _latin_defect(table: np.ndarray) -> int | None:
+    """The first a whose row or column of the (n, n) table is not a permutation of 0..n-1, else None: O(n^2) by
+    marking each row's (and column's) entries, a bounded block of rows at a time."""
+    n = table.shape[0]
+    step = max(1, (1 << 22) // n)
+    first = None
+    for t in (table, table.T):
+        for lo in range(0, n, step):
+            blk = t[lo:lo + step]
+            seen = np.zeros(blk.shape, dtype=bool)
+            seen[np.arange(len(blk))[:, None], blk] = True
+            full = seen.all(axis=1)
+            if not full.all():
+                a = lo + int(np.argmin(full))
+                first = a if first is None else min(first, a)
+                break
+    return first
+
+
 def _check_associative(table: np.ndarray, gens: Sequence[int]) -> None:
     """(a b) g = a (b g) for all a, b and every generator g, O(N^2 |gens|) instead of O(N^3): it implies
     associativity, since every c is a word w g (checked by the words' BFS) and by induction on the length,
     (a b)(w g) = ((a b) w) g = (a (b w)) g = a ((b w) g) = a (b (w g))."""
-    n = table.shape[0]
     for g in gens:
-        lhs = table[table, g]  # (a b) g
-        rhs = table[np.arange(n)[:, None], table[:, g][None, :]]  # a (b g)
+        col = np.ascontiguousarray(table[:, g])
+        lhs = col[table]  # (a b) g
+        rhs = table[:, col]  # a (b g)
         if not np.array_equal(lhs, rhs):
             a, b = np.argwhere(lhs != rhs)[0]
             raise GroupError(f"Cayley table is not associative: ({a}*{b})*{g} != {a}*({b}*{g})")
@@ -385,9 +404,23 @@ def _greedy_generators(table: np.ndarray) -> list[int]:
     return gens
 
 
+def _element_orders(table: np.ndarray) -> np.ndarray:
+    """The order of every element, all at once: x_a <- x_a * a until x_a is the identity (O(N max order))."""
+    n = table.shape[0]
+    idx = np.arange(n)
+    orders = np.ones(n, dtype=np.int64)
+    x = idx.copy()
+    live = idx[x != 0]
+    while live.size:
+        x[live] = table[x[live], live]
+        orders[live] += 1
+        live = live[x[live] != 0]
+    return orders
+
+
 def _guess_name(G: FiniteGroup) -> str:
     n = len(G)
-    orders = [G.element_order(i) for i in range(n)]
+    orders = [int(o) for o in _element_orders(G.table)]
     if n == 1:
         return "C1"
     if max(orders) == n:

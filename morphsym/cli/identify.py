@@ -16,8 +16,30 @@ def add_require_symmetry(p) -> None:
                    "C1 is found; by default no symmetry is a result (exit 0)")
 
 
+#: the CLI reports identification phases on stderr only once a run has taken this long (s), at most once a second
+PROGRESS_AFTER_S = 2.0
+
+
+def stderr_progress(label: str, after: float = PROGRESS_AFTER_S):
+    """A ``progress`` callback for :func:`morphsym.robots.identify`: ``morphsym: identify LABEL: MESSAGE (T s)`` on
+    stderr, silent for the first ``after`` seconds (small robots print nothing) and then at most once a second."""
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    last = [float("-inf")]
+
+    def report(message: str) -> None:
+        now = time.perf_counter()
+        if now - t0 >= after and now - last[0] >= 1.0:
+            last[0] = now
+            print(f"morphsym: identify {label}: {message} ({now - t0:.0f} s)", file=sys.stderr, flush=True)
+
+    return report
+
+
 def register(cli) -> None:
-    from .args import add_base_arguments
+    from .args import add_base_arguments, add_progress_argument
 
     p = cli.command("identify", help="identify a robot's discrete morphological symmetry group from its URDF")
     p.add_argument("robot", metavar="NAME_OR_URDF", help="bundled robot name (see `morphsym robots`) or URDF path")
@@ -46,6 +68,8 @@ def register(cli) -> None:
     p.add_argument("--kinetic", action="store_true",
                    help="put kinetic-energy-only symmetries (those that flip gravity) into the group, for data "
                    "without gravity")
+    add_progress_argument(p, help="no phase lines on stderr while a large robot is being identified (they start "
+                          f"after {PROGRESS_AFTER_S:g} s)")
     add_require_symmetry(p)
     p.set_defaults(func=run)
 
@@ -89,7 +113,8 @@ def run(args) -> int:
                 raise ValueError(f"--q0 must be comma-separated numbers, got {args.q0!r}") from None
         sym = identify(robot, threshold=threshold, subgroup=subgroup, n_samples=args.samples, q0=q0,
                        check_limits=not args.ignore_limits, allow_trivial=True, search_q0=not args.no_q0_search,
-                       include_kinetic=args.kinetic)
+                       include_kinetic=args.kinetic,
+                       progress=None if args.no_progress else stderr_progress(robot.name))
     tolerances = identification_tolerances(threshold, args.samples, check_limits=not args.ignore_limits)
     t_id = time.perf_counter() - t0 - t_load
     if args.symmetrize:

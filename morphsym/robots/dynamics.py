@@ -25,6 +25,9 @@ __all__ = ["Kinematics", "SparseMassMatrix"]
 
 #: per chunk of states, at most about this many float64 entries in the per-state (njoints, 6, 6) arrays (32 MB)
 _CHUNK_ENTRIES = 1 << 22
+#: mass-matrix pattern pairs are gathered in blocks of about this many float64 entries (512 KB: cache-sized; a
+#: 1,000-link chain's 500,000 pairs in one block were 5x slower)
+_PAIR_BLOCK_ENTRIES = 1 << 16
 
 
 def _skew(c: np.ndarray) -> np.ndarray:
@@ -208,12 +211,12 @@ class Kinematics:
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
         S, F, comp = self._world_terms(q)
         nb = 6 if self.floating else 0
-        a, b = self.pairs
-        jj = np.einsum("bia,bia->ba", S[:, :, nb + a], F[:, :, nb + b])
+        jj = self._pattern_products(S[:, :, nb:], F[:, :, nb:])
         bb = bj = None
         if self.floating:
             bb = np.swapaxes(S[:, :, :6], 1, 2) @ F[:, :, :6]
             bj = np.swapaxes(S[:, :, :6], 1, 2) @ F[:, :, 6:]
+        a, b = self.pairs
         M = SparseMassMatrix(bb, bj, jj, a, b)
         if v is None:
             return M, None
@@ -226,6 +229,21 @@ class Kinematics:
         cG = mc / np.maximum(mass, 1e-300)[:, None]
         h = np.concatenate([H[:, :3], H[:, 3:] - np.cross(cG, H[:, :3])], axis=1)
         return M, h
+
+    def _pattern_products(self, S: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """``jj[:, p] = S[:, :, a_p] . F[:, :, b_p]`` (B, npairs) over the pattern :attr:`pairs`: the 6-vectors are
+        gathered from (B, nv_j, 6) copies (contiguous rows, not strided columns) a bounded block of pairs at a time,
+        so a deep chain's nv_j * depth pairs need no (B, 6, npairs) temporaries."""
+        a, b = self.pairs
+        B = S.shape[0]
+        St = np.ascontiguousarray(np.swapaxes(S, 1, 2))
+        Ft = np.ascontiguousarray(np.swapaxes(F, 1, 2))
+        jj = np.empty((B, len(a)))
+        step = max(1, _PAIR_BLOCK_ENTRIES // (6 * max(B, 1)))
+        for lo in range(0, len(a), step):
+            sl = slice(lo, lo + step)
+            jj[:, sl] = np.einsum("bpi,bpi->bp", St[:, a[sl]], Ft[:, b[sl]])
+        return jj
 
     def chunks(self, n: int) -> list[slice]:
         """Slices of n states such that each chunk's (B, njoints, 6, 6) arrays stay within a bounded size."""

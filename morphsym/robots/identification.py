@@ -33,6 +33,7 @@ without gravity). Reference configurations: see :func:`reference_configurations`
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import cached_property
 from math import gcd
@@ -69,6 +70,17 @@ MAX_GROUP_ORDER = 4096
 #: joint pairs (i the image of k) that the position test may leave as candidates for one action: robots whose
 #: joints nearly all coincide (n joints at one point give n^2 pairs) are refused instead of taking hours and GBs
 MAX_CANDIDATE_PAIRS = 1 << 18
+
+
+#: the ``progress`` callback of the :func:`identify` call in progress (phase messages for long identifications)
+_PROGRESS: ContextVar = ContextVar("morphsym_identify_progress", default=None)
+
+
+def _progress(message: str) -> None:
+    """Report a phase of the identification in progress to its ``progress`` callback, if any."""
+    cb = _PROGRESS.get()
+    if cb is not None:
+        cb(message)
 
 
 class CandidateLimitError(ValueError):
@@ -568,6 +580,7 @@ def _match_score(robot, q0, check_limits: bool) -> tuple[int, int]:
     geo = reference_geometry(robot, q0)
     q0_ang = _q0_angles(robot, q0)
     proper = total = 0
+    _progress("screening a reference configuration on the kinematic tree")
     for R in candidate_actions(geo):
         if match_joints(geo, R, q0_ang, check_limits=check_limits)[0] is not None:
             total += 1
@@ -607,8 +620,10 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
     geo = reference_geometry(robot, q0)
     S = samples if samples is not None else _sample_states(robot, n_samples, seed)
     out = []
-    for R in (candidate_actions(geo) if actions is None else actions):
+    todo = candidate_actions(geo) if actions is None else actions
+    for k, R in enumerate(todo):
         c = Candidate(element_name(R) or "g", R)
+        _progress(f"candidate {c.name} ({k + 1} of {len(todo)}): kinematic tree and dynamics")
         perm, signs, reason = match_joints(geo, R, q0_ang, check_limits=check_limits)
         if perm is None:
             c.reason = _name_joints(reason, robot.joint_names)
@@ -653,6 +668,7 @@ class _Acceptance:
         if self.C is not None and self.C.index_of(c.R, c.perm, c.signs) is not None:
             return
         trial = self.gens + [c]
+        _progress(f"closing the group with {c.name}")
         try:
             C_try = _closure_of(trial)
         except GroupError as exc:
@@ -727,7 +743,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
 
 def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=None, n_samples: int = 16,
              seed=0, check_limits: bool = True, allow_trivial: bool = False, search_q0: bool = True,
-             include_kinetic: bool = False) -> RobotSymmetry:
+             include_kinetic: bool = False, progress=None) -> RobotSymmetry:
     """The DMS group of ``robot`` (a Robot, bundled name or URDF path) with its representations.
 
     A candidate is accepted when its kinematic tree matches and its relative dynamics residual (max of the
@@ -740,8 +756,23 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     without gravity; they are always listed in ``RobotSymmetry.kinetic_only``, with the reference configuration
     where they hold when that is not q0.
     ``subgroup``: element names generating the subgroup to return (e.g. ``["g_s"]``).
+    ``progress``: None, or a callable taking a one-line message at the start of each phase (reference screening,
+    each candidate, each closure): the CLI prints them on stderr for robots that take more than a moment.
     Raises :class:`NoSymmetryError` when nothing but the identity is accepted (unless ``allow_trivial``).
     """
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be None or a callable taking a message, got {type(progress).__name__}")
+    token = _PROGRESS.set(progress)
+    try:
+        return _identify(robot, threshold=threshold, subgroup=subgroup, q0=q0, n_samples=n_samples, seed=seed,
+                         check_limits=check_limits, allow_trivial=allow_trivial, search_q0=search_q0,
+                         include_kinetic=include_kinetic)
+    finally:
+        _PROGRESS.reset(token)
+
+
+def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, allow_trivial, search_q0,
+              include_kinetic) -> RobotSymmetry:
     from .robot import load_robot
     from .verification import _sample_states, check_sample_count, check_threshold, expand_joint_action
 

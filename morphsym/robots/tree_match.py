@@ -16,7 +16,9 @@ by their subtrees, never by a first choice among them:
 
 Cost: each pair is a child pair of exactly one parent pair, so step 1 looks at every pair once (a Python step
 only for pairs with several children), and step 2 makes one sparse matching per tree level:
-O(E log E) for E admissible pairs, the same order as the k-d tree lookup that produces them.
+O(E log E) for E admissible pairs, the same order as the k-d tree lookup that produces them. A level whose pairs
+already form a permutation (one pair per joint, each image once: every level of a chain matched one way) is its
+own unique perfect matching and skips the sparse call.
 """
 
 from __future__ import annotations
@@ -106,11 +108,22 @@ def tree_matching(parent: np.ndarray, rows: np.ndarray, cols: np.ndarray, cost: 
         e = e[alive[e]]
         if chosen is not None:
             e = e[np.isin(pkey[e], chosen)]
-        try:
-            r_, c_ = min_weight_full_bipartite_matching(
-                csr_matrix((cost[e], (local[rows[e]], local[cols[e]])), shape=(len(joints), len(joints))))
-        except ValueError:
-            return None  # only possible at the first level: step 1 guarantees the others
+        r_, c_ = _forced(local[rows[e]], local[cols[e]], len(joints))
+        if r_ is None:
+            try:
+                r_, c_ = min_weight_full_bipartite_matching(
+                    csr_matrix((cost[e], (local[rows[e]], local[cols[e]])), shape=(len(joints), len(joints))))
+            except ValueError:
+                return None  # only possible at the first level: step 1 guarantees the others
         perm[joints[r_]] = joints[c_]
         chosen = np.sort(joints[r_] * n + joints[c_])
     return perm
+
+
+def _forced(r: np.ndarray, c: np.ndarray, m: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(rows, cols) sorted by row when the m pairs ``r[e] <- c[e]`` are the only perfect matching of an m x m
+    level (exactly one pair per row and per column), else (None, None)."""
+    if len(r) != m or not (np.bincount(r, minlength=m) == 1).all() or not (np.bincount(c, minlength=m) == 1).all():
+        return None, None
+    order = np.argsort(r)
+    return r[order], c[order]

@@ -87,7 +87,8 @@ def expand_joint_action(robot, perm: np.ndarray, signs: np.ndarray) -> tuple[np.
 class _Samples:
     q: np.ndarray  # (n, nq) full configurations
     v: np.ndarray  # (n, nv)
-    #: per chunk of states: (slice, mass matrices, centroidal momenta, joint-row norms) at (q, v), computed once
+    #: per chunk of states: (slice, mass matrices, centroidal momenta, joint-row norms, the joint block's weighted
+    #: squared norm) at (q, v), computed once
     baseline: list | None = None
 
 
@@ -124,16 +125,26 @@ def _act_states(robot, R, perm_q, signs_q, perm_v, signs_v, q0, q, v):
     return gq, gv
 
 
+def _scatter_add(init: np.ndarray, parts: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """``out = init.copy(); np.add.at(out, (slice(None), idx), vals)`` for each (idx, vals) in turn, (B, n), with the
+    same sums in the same order (per state one ``bincount``: bin i adds ``init[b, i]`` and then the parts' entries
+    in order), in one C pass instead of ``add.at``'s per-element dispatch."""
+    B, n = init.shape
+    idx = np.concatenate([np.arange(n)] + [np.asarray(i, dtype=np.int64) for i, _ in parts])
+    out = np.empty((B, n))
+    for b in range(B):
+        out[b] = np.bincount(idx, weights=np.concatenate([init[b]] + [v[b] for _, v in parts]), minlength=n)
+    return out
+
+
 def _row_norms(M, nvj: int) -> np.ndarray:
     """Squared norms of the joint rows of the mass matrices (B, nv_j) from their sparse blocks."""
     rows = np.zeros((M.jj.shape[0], nvj))
     if M.bj is not None:
         rows += np.sum(M.bj ** 2, axis=1)
     sq = M.jj ** 2
-    np.add.at(rows, (slice(None), M.rows), sq)
     off = M.rows != M.cols
-    np.add.at(rows, (slice(None), M.cols[off]), sq[:, off])
-    return rows
+    return _scatter_add(rows, [(M.rows, sq), (M.cols[off], sq[:, off])])
 
 
 def _baseline(robot, S: _Samples) -> list:
@@ -142,7 +153,9 @@ def _baseline(robot, S: _Samples) -> list:
         S.baseline = []
         for sl in K.chunks(len(S.q)):
             M, h = K.dynamics(S.q[sl], S.v[sl])
-            S.baseline.append((sl, M, h, _row_norms(M, robot.nv_j)))
+            a, b = K.pairs
+            jj_ref = float(np.sum(np.where(a == b, 1.0, 2.0) * M.jj ** 2))
+            S.baseline.append((sl, M, h, _row_norms(M, robot.nv_j), jj_ref))
     return S.baseline
 
 
@@ -193,23 +206,23 @@ def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, s
     inv = np.argsort(perm)
     err_h = ref_h = err_m = ref_m = 0.0
     err_rows, ref_rows = np.zeros(nvj), np.zeros(nvj)
-    for sl, M, h, rown in _baseline(robot, S):
+    coef = np.where(img >= 0, sgn, 0.0)  # sgn * M.jj[:, img] where the image is a pattern pair, else 0
+    src = np.maximum(img, 0)
+    for sl, M, h, rown, jj_ref in _baseline(robot, S):
         gq, gv = _act_states(robot, R, perm_q, signs_q, perm, signs, q0, S.q[sl], S.v[sl])
         gM, gh = K.dynamics(gq, gv)
         err_h += float(np.sum((gh - h @ T6.T) ** 2))
         ref_h += float(np.sum(h ** 2))
-        Ejj = gM.jj - np.where(img >= 0, sgn * M.jj[:, np.maximum(img, 0)], 0.0)
-        e_rows = np.zeros((len(h), nvj))
+        Ejj = gM.jj - coef * M.jj[:, src]
         sq = Ejj ** 2
-        np.add.at(e_rows, (slice(None), rows), sq)
         off = rows != cols
-        np.add.at(e_rows, (slice(None), cols[off]), sq[:, off])
         lost_sq = M.jj[:, lost] ** 2
-        np.add.at(e_rows, (slice(None), inv[rows[lost]]), lost_sq)
         lo_off = rows[lost] != cols[lost]
-        np.add.at(e_rows, (slice(None), inv[cols[lost][lo_off]]), lost_sq[:, lo_off])
+        e_rows = _scatter_add(np.zeros((len(h), nvj)), [(rows, sq), (cols[off], sq[:, off]),
+                                                        (inv[rows[lost]], lost_sq),
+                                                        (inv[cols[lost][lo_off]], lost_sq[:, lo_off])])
         e = float(np.sum(weight * sq)) + float(np.sum(weight[lost] * lost_sq))
-        ref = float(np.sum(weight * M.jj ** 2))
+        ref = jj_ref
         if M.bb is not None:
             Ebb = gM.bb - T6 @ M.bb @ T6.T
             Ebj = gM.bj - (T6 @ M.bj[:, :, perm]) * signs
