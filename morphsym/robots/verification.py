@@ -200,6 +200,7 @@ def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, s
         img[hit] = pos[hit]
     sgn = (signs[rows] * signs[cols]).astype(np.float64)
     weight = np.where(rows == cols, 1.0, 2.0)
+    off = rows != cols
     covered = np.zeros(len(keys), bool)
     covered[img[img >= 0]] = True
     lost = np.flatnonzero(~covered)  # entries of M(q) that T moves outside M(g.q)'s pattern
@@ -213,25 +214,26 @@ def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, s
         gM, gh = K.dynamics(gq, gv)
         err_h += float(np.sum((gh - h @ T6.T) ** 2))
         ref_h += float(np.sum(h ** 2))
+        # only sums over the states are reported: square and sum each pattern entry over the states first, then
+        # scatter the (npairs,) column onto the joint rows (one pass over the (B, npairs) errors)
         Ejj = gM.jj - coef * M.jj[:, src]
-        sq = Ejj ** 2
-        off = rows != cols
-        lost_sq = M.jj[:, lost] ** 2
+        sq = np.einsum("bp,bp->p", Ejj, Ejj)
+        lost_sq = np.einsum("bp,bp->p", M.jj[:, lost], M.jj[:, lost])
         lo_off = rows[lost] != cols[lost]
-        e_rows = _scatter_add(np.zeros((len(h), nvj)), [(rows, sq), (cols[off], sq[:, off]),
-                                                        (inv[rows[lost]], lost_sq),
-                                                        (inv[cols[lost][lo_off]], lost_sq[:, lo_off])])
-        e = float(np.sum(weight * sq)) + float(np.sum(weight[lost] * lost_sq))
+        e_rows = (np.bincount(rows, sq, nvj) + np.bincount(cols[off], sq[off], nvj)
+                  + np.bincount(inv[rows[lost]], lost_sq, nvj)
+                  + np.bincount(inv[cols[lost][lo_off]], lost_sq[lo_off], nvj))
+        e = float(weight @ sq) + float(weight[lost] @ lost_sq)
         ref = jj_ref
         if M.bb is not None:
             Ebb = gM.bb - T6 @ M.bb @ T6.T
             Ebj = gM.bj - (T6 @ M.bj[:, :, perm]) * signs
             e += float(np.sum(Ebb ** 2)) + 2 * float(np.sum(Ebj ** 2))
             ref += float(np.sum(M.bb ** 2)) + 2 * float(np.sum(M.bj ** 2))
-            e_rows += np.sum(Ebj ** 2, axis=1)
+            e_rows += np.sum(Ebj ** 2, axis=(0, 1))
         err_m += e
         ref_m += ref
-        err_rows += e_rows.sum(axis=0)
+        err_rows += e_rows
         ref_rows += rown[:, perm].sum(axis=0)
     return {"centroidal_momentum": float(np.sqrt(err_h / max(ref_h, 1e-300))),
             "mass_matrix": float(np.sqrt(err_m / max(ref_m, 1e-300))),
