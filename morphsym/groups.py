@@ -371,13 +371,18 @@ def _check_associative(table: np.ndarray, gens: Sequence[int]) -> None:
     """(a b) g = a (b g) for all a, b and every generator g, O(N^2 |gens|) instead of O(N^3): it implies
     associativity, since every c is a word w g (checked by the words' BFS) and by induction on the length,
     (a b)(w g) = ((a b) w) g = (a (b w)) g = a ((b w) g) = a (b (w g))."""
+    n = table.shape[0]
+    step = max(1, (1 << 16) // max(n, 1))  # a cache-sized block of rows a at a time
     for g in gens:
         col = np.ascontiguousarray(table[:, g])
-        lhs = col[table]  # (a b) g
-        rhs = table[:, col]  # a (b g)
-        if not np.array_equal(lhs, rhs):
-            a, b = np.argwhere(lhs != rhs)[0]
-            raise GroupError(f"Cayley table is not associative: ({a}*{b})*{g} != {a}*({b}*{g})")
+        for lo in range(0, n, step):
+            blk = table[lo:lo + step]
+            lhs = col[blk]  # (a b) g
+            rhs = blk[:, col]  # a (b g)
+            if not np.array_equal(lhs, rhs):
+                a, b = np.argwhere(lhs != rhs)[0]
+                a += lo
+                raise GroupError(f"Cayley table is not associative: ({a}*{b})*{g} != {a}*({b}*{g})")
 
 
 def _greedy_generators(table: np.ndarray) -> list[int]:

@@ -104,6 +104,8 @@ class Candidate:
     #: the reference configuration it was judged at, when not the result's (kinetic-only search)
     q0: np.ndarray | None = None
     reference: str | None = None
+    #: the full :func:`.verification.dynamics_residuals` result behind ``residuals`` (reused by the acceptance)
+    dynamics: dict | None = field(default=None, repr=False)
 
     @property
     def matched(self) -> bool:
@@ -630,6 +632,7 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
         else:
             c.perm, c.signs = perm, signs
             r = dynamics_residuals(robot, R, perm, signs, q0, samples=S)
+            c.dynamics = r
             c.residuals = {"centroidal_momentum": r["centroidal_momentum"], "mass_matrix": r["mass_matrix"]}
         out.append(c)
     out.sort(key=lambda c: (not c.matched, c.residual))
@@ -651,6 +654,13 @@ class _Acceptance:
         self.cache: dict[bytes, dict] = {}
         self.gens: list[Candidate] = []
         self.C: Closure | None = None
+
+    def remember(self, cands: list[Candidate]) -> None:
+        """Reuse the residuals the candidates were ranked by (same robot, q0 and samples): an offered generator's
+        own element is not evaluated twice."""
+        for c in cands:
+            if c.matched and c.dynamics is not None:
+                self.cache.setdefault(_elem_key(c.R, c.perm, c.signs), c.dynamics)
 
     def residuals(self, C: Closure, a: int) -> dict:
         from .verification import dynamics_residuals
@@ -715,6 +725,7 @@ def _closure_of(gens: list[Candidate]) -> Closure:
 def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo=None,
             check_limits: bool = True) -> _Acceptance:
     acc = _Acceptance(robot, q0_vec, samples, threshold)
+    acc.remember(cands)
     ok = [c for c in cands if c.matched and c.residual <= threshold and (include_kinetic or c.preserves_gravity)]
     # reflections generate first (best residual first), then rotations from the smallest angle (a rotation of
     # order n generates those of its divisors), so that the generators come out minimal
@@ -734,6 +745,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
                 more = evaluate_candidates(robot, q0=q0_vec, samples=samples, check_limits=check_limits,
                                            actions=extra)
                 cands.extend(more)
+                acc.remember(more)
                 for c in sorted((c for c in more if c.matched and c.residual <= threshold), key=lambda c: c.residual):
                     acc.offer(c)
     if acc.C is not None:
