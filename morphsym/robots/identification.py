@@ -652,6 +652,8 @@ class _Acceptance:
     def __init__(self, robot, q0, samples, threshold: float):
         self.robot, self.q0, self.samples, self.threshold = robot, q0, samples, threshold
         self.cache: dict[bytes, dict] = {}
+        #: the candidates' own residuals by element key, with the exact (R, perm, signs) they were computed for
+        self.known: dict[bytes, tuple] = {}
         self.gens: list[Candidate] = []
         self.C: Closure | None = None
 
@@ -660,7 +662,7 @@ class _Acceptance:
         own element is not evaluated twice."""
         for c in cands:
             if c.matched and c.dynamics is not None:
-                self.cache.setdefault(_elem_key(c.R, c.perm, c.signs), c.dynamics)
+                self.known.setdefault(_elem_key(c.R, c.perm, c.signs), (c.R, c.perm, c.signs, c.dynamics))
 
     def residuals(self, C: Closure, a: int) -> dict:
         from .verification import dynamics_residuals
@@ -668,7 +670,11 @@ class _Acceptance:
         R, p, s = C.matrices[a], C.perms[a], C.signs[a].astype(np.int64)
         key = _elem_key(R, p, s)
         if key not in self.cache:
-            self.cache[key] = dynamics_residuals(self.robot, R, p, s, self.q0, samples=self.samples)
+            k = self.known.get(key)
+            if k is not None and np.array_equal(k[0], R) and np.array_equal(k[1], p) and np.array_equal(k[2], s):
+                self.cache[key] = k[3]  # the very computation below, already made for the candidate
+            else:
+                self.cache[key] = dynamics_residuals(self.robot, R, p, s, self.q0, samples=self.samples)
         return self.cache[key]
 
     def worst(self, r: dict) -> float:
