@@ -33,6 +33,7 @@ without gravity). Reference configurations: see :func:`reference_configurations`
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from functools import cached_property
 from math import gcd
@@ -71,6 +72,17 @@ MAX_GROUP_ORDER = 4096
 MAX_CANDIDATE_PAIRS = 1 << 18
 
 
+#: the ``progress`` callback of the :func:`identify` call in progress (phase messages for long identifications)
+_PROGRESS: ContextVar = ContextVar("morphsym_identify_progress", default=None)
+
+
+def _progress(message: str) -> None:
+    """Report a phase of the identification in progress to its ``progress`` callback, if any."""
+    cb = _PROGRESS.get()
+    if cb is not None:
+        cb(message)
+
+
 class CandidateLimitError(ValueError):
     """Too many candidate joint pairs for one Euclidean action (joints that nearly all coincide)."""
 
@@ -92,6 +104,8 @@ class Candidate:
     #: the reference configuration it was judged at, when not the result's (kinetic-only search)
     q0: np.ndarray | None = None
     reference: str | None = None
+    #: the full :func:`.verification.dynamics_residuals` result behind ``residuals`` (reused by the acceptance)
+    dynamics: dict | None = field(default=None, repr=False)
 
     @property
     def matched(self) -> bool:
@@ -568,6 +582,7 @@ def _match_score(robot, q0, check_limits: bool) -> tuple[int, int]:
     geo = reference_geometry(robot, q0)
     q0_ang = _q0_angles(robot, q0)
     proper = total = 0
+    _progress("screening a reference configuration on the kinematic tree")
     for R in candidate_actions(geo):
         if match_joints(geo, R, q0_ang, check_limits=check_limits)[0] is not None:
             total += 1
@@ -607,14 +622,17 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
     geo = reference_geometry(robot, q0)
     S = samples if samples is not None else _sample_states(robot, n_samples, seed)
     out = []
-    for R in (candidate_actions(geo) if actions is None else actions):
+    todo = candidate_actions(geo) if actions is None else actions
+    for k, R in enumerate(todo):
         c = Candidate(element_name(R) or "g", R)
+        _progress(f"candidate {c.name} ({k + 1} of {len(todo)}): kinematic tree and dynamics")
         perm, signs, reason = match_joints(geo, R, q0_ang, check_limits=check_limits)
         if perm is None:
             c.reason = _name_joints(reason, robot.joint_names)
         else:
             c.perm, c.signs = perm, signs
             r = dynamics_residuals(robot, R, perm, signs, q0, samples=S)
+            c.dynamics = r
             c.residuals = {"centroidal_momentum": r["centroidal_momentum"], "mass_matrix": r["mass_matrix"]}
         out.append(c)
     out.sort(key=lambda c: (not c.matched, c.residual))
@@ -634,8 +652,17 @@ class _Acceptance:
     def __init__(self, robot, q0, samples, threshold: float):
         self.robot, self.q0, self.samples, self.threshold = robot, q0, samples, threshold
         self.cache: dict[bytes, dict] = {}
+        #: the candidates' own residuals by element key, with the exact (R, perm, signs) they were computed for
+        self.known: dict[bytes, tuple] = {}
         self.gens: list[Candidate] = []
         self.C: Closure | None = None
+
+    def remember(self, cands: list[Candidate]) -> None:
+        """Reuse the residuals the candidates were ranked by (same robot, q0 and samples): an offered generator's
+        own element is not evaluated twice."""
+        for c in cands:
+            if c.matched and c.dynamics is not None:
+                self.known.setdefault(_elem_key(c.R, c.perm, c.signs), (c.R, c.perm, c.signs, c.dynamics))
 
     def residuals(self, C: Closure, a: int) -> dict:
         from .verification import dynamics_residuals
@@ -643,7 +670,11 @@ class _Acceptance:
         R, p, s = C.matrices[a], C.perms[a], C.signs[a].astype(np.int64)
         key = _elem_key(R, p, s)
         if key not in self.cache:
-            self.cache[key] = dynamics_residuals(self.robot, R, p, s, self.q0, samples=self.samples)
+            k = self.known.get(key)
+            if k is not None and np.array_equal(k[0], R) and np.array_equal(k[1], p) and np.array_equal(k[2], s):
+                self.cache[key] = k[3]  # the very computation below, already made for the candidate
+            else:
+                self.cache[key] = dynamics_residuals(self.robot, R, p, s, self.q0, samples=self.samples)
         return self.cache[key]
 
     def worst(self, r: dict) -> float:
@@ -653,6 +684,7 @@ class _Acceptance:
         if self.C is not None and self.C.index_of(c.R, c.perm, c.signs) is not None:
             return
         trial = self.gens + [c]
+        _progress(f"closing the group with {c.name}")
         try:
             C_try = _closure_of(trial)
         except GroupError as exc:
@@ -699,6 +731,7 @@ def _closure_of(gens: list[Candidate]) -> Closure:
 def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo=None,
             check_limits: bool = True) -> _Acceptance:
     acc = _Acceptance(robot, q0_vec, samples, threshold)
+    acc.remember(cands)
     ok = [c for c in cands if c.matched and c.residual <= threshold and (include_kinetic or c.preserves_gravity)]
     # reflections generate first (best residual first), then rotations from the smallest angle (a rotation of
     # order n generates those of its divisors), so that the generators come out minimal
@@ -718,6 +751,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
                 more = evaluate_candidates(robot, q0=q0_vec, samples=samples, check_limits=check_limits,
                                            actions=extra)
                 cands.extend(more)
+                acc.remember(more)
                 for c in sorted((c for c in more if c.matched and c.residual <= threshold), key=lambda c: c.residual):
                     acc.offer(c)
     if acc.C is not None:
@@ -727,7 +761,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
 
 def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=None, n_samples: int = 16,
              seed=0, check_limits: bool = True, allow_trivial: bool = False, search_q0: bool = True,
-             include_kinetic: bool = False) -> RobotSymmetry:
+             include_kinetic: bool = False, progress=None) -> RobotSymmetry:
     """The DMS group of ``robot`` (a Robot, bundled name or URDF path) with its representations.
 
     A candidate is accepted when its kinematic tree matches and its relative dynamics residual (max of the
@@ -740,8 +774,23 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     without gravity; they are always listed in ``RobotSymmetry.kinetic_only``, with the reference configuration
     where they hold when that is not q0.
     ``subgroup``: element names generating the subgroup to return (e.g. ``["g_s"]``).
+    ``progress``: None, or a callable taking a one-line message at the start of each phase (reference screening,
+    each candidate, each closure): the CLI prints them on stderr for robots that take more than a moment.
     Raises :class:`NoSymmetryError` when nothing but the identity is accepted (unless ``allow_trivial``).
     """
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be None or a callable taking a message, got {type(progress).__name__}")
+    token = _PROGRESS.set(progress)
+    try:
+        return _identify(robot, threshold=threshold, subgroup=subgroup, q0=q0, n_samples=n_samples, seed=seed,
+                         check_limits=check_limits, allow_trivial=allow_trivial, search_q0=search_q0,
+                         include_kinetic=include_kinetic)
+    finally:
+        _PROGRESS.reset(token)
+
+
+def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, allow_trivial, search_q0,
+              include_kinetic) -> RobotSymmetry:
     from .robot import load_robot
     from .verification import _sample_states, check_sample_count, check_threshold, expand_joint_action
 
