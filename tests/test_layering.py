@@ -176,3 +176,138 @@ def test_robot_observation_is_installed_by_observables():
     a, b = robot.observation(["q_js", "v_js"]), obs.observation(robot, ["q_js", "v_js"])
     assert a.dim == b.dim == robot.nq_j + robot.nv_j
     assert (a.rep.matrices() == b.rep.matrices()).all()
+
+
+# ------------------------------------------------------------------ no import cycles
+def package_sources(package: Path = PACKAGE) -> dict[str, tuple[str, bool]]:
+    """module name -> (source, is_package) of every module under ``package``."""
+    out = {}
+    for path in sorted(package.rglob("*.py")):
+        module, is_package = module_name(path)
+        out[module] = (path.read_text(), is_package)
+    return out
+
+
+def import_graph(sources: dict[str, tuple[str, bool]]) -> dict[str, dict[str, int]]:
+    """module -> {morphsym module it imports: line of the first such import}.
+
+    Every import counts (module level, inside functions, ``importlib.import_module``). A package is the node of its
+    ``__init__``. An import names the longest prefix that is a module: ``from morphsym.robots.spec import X`` is
+    an edge to ``morphsym.robots.spec``, ``from morphsym.robots import load_robot`` (or ``from . import X`` with X
+    defined in the ``__init__``) one to the package ``morphsym.robots``. Importing a module of another package also
+    runs that package's ``__init__`` first, so it is an edge to that package too; a module's own packages are
+    already initialized when it runs, so no such edge to them (a package importing its own submodules to re-export
+    them is no cycle, a submodule importing its package's ``__init__`` that imports it back is one).
+    """
+    def resolve(name: str) -> str | None:
+        parts = name.split(".")
+        while parts and ".".join(parts) not in sources:
+            parts.pop()
+        return ".".join(parts) or None
+
+    graph: dict[str, dict[str, int]] = {}
+    for module, (source, is_package) in sources.items():
+        edges = graph.setdefault(module, {})
+        own = module.split(".") if is_package else module.split(".")[:-1]
+        for line, name in imported_modules(source, module, is_package):
+            target = resolve(name)
+            if target is None:
+                continue
+            parts = target.split(".")
+            implied = [".".join(parts[:k]) for k in range(1, len(parts)) if own[:k] != parts[:k]]
+            for dep in [target] + implied:
+                if dep != module and dep in sources:
+                    edges.setdefault(dep, line)
+    return graph
+
+
+def import_cycles(graph: dict[str, dict[str, int]]) -> list[tuple[list[str], list[str]]]:
+    """The strongly connected components of more than one module (Tarjan), each as (a shortest cycle through its
+    first module in sorted order, ``[a, b, ..., a]``; the component's modules, sorted)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    components = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, {}):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while not comp or comp[-1] != v:
+                comp.append(stack.pop())
+            if len(comp) > 1:
+                components.append(set(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    cycles = []
+    for comp in components:  # a shortest cycle through the component's first module (breadth-first, inside it)
+        start = min(comp)
+        parent: dict[str, str] = {start: start}
+        frontier, last = [start], None
+        while last is None:
+            nxt = []
+            for v in frontier:
+                for w in sorted(graph[v]):
+                    if w == start and last is None:
+                        last = v
+                    elif w in comp and w not in parent:
+                        parent[w] = v
+                        nxt.append(w)
+            frontier = nxt
+        path = [start, last]
+        while path[-1] != start:
+            path.append(parent[path[-1]])
+        cycles.append((path[::-1], sorted(comp)))
+    return sorted(cycles)
+
+
+def describe_cycle(cycle: list[str], component: list[str], graph: dict[str, dict[str, int]]) -> str:
+    """``a:12 -> b:40 -> a``, each module with the line of its import of the next, and the component's size."""
+    text = " -> ".join(f"{a}:{graph[a][b]}" for a, b in zip(cycle, cycle[1:])) + f" -> {cycle[-1]}"
+    if len(component) > len(cycle) - 1:
+        text += f" (one cycle of {len(component)} modules importing each other: {', '.join(component)})"
+    return text
+
+
+def test_no_module_import_cycles():
+    """No module imports (directly or through others, at module level or lazily) a module that imports it: every
+    subpackage is layered internally too (docs/ARCHITECTURE.md)."""
+    graph = import_graph(package_sources())
+    cycles = import_cycles(graph)
+    assert not cycles, "import cycles (module:line of the import -> ...):\n" + "\n".join(
+        describe_cycle(c, comp, graph) for c, comp in cycles)
+
+
+def _cycles_of(modules: dict[str, tuple[str, bool]]) -> list[list[str]]:
+    return [cycle for cycle, _ in import_cycles(import_graph(modules))]
+
+
+def test_the_cycle_checker_sees_lazy_and_indirect_cycles():
+    lazy = {"morphsym.a": ("from .b import f", False), "morphsym.b": ("def f():\n    from .c import g", False),
+            "morphsym.c": ("import morphsym.a", False)}
+    assert _cycles_of(lazy) == [["morphsym.a", "morphsym.b", "morphsym.c", "morphsym.a"]]
+    chain = {"morphsym.a": ("from .b import f", False), "morphsym.b": ("from .c import g", False),
+             "morphsym.c": ("import numpy", False)}
+    assert _cycles_of(chain) == []
+
+
+def test_the_cycle_checker_counts_a_package_init_as_its_module():
+    pkg = {"morphsym.p": ("from .x import f\nfrom .y import g", True), "morphsym.p.x": ("from .y import g", False),
+           "morphsym.p.y": ("import numpy", False)}
+    assert _cycles_of(pkg) == []  # a package re-exporting its submodules
+    up = dict(pkg, **{"morphsym.p.y": ("def g():\n    from . import f", False)})  # f: defined in p/__init__
+    assert _cycles_of(up) == [["morphsym.p", "morphsym.p.y", "morphsym.p"]]
+    up_abs = dict(pkg, **{"morphsym.p.y": ("from morphsym.p import f", False)})
+    assert _cycles_of(up_abs) == [["morphsym.p", "morphsym.p.y", "morphsym.p"]]
+    other = dict(pkg, **{"morphsym.q": ("from .p.x import f", False),  # importing p.x runs p/__init__ first
+                         "morphsym.p.x": ("import numpy", False), "morphsym.p.y": ("from morphsym.q import h", False)})
+    assert _cycles_of(other) == [["morphsym.p", "morphsym.p.y", "morphsym.q", "morphsym.p"]]
