@@ -437,11 +437,11 @@ def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_pat
 
     from morphsym.cli.main import main
 
-    ident = importlib.import_module("morphsym.robots.identify")  # the module (morphsym.robots.identify is a function)
+    matching = importlib.import_module("morphsym.robots.matching")  # the module whose match_joints counts the pairs
 
     path = tmp_path / "star.urdf"
     path.write_text(_generated_urdf(30, star=True))
-    monkeypatch.setattr(ident, "MAX_CANDIDATE_PAIRS", 500, raising=False)
+    monkeypatch.setattr(matching, "MAX_CANDIDATE_PAIRS", 500)
     assert main(["identify", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err

@@ -16,7 +16,7 @@ from morphsym import groups
 from morphsym.robots import identify, load_robot, tree_match
 from morphsym.robots import synthetic as syn
 from morphsym.robots.identification import candidate_actions, match_joints, reference_geometry
-from morphsym.robots.verification import _sample_states, _scatter_add
+from morphsym.robots.verification import _scatter_add, sample_states
 
 SHAPES = {"chain40": lambda: syn.radial(1, 40), "tree2x15": lambda: syn.radial(2, 15),
           "star5x4": lambda: syn.radial(5, 4), "hand": lambda: syn.hand(mirror=True), "biped": syn.biped}
@@ -29,7 +29,7 @@ def robot(request, tmp_path_factory):
 
 def test_pattern_products_equal_the_strided_einsum_and_crba(robot):
     K = robot.kinematics
-    S = _sample_states(robot, 5, 3)
+    S = sample_states(robot, 5, 3)
     Sw, F, _ = K._world_terms(S.q)
     nb = 6 if K.floating else 0
     a, b = K.pairs

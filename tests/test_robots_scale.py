@@ -128,10 +128,10 @@ def test_numpy_dynamics_match_pinocchio(tmp_path, which):
 def test_sparse_residuals_match_the_dense_formula():
     """M(g.q) vs T M(q) T^T on the sparsity pattern equals the dense Frobenius residual, also for permutations
     that move entries out of the pattern (a wrong action)."""
-    from morphsym.robots.verification import _act_states, _sample_states, dynamics_residuals, expand_joint_action
+    from morphsym.robots.verification import _act_states, dynamics_residuals, expand_joint_action, sample_states
 
     robot = load_robot("solo")
-    S = _sample_states(robot, 3, 0)
+    S = sample_states(robot, 3, 0)
     q0 = robot.neutral_q()
     rng = np.random.default_rng(2)
     R = np.diag([1.0, -1, 1])

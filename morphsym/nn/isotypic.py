@@ -35,7 +35,7 @@ from .fingerprint import FingerprintMixin
 from .inputs import EquivariantShapeError, check_input
 from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
 from .memory import check_fits, format_bytes
-from .models import EMLP, ModelError, make_activation
+from .models import EMLP, ModelError, make_activation, register_model, regular_copies
 from .schur import _Layout, block_maps, block_products
 
 __all__ = ["IsotypicLinear", "IsotypicEMLP", "NotEquivariantError", "choose_basis", "make_emlp",
@@ -387,3 +387,14 @@ def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, ac
     if basis == "orbit":
         return EMLP(in_rep, out_rep, hidden_copies, num_layers, activation)
     raise ModelError(f"unknown basis {basis!r}; use 'orbit', 'isotypic' or 'auto'")
+
+
+def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
+    """The registry's "emlp": ``hidden // |G|`` regular copies, in the ``basis`` "orbit", "isotypic" or "auto"."""
+    copies = regular_copies("emlp", in_rep, out_rep, hidden, kwargs)
+    if basis == "orbit":
+        return EMLP(in_rep, out_rep, copies, num_layers, activation)
+    return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis)
+
+
+register_model("emlp", _build_emlp)

@@ -177,16 +177,9 @@ def regular_copies(name: str, in_rep, out_rep, hidden, options: dict) -> int:
     return hidden // order
 
 
-def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
-    copies = regular_copies("emlp", in_rep, out_rep, hidden, kwargs)
-    if basis == "orbit":
-        return EMLP(in_rep, out_rep, copies, num_layers, activation)
-    from .isotypic import make_emlp  # the isotypic module builds on this one
-
-    return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis)
-
-
-MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp, "emlp": _build_emlp}
+#: builders by name; "emlp" (the orbit- or isotypic-basis EMLP) is registered by :mod:`.isotypic`, which builds on
+#: this module, as :mod:`.head` and :mod:`.rpp` register theirs (``morphsym.nn`` imports them all)
+MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp}
 
 
 def register_model(name: str, builder: Callable[..., nn.Module]) -> None:

@@ -6,7 +6,7 @@
 >>> equivariance_error(model, z, spec.rep, out_spec.rep)    # ~1e-7 for an equivariant model
 """
 
-from ..robots import robot as _robot
+from ..robots import model as _robot_model
 from .augmentation import augment, augment_labels, augment_random, random_elements
 from .data import AugmentedDataset, augment_collate, augment_npz, augment_pair
 from .decomposition import SignalDecomposition, decompose_signals, isotypic_projectors
@@ -29,7 +29,7 @@ from .fields import (
 from .spec import FIELD_NAMES, Field, ObservationSpec, field_rep, observation
 from .standardize import EquivariantStandardizer, coordinate_blocks
 
-_robot.observation_hook = observation  # robot.observation(fields): the shorthand this layer installs below it
+_robot_model.observation_hook = observation  # robot.observation(fields): the shorthand this layer installs below it
 
 __all__ = [
     "FIELD_NAMES",

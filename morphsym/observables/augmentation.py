@@ -25,10 +25,9 @@ from ..groups import GroupElement, GroupError
 from ..reps import Rep
 from ..workers import adaptive_threads, available_cpus, worker_pool
 from .fields import ObservableError
-from .spec import ObservationSpec
 
 __all__ = ["augment", "augment_random", "augment_labels", "random_elements", "cpu_threads", "CPU_CHUNK_ROWS",
-           "CPU_THREADS"]
+           "CPU_THREADS", "ObservationSpecBase"]
 
 #: rows per chunk on CPU (a chunk and its scratch buffers stay in cache)
 CPU_CHUNK_ROWS = 4096
@@ -99,8 +98,16 @@ class _Tables:
         return self._torch[key]
 
 
+class ObservationSpecBase:
+    """The base of :class:`~.spec.ObservationSpec`, all that this module needs of it: a ``rep``, an ``offset`` x0
+    (dim,) and ``is_affine`` (x -> rho(g) (x - x0) + x0). The spec module imports this one (its ``apply`` augments),
+    so this one names only the base and imports nothing of the spec module."""
+
+    __slots__ = ()
+
+
 def _resolve(rep_or_spec) -> tuple[Rep, np.ndarray | None]:
-    if isinstance(rep_or_spec, ObservationSpec):
+    if isinstance(rep_or_spec, ObservationSpecBase):
         return rep_or_spec.rep, (rep_or_spec.offset if rep_or_spec.is_affine else None)
     if isinstance(rep_or_spec, Rep):
         return rep_or_spec, None

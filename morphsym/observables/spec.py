@@ -15,6 +15,7 @@ import numpy as np
 from ..groups import FiniteGroup
 from ..reps import Rep, direct_sum
 from . import fields as F
+from .augmentation import ObservationSpecBase, augment
 from .fields import ObservableError
 
 __all__ = ["Field", "ObservationSpec", "observation", "FIELD_NAMES", "field_rep"]
@@ -140,7 +141,7 @@ def _user_field(item, group: FiniteGroup) -> Field:
     return fld
 
 
-class ObservationSpec:
+class ObservationSpec(ObservationSpecBase):
     """An ordered list of :class:`Field` s; the observation x transforms as x -> rho(g) (x - x0) + x0.
 
     Attributes: ``rep`` (direct sum), ``dim``, ``fields`` (names, in order), ``slices`` (name -> slice),
@@ -234,8 +235,6 @@ class ObservationSpec:
 
     def apply(self, g, x):
         """rho(g) (x - x0) + x0 for one element g (see :func:`morphsym.observables.augment`)."""
-        from .augmentation import augment
-
         return augment(x, self, g)
 
 

@@ -35,42 +35,35 @@ from __future__ import annotations
 
 from contextvars import ContextVar
 from dataclasses import dataclass, field
-from functools import cached_property
 from math import gcd
 
 import numpy as np
 
 from ..groups import Closure, FiniteGroup, GroupError, closure
 from ..reps import Rep
-from .symmetry import RobotSymmetry, subgroup_selection
+from . import model as _model
+from .matching import LIMITS_REASON, MATCH_TOL, Geometry, match_joints, name_joints, q0_angles, reference_geometry
+from .matching import MAX_CANDIDATE_PAIRS as MAX_CANDIDATE_PAIRS  # re-exported: defined in .matching
+from .matching import CandidateLimitError as CandidateLimitError  # re-exported: defined in .matching
+from .symmetry import RobotSymmetry, limb_rep, subgroup_selection
+from .verification import (
+    DEFAULT_THRESHOLD,
+    MAX_VERIFIED_ELEMENTS,
+    SAMPLED_ELEMENTS,
+    check_sample_count,
+    check_threshold,
+    dynamics_residuals,
+    expand_joint_action,
+    sample_states,
+)
 
 __all__ = ["identify", "Candidate", "NoSymmetryError", "DEFAULT_THRESHOLD", "reference_geometry", "match_joints",
            "element_name", "candidate_actions", "reference_configurations", "MAX_VERIFIED_ELEMENTS"]
 
-#: default acceptance threshold on the relative RMS dynamics residual (see :mod:`.verification`). Signs and permutations
-#: come from the exact kinematic-tree match; the residual only measures mass-distribution asymmetry, which for true
-#: symmetries of real URDFs reaches about 0.1 (HyQ: base CoM 21 mm off the sagittal, 56 mm off the transversal
-#: plane), while a wrong action gives about 1.
-DEFAULT_THRESHOLD = 0.2
-#: matching tolerances: positions/CoMs relative to the robot's size, axes as 1 - |cos|, masses/inertias relative
-MATCH_TOL = {"position": 0.03, "axis": 0.02, "com": 0.06, "mass": 0.25, "inertia": 0.6, "limits": 0.2,
-             "base_com": 0.5}
 #: rotation orders tried about every base axis whatever the geometry (the robot's own orders are added to these)
 ROTATION_ORDERS = (2, 3, 4, 5, 6, 8)
-#: how a candidate's ``reason`` starts when only its joint limits failed (``check_limits=False`` skips that test)
-LIMITS_REASON = "joint limits"
-#: groups up to this order get every element verified on the dynamics; larger ones a bounded selection (see above)
-MAX_VERIFIED_ELEMENTS = 64
-#: how many elements of a larger group are verified: the generators, then the longest words
-SAMPLED_ELEMENTS = 16
 #: the largest group order a closure may reach during identification (a 2048-leg radial robot)
 MAX_GROUP_ORDER = 4096
-
-
-#: joint pairs (i the image of k) that the position test may leave as candidates for one action: robots whose
-#: joints nearly all coincide (n joints at one point give n^2 pairs) are refused instead of taking hours and GBs
-MAX_CANDIDATE_PAIRS = 1 << 18
-
 
 #: the ``progress`` callback of the :func:`identify` call in progress (phase messages for long identifications)
 _PROGRESS: ContextVar = ContextVar("morphsym_identify_progress", default=None)
@@ -81,10 +74,6 @@ def _progress(message: str) -> None:
     cb = _PROGRESS.get()
     if cb is not None:
         cb(message)
-
-
-class CandidateLimitError(ValueError):
-    """Too many candidate joint pairs for one Euclidean action (joints that nearly all coincide)."""
 
 
 class NoSymmetryError(ValueError):
@@ -126,76 +115,6 @@ class Candidate:
             out["q0"] = [float(x) for x in self.q0]
             out["reference"] = self.reference
         return out
-
-
-# ------------------------------------------------------------------ geometry at the reference configuration
-@dataclass
-class Geometry:
-    pos: np.ndarray  # (nj, 3) world joint origins
-    axis: np.ndarray  # (nj, 3) world joint axes
-    prismatic: np.ndarray  # (nj,) bool
-    continuous: np.ndarray  # (nj,) bool
-    mass: np.ndarray  # (nj,)
-    com: np.ndarray  # (nj, 3) world CoM of each joint's body
-    inertia: np.ndarray  # (nj, 3, 3) world rotational inertia about the CoM
-    parent: np.ndarray  # (nj,) movable parent index, -1 for the base
-    base_mass: float
-    base_com: np.ndarray
-    base_inertia: np.ndarray
-    scale: float  # robot size (m) for relative tolerances
-    lower: np.ndarray
-    upper: np.ndarray
-
-    @cached_property
-    def tree(self):
-        """A k-d tree of the joint origins (matching looks up R p_k near p_i in O(log n))."""
-        from scipy.spatial import cKDTree
-
-        return cKDTree(self.pos)
-
-
-def reference_geometry(robot, q0: np.ndarray | None = None) -> Geometry:
-    """World-frame joint and body data at the reference configuration (base at the identity), from the NumPy
-    kinematics (no ``pin.Data``: see :mod:`.dynamics`)."""
-    K = robot.kinematics
-    q_js = robot.neutral_q() if q0 is None else np.asarray(q0, dtype=np.float64)
-    Rw, pw = K.placements(robot.full_q(q_js)[None])
-    ids = np.asarray(robot.joint_ids, dtype=np.int64)
-    Rj = Rw[0, ids]
-    pos = pw[0, ids]
-    axis = np.einsum("jik,jk->ji", Rj, K.axis[ids])
-    com = pos + np.einsum("jik,jk->ji", Rj, K.lever[ids])
-    inertia = np.einsum("jik,jkl,jml->jim", Rj, K.inertia[ids], Rj)
-    par = K.parents[ids]
-    parent = np.where(par >= K.first, par - K.first, -1).astype(np.int64)
-    base_j = 1 if robot.floating_base else 0
-    scale = float(max(np.abs(np.concatenate([pos, com])).max(), 1e-3))
-    lo, hi = robot.position_limits
-    return Geometry(pos, axis, K.prismatic[ids].copy(), robot.is_continuous.copy(), K.mass[ids].copy(), com,
-                    inertia, parent, float(K.mass[base_j]), K.lever[base_j].copy(), K.inertia[base_j].copy(), scale,
-                    lo, hi)
-
-
-def _q0_angles(robot, q0) -> np.ndarray:
-    """Reference angles per joint (nv_j,) from a configuration (nq_j,)."""
-    if q0 is None:
-        return np.zeros(robot.nv_j)
-    q0 = np.asarray(q0, dtype=np.float64)
-    if q0.shape != (robot.nq_j,):
-        raise ValueError(f"{robot.name}: q0 must have nq_j={robot.nq_j} entries, got shape {q0.shape}")
-    out, c = [], 0
-    for k in range(robot.nv_j):
-        if robot.is_continuous[k]:
-            ang = float(np.arctan2(q0[c + 1], q0[c]))
-            if abs(ang) > 1e-12:
-                raise ValueError(f"{robot.name}: q0 offsets are not supported on continuous joint "
-                                 f"{robot.joint_names[k]}")
-            out.append(0.0)
-            c += 2
-        else:
-            out.append(q0[c])
-            c += 1
-    return np.array(out)
 
 
 # ------------------------------------------------------------------ candidates
@@ -360,158 +279,6 @@ def element_name(R: np.ndarray) -> str | None:
     return None
 
 
-# ------------------------------------------------------------------ matching
-_CRITERIA = ["position", "axis", "CoM", "mass", "inertia"]
-
-
-def _pair_ratios(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(5, npairs) tolerance ratios of joint rows[p] being the image of joint cols[p] under R (position, axis,
-    CoM, mass, inertia; feasible when the first four are <= 1)."""
-    tol, L = MATCH_TOL, geo.scale
-    d_pos = np.linalg.norm(geo.pos[rows] - geo.pos[cols] @ R.T, axis=1) / L
-    d_com = np.linalg.norm(geo.com[rows] - geo.com[cols] @ R.T, axis=1) / L
-    d_axis = 1 - np.abs(np.einsum("pi,pi->p", geo.axis[rows], geo.axis[cols] @ R.T))
-    mm = np.maximum(np.maximum(geo.mass[rows], geo.mass[cols]), 1e-9)
-    d_mass = np.abs(geo.mass[rows] - geo.mass[cols]) / mm
-    RI = np.einsum("ab,pbc,dc->pad", R, geo.inertia[cols], R)
-    nI = np.linalg.norm(geo.inertia, axis=(1, 2))
-    d_I = np.linalg.norm(geo.inertia[rows] - RI, axis=(1, 2)) / np.maximum(np.maximum(nI[rows], nI[cols]), 1e-12)
-    d_I[mm <= 1e-9] = 0.0
-    return np.stack([d_pos / tol["position"], d_axis / tol["axis"], d_com / tol["com"], d_mass / tol["mass"],
-                     d_I / tol["inertia"]])
-
-
-def _no_match_reason(geo: Geometry, R: np.ndarray, i: int) -> str:
-    """Why joint i is nobody's image: the criterion the closest joint of its type fails most."""
-    n = len(geo.mass)
-    cols = np.arange(n)
-    ratios = _pair_ratios(geo, R, np.full(n, i), cols)
-    same = (geo.prismatic == geo.prismatic[i]) & (geo.continuous == geo.continuous[i])
-    k = int(np.argmin(ratios.sum(axis=0) + np.where(same, 0.0, 1e6)))
-    return f"no joint matches joint {i} ({_CRITERIA[int(np.argmax(ratios[:, k]))]} differs)"
-
-
-def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limits: bool = True):
-    """(perm, signs, "") when R maps the kinematic tree onto itself at the reference configuration, else
-    (None, None, reason).
-
-    Joint i may be the image of joint k when ``|p_i - R p_k|``, the axes (up to sign), CoMs and masses agree within
-    :data:`MATCH_TOL` and the joint types agree (world inertias only rank), and, with ``check_limits``, k's limits
-    map onto i's under the pair's sign; candidates come from a k-d tree of the joint origins. Among those pairs the
-    assignment must commute with the parent map: :func:`.tree_match.tree_matching` prunes the pairs whose subtrees
-    cannot be matched and assigns sibling groups from the base outwards, so joints that coincide (two chains
-    leaving one point on the mirror plane, with the same axis line and mass) are told apart by what hangs below
-    them. O(E log E) for E candidate pairs.
-    """
-    from .tree_match import tree_matching
-
-    tol = MATCH_TOL
-    L = geo.scale
-    n = len(geo.mass)
-    # base body invariance
-    if geo.base_mass > 0:
-        dc = np.linalg.norm(R @ geo.base_com - geo.base_com) / L
-        nI = max(np.linalg.norm(geo.base_inertia), 1e-12)
-        dI = np.linalg.norm(R @ geo.base_inertia @ R.T - geo.base_inertia) / nI
-        if dc > tol["base_com"] or dI > tol["inertia"]:
-            return None, None, f"base body not invariant (CoM {dc * L * 1e3:.1f} mm, inertia {dI:.2f} relative)"
-    moved = geo.pos @ R.T
-    pairs = int(np.sum(geo.tree.query_ball_point(moved, r=tol["position"] * L, return_length=True)))
-    if pairs > MAX_CANDIDATE_PAIRS:
-        raise CandidateLimitError(f"{pairs:,} candidate joint pairs for {n} joints (over the {MAX_CANDIDATE_PAIRS:,} "
-                                  "limit): the joints nearly all sit at one point, which no real robot does")
-    hits = geo.tree.query_ball_point(moved, r=tol["position"] * L)  # per source k: targets i
-    cols = np.repeat(np.arange(n), [len(h) for h in hits])
-    rows = np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols))
-    ratios = _pair_ratios(geo, R, rows, cols)
-    same_type = (geo.prismatic[rows] == geo.prismatic[cols]) & (geo.continuous[rows] == geo.continuous[cols])
-    ok = same_type & np.all(ratios[:4] <= 1, axis=0)
-    rows, cols, cost = rows[ok], cols[ok], ratios[:, ok].sum(axis=0)
-    covered = np.zeros(n, bool)
-    covered[rows] = True
-    if not covered.all():
-        return None, None, _no_match_reason(geo, R, int(np.flatnonzero(~covered)[0]))
-    # exact ties (identical coincident joints with identical subtrees, e.g. a hand's motor joints) go to the
-    # order-preserving assignment (the squared index distance is convex), so that mirror pairs stay involutive
-    cost = cost + 1.0 + 1e-6 * ((rows - cols) / max(n, 1)) ** 2
-    pair_signs = _signs(geo, R, rows, cols)
-    perm = None
-    if check_limits:
-        fits = ~_limits_bad(geo, rows, cols, pair_signs, q0_angles)[0]
-        perm = tree_matching(geo.parent, rows[fits], cols[fits], cost[fits])
-    if perm is None:
-        perm = tree_matching(geo.parent, rows, cols, cost)
-        if perm is None:
-            return None, None, _tree_reason(geo, rows, cols, cost)
-        if check_limits:  # the tree matches, but only with limits that do not map onto each other
-            return None, None, _limits_reason(geo, perm, _signs(geo, R, np.arange(n), perm), q0_angles)
-    return perm, _signs(geo, R, np.arange(n), perm), ""
-
-
-def _signs(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Per pair (joint rows[p] the image of joint cols[p]): ``det(R) (R a_k) . a_i`` for revolute joints,
-    ``(R a_k) . a_i`` for prismatic ones, rounded to +-1."""
-    dots = np.einsum("pj,pj->p", geo.axis[cols] @ R.T, geo.axis[rows])
-    signs = np.where(dots > 0, 1, -1).astype(np.int64)
-    if np.linalg.det(R) < 0:
-        signs = np.where(geo.prismatic[rows], signs, -signs)
-    return signs
-
-
-def _tree_reason(geo: Geometry, rows, cols, cost) -> str:
-    """Why no assignment commutes with the parent map: the first joint where the plain minimum-cost assignment of
-    the candidate pairs (no tree constraint) breaks it."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
-
-    n = len(geo.mass)
-    try:
-        r_, c_ = min_weight_full_bipartite_matching(csr_matrix((cost, (rows, cols)), shape=(n, n)))
-    except ValueError:
-        return "no one-to-one assignment of the joints matches (several joints compete for one image)"
-    perm = np.empty(n, dtype=np.int64)
-    perm[r_] = c_
-    inv = np.argsort(perm)
-    pk, pi_ = geo.parent[perm], geo.parent
-    bad = ((pk < 0) != (pi_ < 0)) | ((pk >= 0) & (inv[np.maximum(pk, 0)] != pi_))
-    i = int(np.flatnonzero(bad)[0]) if bad.any() else 0
-    return f"parent map does not commute at joint {i}"
-
-
-def _limits_bad(geo: Geometry, rows, cols, signs, q0_angles):
-    """Per pair (joint rows[p] the image of joint cols[p] with sign signs[p]): (bad, inf_bad, a, b), where [a, b]
-    is the image of k's limit interval and ``bad`` says it is not i's within ``match.limits`` of i's range (a
-    joint whose range spans a full turn is never bad)."""
-    tol = MATCH_TOL
-    lo, hi = geo.lower[rows], geo.upper[rows]
-    klo, khi = geo.lower[cols], geo.upper[cols]
-    qi, qk = q0_angles[rows], q0_angles[cols]
-    a = signs * (klo - qk) + qi
-    b = signs * (khi - qk) + qi
-    a, b = np.minimum(a, b), np.maximum(a, b)
-    with np.errstate(invalid="ignore"):
-        # a joint whose range spans a full turn reaches every orientation: its limits do not constrain the action
-        turn = (hi - lo >= 2 * np.pi - 1e-6) & (khi - klo >= 2 * np.pi - 1e-6) & ~geo.prismatic[rows]
-        fin = np.isfinite(a) & np.isfinite(b) & np.isfinite(lo) & np.isfinite(hi) & ~turn
-        inf_bad = ~fin & ~turn & ((np.isfinite(a) != np.isfinite(lo)) | (np.isfinite(b) != np.isfinite(hi)))
-        rng = np.maximum(hi - lo, 1e-6)
-        fin_bad = fin & (np.maximum(np.abs(a - lo), np.abs(b - hi)) / np.where(fin, rng, 1.0) > tol["limits"])
-    return inf_bad | fin_bad, inf_bad, a, b
-
-
-def _limits_reason(geo: Geometry, perm, signs, q0_angles) -> str:
-    n = len(perm)
-    bad, inf_bad, a, b = _limits_bad(geo, np.arange(n), np.asarray(perm), np.asarray(signs), q0_angles)
-    if not bad.any():
-        return ""
-    i = int(np.flatnonzero(bad)[0])
-    k, lo, hi = int(perm[i]), geo.lower, geo.upper
-    if inf_bad[i]:
-        return f"{LIMITS_REASON} of joint {i} do not map onto those of joint {k}"
-    return (f"{LIMITS_REASON} of joint {i} [{lo[i]:.3g}, {hi[i]:.3g}] are not the image "
-            f"[{a[i]:.3g}, {b[i]:.3g}] of those of joint {k}")
-
-
 # ------------------------------------------------------------------ reference configurations
 def reference_configurations(robot) -> list[tuple[str, np.ndarray]]:
     """Candidate reference configurations q0 (nq_j), distinct, zero first: ``zero``; ``mid-range`` (the middle of
@@ -580,7 +347,7 @@ def _coplanar(robot, R: np.ndarray) -> np.ndarray:
 def _match_score(robot, q0, check_limits: bool) -> tuple[int, int]:
     """(gravity-preserving candidates, all candidates) whose kinematic tree matches at q0 (no dynamics)."""
     geo = reference_geometry(robot, q0)
-    q0_ang = _q0_angles(robot, q0)
+    q0_ang = q0_angles(robot, q0)
     proper = total = 0
     _progress("screening a reference configuration on the kinematic tree")
     for R in candidate_actions(geo):
@@ -615,12 +382,10 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
                         samples=None, actions=None) -> list[Candidate]:
     """Every candidate Euclidean action (:func:`candidate_actions` of the robot's geometry, or ``actions``) with its
     matching result and dynamics residuals, best first."""
-    from .verification import _sample_states, check_sample_count, dynamics_residuals
-
     n_samples = check_sample_count(n_samples, "n_samples")
-    q0_ang = _q0_angles(robot, q0)
+    q0_ang = q0_angles(robot, q0)
     geo = reference_geometry(robot, q0)
-    S = samples if samples is not None else _sample_states(robot, n_samples, seed)
+    S = samples if samples is not None else sample_states(robot, n_samples, seed)
     out = []
     todo = candidate_actions(geo) if actions is None else actions
     for k, R in enumerate(todo):
@@ -628,7 +393,7 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
         _progress(f"candidate {c.name} ({k + 1} of {len(todo)}): kinematic tree and dynamics")
         perm, signs, reason = match_joints(geo, R, q0_ang, check_limits=check_limits)
         if perm is None:
-            c.reason = _name_joints(reason, robot.joint_names)
+            c.reason = name_joints(reason, robot.joint_names)
         else:
             c.perm, c.signs = perm, signs
             r = dynamics_residuals(robot, R, perm, signs, q0, samples=S)
@@ -637,12 +402,6 @@ def evaluate_candidates(robot, *, q0=None, n_samples: int = 16, seed=0, check_li
         out.append(c)
     out.sort(key=lambda c: (not c.matched, c.residual))
     return out
-
-
-def _name_joints(reason: str, names: list[str]) -> str:
-    import re
-
-    return re.sub(r"joint (\d+)", lambda mt: f"joint {names[int(mt.group(1))]}", reason)
 
 
 class _Acceptance:
@@ -665,8 +424,6 @@ class _Acceptance:
                 self.known.setdefault(_elem_key(c.R, c.perm, c.signs), (c.R, c.perm, c.signs, c.dynamics))
 
     def residuals(self, C: Closure, a: int) -> dict:
-        from .verification import dynamics_residuals
-
         R, p, s = C.matrices[a], C.perms[a], C.signs[a].astype(np.int64)
         key = _elem_key(R, p, s)
         if key not in self.cache:
@@ -792,19 +549,18 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
 def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, allow_trivial, search_q0,
               include_kinetic) -> RobotSymmetry:
     from .robot import load_robot
-    from .verification import _sample_states, check_sample_count, check_threshold, expand_joint_action
 
     n_samples = check_sample_count(n_samples, "n_samples")
     threshold = check_threshold(threshold)
     if subgroup is not None:  # refused before the (slow) identification: [] and "," name no element
         subgroup = subgroup_selection(subgroup)
     robot = load_robot(robot)
-    samples = _sample_states(robot, n_samples, seed)
+    samples = sample_states(robot, n_samples, seed)
     if q0 is not None:
         q0 = np.asarray(q0, dtype=np.float64)
         if q0.shape != (robot.nq_j,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"{robot.name}: q0 must have nq_j={robot.nq_j} finite entries, got {q0.tolist()}")
-        _q0_angles(robot, q0)  # continuous joints take no offset
+        q0_angles(robot, q0)  # continuous joints take no offset
         refs = [("given", q0)]
     else:
         refs = reference_configurations(robot)
@@ -857,7 +613,7 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
     rep_TqQ = Rep(G, perms=perms, signs=signs, name="TqQ_js", check=False)
     rep_Q = Rep(G, perms=np.array(qp), signs=np.array(qs), name="Q_js", check=False)
     rep_E3 = Rep(G, matrices=Rs, name="E3")
-    limbs, rep_limbs = _limb_rep(robot, G, perms)
+    limbs, rep_limbs = limb_rep(robot, G, perms)
     sym = RobotSymmetry(robot_name=robot.name, group=G, joint_names=list(robot.joint_names), rep_Q=rep_Q,
                         rep_TqQ=rep_TqQ, rep_E3=rep_E3, q0=q0_vec, floating_base=robot.floating_base,
                         limb_names=limbs, rep_limbs=rep_limbs, residuals=res,
@@ -894,7 +650,7 @@ def _q0_hints(robot, cands, refs, label, check_limits) -> str:
     limits allow: their reasons get the ``--q0`` to try; returns the hint for the first such configuration."""
     for other, q in (r for r in refs if r[0] != label):
         geo = reference_geometry(robot, q)
-        q_ang = _q0_angles(robot, q)
+        q_ang = q0_angles(robot, q)
         hits = [c for c in cands if not c.matched and c.preserves_gravity
                 and match_joints(geo, c.R, q_ang, check_limits=check_limits)[0] is not None]
         if hits:
@@ -915,7 +671,7 @@ def _kinetic_elsewhere(robot, acc: _Acceptance, cands, q0_vec, samples, threshol
         if c.matched or c.preserves_gravity or np.linalg.det(c.R) > 0:
             continue
         ang = _coplanar(robot, c.R)
-        ang = _invariant_offset(robot, acc.C, _q0_angles(robot, q0_vec), ang)
+        ang = _invariant_offset(robot, acc.C, q0_angles(robot, q0_vec), ang)
         if ang is None:
             continue
         q = robot.angles_to_q_js(ang)
@@ -975,19 +731,10 @@ def _renamed(G: FiniteGroup, Rs: np.ndarray) -> FiniteGroup:
     return FiniteGroup(G.table, names, G.generator_indices, name=G.name, realization=G.realization)
 
 
-def _limb_rep(robot, G: FiniteGroup, perms: np.ndarray):
-    """End-effector names and their permutation rep: (g.x)[a] = x[b] with b's joint = pi_g(a's joint)."""
-    limbs = robot.limb_names
-    index = {j: k for k, j in enumerate(robot.joint_ids)}
-    lj = [index.get(j, -1) for j in robot.limb_joint_ids]
-    pos = {k: a for a, k in enumerate(lj)}
-    if not limbs or len(pos) != len(lj) or -1 in pos:
-        return limbs, None
-    lp = []
-    for a in range(len(G)):
-        row = [pos.get(int(perms[a][k]), -1) for k in lj]
-        if -1 in row:
-            return limbs, None
-        lp.append(row)
-    # derived from the joint permutations, which are a homomorphism: the O(|G|^2 n) check is skipped
-    return limbs, Rep(G, perms=np.array(lp, dtype=np.int64), name="limbs", check=False)
+def _default_symmetry(robot) -> RobotSymmetry:
+    """:attr:`Robot.symmetry <.model.Robot.symmetry>`: ``identify(robot)`` with default settings (looked up here at
+    each call, so a patched ``identify`` is the one used)."""
+    return identify(robot)
+
+
+_model.identify_hook = _default_symmetry  # Robot.symmetry: robots.model cannot import this module, built on it

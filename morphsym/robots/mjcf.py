@@ -1,4 +1,4 @@
-"""MJCF (MuJoCo) models as :class:`~.robot.Robot`: the Pinocchio model is built from MuJoCo's *compiled* model.
+"""MJCF (MuJoCo) models as :class:`~.model.Robot`: the Pinocchio model is built from MuJoCo's *compiled* model.
 
 MuJoCo compiles the file (``<default>`` classes, ``childclass``, ``<include>``, geom-derived inertia,
 ``settotalmass``, ``armature``, joint ``ref``); the Pinocchio tree is then built from the compiled arrays, so the
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import read_regular_file, read_regular_text
-from .robot import Robot, URDFError
+from .model import Robot, URDFError
 
 __all__ = ["MJCFError", "root_element", "maybe_load_mjcf", "load_mjcf", "robot_from_mjmodel",
            "mass_matrix_residual", "to_mujoco_qpos", "MASS_MATRIX_TOL"]

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .spec import SpecError
+from .spec_build import SpecError
 
 __all__ = ["MorphoSymmConfigError", "QZeroExpressionError", "ReferenceMismatchError", "REFERENCE_GENERATORS",
            "is_reference_config", "reference_generators", "reference_label", "reference_config",
@@ -413,7 +413,7 @@ def load_reference_config(path, robot=None, *, verify: bool = True, threshold: f
     """:func:`morphsym.robots.spec.load_spec` for a MorphoSymm robot config: the :class:`RobotSymmetry` it
     describes, verified against ``robot`` (default: the robot its ``name`` names)."""
     from .robot import load_robot
-    from .spec import symmetry_from_dict
+    from .spec_build import symmetry_from_dict
     from .verification import verify as _verify
 
     data = read_reference_config(path)
@@ -456,7 +456,8 @@ def cross_check(data: dict, robot, *, source: str = "MorphoSymm config", thresho
                 n_samples: int = 16, check_limits: bool = True) -> CrossCheck:
     """Compare each generator of a MorphoSymm config with the element of morphsym's identification (at the
     config's ``q_zero``) that has the same Euclidean action: joint by joint, in the robot's joint names."""
-    from .identification import DEFAULT_THRESHOLD, _q0_angles, identify, match_joints, reference_geometry
+    from .identification import DEFAULT_THRESHOLD, identify
+    from .matching import match_joints, q0_angles, reference_geometry
     from .robot import load_robot
 
     robot = load_robot(robot)
@@ -478,7 +479,7 @@ def cross_check(data: dict, robot, *, source: str = "MorphoSymm config", thresho
             src = f"identified element {sym.group.names[a]}"
         else:
             if geo is None:
-                geo, q0_ang = reference_geometry(robot, q0), _q0_angles(robot, q0)
+                geo, q0_ang = reference_geometry(robot, q0), q0_angles(robot, q0)
             p_id, s_id, reason = match_joints(geo, R, q0_ang, check_limits=check_limits)
             if p_id is None:
                 diff = f"{what}: not in the identified group; its kinematic-tree match fails: {reason}"

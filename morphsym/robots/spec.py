@@ -19,17 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..groups import FiniteGroup
-from ..reps import Rep
+# SpecError, symmetry_from_dict and the key lists live in .spec_build, below this module and .morphosymm (which
+# both read specs), and are importable from here as before
+from .spec_build import ELEMENT_KEYS as ELEMENT_KEYS
+from .spec_build import SPEC_KEYS as SPEC_KEYS
+from .spec_build import SPEC_VERSION, SpecError, symmetry_from_dict
 from .symmetry import RobotSymmetry
 
 __all__ = ["SpecError", "symmetry_to_dict", "spec_dict", "save_spec", "load_spec", "symmetry_from_dict"]
-
-SPEC_VERSION = 1
-
-
-class SpecError(ValueError):
-    """A malformed symmetry spec (missing keys, wrong shapes, elements that do not form a group)."""
 
 
 def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict:
@@ -132,12 +129,6 @@ def _yaml_dump(yaml, d: dict) -> str:
     return yaml.dump(flow(d), Dumper=_Dumper, sort_keys=False, width=120)
 
 
-#: the keys a spec may hold (``tolerances`` and ``rejected_candidates`` are informative, from ``identify --json``)
-SPEC_KEYS = ("robot", "joints", "group", "order", "elements", "generators", "q0", "residuals", "element_residuals",
-             "spec_version", "tolerances", "rejected_candidates")
-ELEMENT_KEYS = ("name", "joint_perm", "joint_signs", "base_matrix")
-
-
 def _read(path: Path) -> dict:
     from .spec_input import read_spec_mapping
 
@@ -219,151 +210,3 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
         v.raise_if_failed(context=f"spec {path}")
         sym.residuals = v.residuals
     return sym
-
-
-def symmetry_from_dict(data: dict, robot, source: str = "spec", check_geometry: bool = False) -> RobotSymmetry:
-    """Build a RobotSymmetry from a spec mapping for ``robot``; with ``check_geometry`` each element's joint
-    permutation and signs must agree with the kinematic-tree match of its base matrix (else SymmetryError)."""
-    from .identification import _limb_rep
-    from .spec_input import FieldReader
-    from .verification import expand_joint_action
-
-    f = FieldReader(source, SpecError)
-    f.mapping(data, "spec")
-    f.keys(data, "spec", SPEC_KEYS, required=("joints", "elements"))
-    if "robot" in data:
-        f.string(data["robot"], "robot")
-    if "spec_version" in data and f.integer(data["spec_version"], "spec_version", minimum=1) > SPEC_VERSION:
-        f.fail("spec_version", f"{data['spec_version']} is newer than this morphsym reads ({SPEC_VERSION})")
-    joints = f.strings(data["joints"], "joints")
-    _check_joints(joints, robot, source)
-    nv = robot.nv_j
-    els = f.sequence(data["elements"], "elements")
-    if not els:
-        f.fail("elements", "must be a non-empty list")
-    names, perms, signs, Rs = [], [], [], []
-    for k, e in enumerate(els):
-        where = f"elements[{k}]"
-        f.mapping(e, where)
-        f.keys(e, where, ELEMENT_KEYS, required=ELEMENT_KEYS)
-        nm = f.string(e["name"], f"{where}.name")
-        where = f"element {nm!r}"
-        p = f.integers(e["joint_perm"], f"{where}: joint_perm", nv)
-        sg = f.integers(e["joint_signs"], f"{where}: joint_signs", nv)
-        R = f.matrix(e["base_matrix"], f"{where}: base_matrix", 3, 3)
-        if sorted(p.tolist()) != list(range(nv)):
-            f.fail(f"{where}: joint_perm", f"is not a permutation of 0..{nv - 1}")
-        if not np.all(np.isin(sg, (-1, 1))):
-            f.fail(f"{where}: joint_signs", "must be +1 or -1")
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
-            f.fail(f"{where}: base_matrix", "must be an orthogonal 3x3 matrix")
-        names.append(nm)
-        perms.append(p)
-        signs.append(sg)
-        Rs.append(R)
-    if len(set(names)) != len(names):
-        raise SpecError(f"{source}: element names must be distinct: {names}")
-    q0 = f.numbers(data["q0"], "q0", robot.nq_j) if data.get("q0") is not None else robot.neutral_q()
-    group_name = f.string(data["group"], "group") if data.get("group") is not None else None
-    n = len(names)
-    if "order" in data and f.integer(data["order"], "order", minimum=1) != n:
-        f.fail("order", f"{data['order']} but {n} elements")
-    gens = f.strings(data["generators"], "generators") if data.get("generators") is not None else []
-    res = {}
-    if data.get("element_residuals") is not None:
-        for key, v in f.mapping(data["element_residuals"], "element_residuals").items():
-            res[f.string(key, "element_residuals key")] = [float(x) for x in
-                                                           f.numbers(v, f"element_residuals.{key}", n)]
-    for key in ("residuals", "tolerances"):
-        if data.get(key) is not None:
-            f.mapping(data[key], key)
-    if check_geometry:
-        _check_geometry(robot, names, perms, signs, Rs, q0, source)
-    ident = [a for a in range(n) if np.allclose(Rs[a], np.eye(3)) and np.array_equal(perms[a], np.arange(nv))
-             and np.all(signs[a] == 1)]
-    if not ident:
-        raise SpecError(f"{source}: the elements contain no identity")
-    order = ident[:1] + [a for a in range(n) if a != ident[0]]
-    names = [names[a] for a in order]
-    perms = np.stack([perms[a] for a in order])
-    signs = np.stack([signs[a] for a in order])
-    Rs = np.stack([Rs[a] for a in order])
-    table = _cayley_table(Rs, perms, signs, names, source)
-    try:
-        gen_idx = [names.index(g) for g in gens]
-    except ValueError:
-        f.fail("generators", f"{gens} are not all element names {names}")
-    stack = None
-    if n * (3 + nv) ** 2 * 8 <= 64 * 2 ** 20:  # the dense realization only where it is small
-        stack = np.zeros((n, 3 + nv, 3 + nv))
-        stack[:, :3, :3] = Rs
-        for a in range(n):
-            stack[a, 3 + np.arange(nv), 3 + perms[a]] = signs[a]
-    G = FiniteGroup(table, names, gen_idx or (), name=group_name, realization=stack)
-    qp, qs = zip(*(expand_joint_action(robot, perms[a], signs[a]) for a in range(n)))
-    limbs, rep_limbs = _limb_rep(robot, G, perms)
-    res = {k: [v[a] for a in order] for k, v in res.items()}
-    return RobotSymmetry(robot_name=robot.name, group=G, joint_names=joints,
-                         # the table was built from these very compositions: homomorphisms by construction, so
-                         # the O(|G|^2 nv) check is skipped
-                         rep_Q=Rep(G, perms=np.array(qp), signs=np.array(qs), name="Q_js", check=False),
-                         rep_TqQ=Rep(G, perms=perms, signs=signs, name="TqQ_js", check=False),
-                         rep_E3=Rep(G, matrices=Rs, name="E3"), q0=q0, floating_base=robot.floating_base,
-                         limb_names=limbs, rep_limbs=rep_limbs, residuals=res)
-
-
-def _check_joints(joints: list[str], robot, source: str) -> None:
-    """The spec's joints must be the robot's movable joints in model order (else one clause per line)."""
-    if joints == list(robot.joint_names):
-        return
-    have = set(robot.joint_names)
-    lines = [f"{source}: joints do not match {robot.name}'s {robot.nv_j} joints in order (the spec lists "
-             f"{len(joints)}):"]
-    missing = [j for j in robot.joint_names if j not in set(joints)]
-    unknown = [j for j in joints if j not in have]
-    if missing:
-        lines.append(f"  missing: {', '.join(missing[:12])}" + (" ..." if len(missing) > 12 else ""))
-    if unknown:
-        lines.append(f"  not joints of {robot.name}: {', '.join(unknown[:12])}" + (" ..." if len(unknown) > 12 else ""))
-    if not missing and not unknown:
-        k = next(i for i, (a, b) in enumerate(zip(joints, robot.joint_names)) if a != b)
-        lines.append(f"  order: position {k} is {joints[k]} in the spec but {robot.joint_names[k]} in the model")
-    raise SpecError("\n".join(lines))
-
-
-def _cayley_table(Rs, perms, signs, names, source) -> np.ndarray:
-    """The multiplication table of signed permutations with base matrices: (ab).v = a.(b.v), i.e.
-    ``R = R_a R_b``, ``perm = perm_b[perm_a]``, ``signs = signs_a * signs_b[perm_a]``."""
-    index: dict[bytes, list[int]] = {}
-    for a, (p, s) in enumerate(zip(perms, signs)):
-        index.setdefault(p.tobytes() + s.tobytes(), []).append(a)
-    n = len(names)
-    table = np.empty((n, n), dtype=np.int64)
-    for a in range(n):
-        for b in range(n):
-            R = Rs[a] @ Rs[b]
-            same_action = index.get(perms[b][perms[a]].tobytes() + (signs[a] * signs[b][perms[a]]).tobytes(), [])
-            hit = next((c for c in same_action if np.allclose(Rs[c], R, atol=1e-6)), None)
-            if hit is None:
-                raise SpecError(f"{source}: the elements do not form a group: {names[a]}*{names[b]} is not listed")
-            table[a, b] = hit
-    return table
-
-
-def _check_geometry(robot, names, perms, signs, Rs, q0, source) -> None:
-    from .identification import _q0_angles, reference_geometry
-    from .verification import SymmetryError, _mismatches
-
-    geo = reference_geometry(robot, q0)
-    q0_ang = _q0_angles(robot, q0)
-    lines, bad = [], []
-    for nm, p, s, R in zip(names, perms, signs, Rs):
-        joints, msgs = _mismatches(robot, geo, R, p, s, q0_ang)
-        if joints:
-            bad.append(nm)
-            lines += [f"  element {nm!r}: {m}" for m in msgs]
-    if bad:
-        plural = len(bad) > 1
-        raise SymmetryError(f"{source}: not a symmetry of {robot.name}: {len(bad)} element{'s' if plural else ''} "
-                            f"({', '.join(repr(b) for b in bad)}) disagree{'' if plural else 's'} with the "
-                            "kinematic tree:\n" + "\n".join(lines))

@@ -43,6 +43,26 @@ def subgroup_selection(selection, what: str = "subgroup") -> list:
     return items
 
 
+def limb_rep(robot, G: FiniteGroup, perms: np.ndarray) -> tuple[list[str], Rep | None]:
+    """End-effector names and their permutation rep: (g.x)[a] = x[b] with b's joint = pi_g(a's joint), from the
+    joint permutations ``perms`` (|G|, nv_j) of G; None for no limbs, limbs off the movable joints, or an element
+    mapping a limb's joint to no limb's joint (the ``rep_limbs`` of identification and of the spec loaders)."""
+    limbs = robot.limb_names
+    index = {j: k for k, j in enumerate(robot.joint_ids)}
+    lj = [index.get(j, -1) for j in robot.limb_joint_ids]
+    pos = {k: a for a, k in enumerate(lj)}
+    if not limbs or len(pos) != len(lj) or -1 in pos:
+        return limbs, None
+    lp = []
+    for a in range(len(G)):
+        row = [pos.get(int(perms[a][k]), -1) for k in lj]
+        if -1 in row:
+            return limbs, None
+        lp.append(row)
+    # derived from the joint permutations, which are a homomorphism: the O(|G|^2 n) check is skipped
+    return limbs, Rep(G, perms=np.array(lp, dtype=np.int64), name="limbs", check=False)
+
+
 @dataclass
 class RobotSymmetry:
     robot_name: str

@@ -17,11 +17,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .matching import MATCH_TOL, joint_mismatches, q0_angles, reference_geometry
+
 __all__ = ["verify", "Verification", "SymmetryError", "dynamics_residuals", "expand_joint_action", "symmetrize",
-           "check_sample_count", "check_threshold", "identification_tolerances", "MAX_SAMPLES"]
+           "check_sample_count", "check_threshold", "identification_tolerances", "sample_states", "MAX_SAMPLES",
+           "DEFAULT_THRESHOLD", "MAX_VERIFIED_ELEMENTS", "SAMPLED_ELEMENTS"]
 
 #: most random states a check may use (each costs a few Pinocchio evaluations per element)
 MAX_SAMPLES = 1_000_000
+#: default acceptance threshold of identify and verify on the relative RMS dynamics residuals (see above). Signs and
+#: permutations come from the exact kinematic-tree match; the residual only measures mass-distribution asymmetry,
+#: which for true symmetries of real URDFs reaches about 0.1 (HyQ: base CoM 21 mm off the sagittal, 56 mm off the
+#: transversal plane), while a wrong action gives about 1.
+DEFAULT_THRESHOLD = 0.2
+#: groups up to this order get every element verified on the dynamics; larger ones a bounded selection (see
+#: :mod:`.identification`)
+MAX_VERIFIED_ELEMENTS = 64
+#: how many elements of a larger group are verified: the generators, then the longest words
+SAMPLED_ELEMENTS = 16
 
 
 class SymmetryError(ValueError):
@@ -51,10 +64,8 @@ def check_threshold(threshold, name: str = "threshold") -> float:
 def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True) -> dict:
     """The tolerances and threshold an identification or verification used (the ``tolerances`` JSON object):
     ``threshold`` on the relative RMS residuals over ``samples`` random states, and the kinematic-tree matching
-    tolerances of :data:`morphsym.robots.identification.MATCH_TOL` (positions and CoMs relative to the robot's size,
+    tolerances of :data:`morphsym.robots.matching.MATCH_TOL` (positions and CoMs relative to the robot's size,
     axes as ``1 - |cos|``, masses, inertias and limit ranges relative)."""
-    from .identification import MATCH_TOL
-
     return {"threshold": float(threshold), "samples": int(n_samples), "check_limits": bool(check_limits),
             "match": {k: float(v) for k, v in MATCH_TOL.items()}}
 
@@ -92,7 +103,7 @@ class _Samples:
     baseline: list | None = None
 
 
-def _sample_states(robot, n: int, seed) -> _Samples:
+def sample_states(robot, n: int, seed) -> _Samples:
     rng = np.random.default_rng(seed)
     q_js = robot.random_q_js(n, rng)
     v_js = robot.random_v_js(n, rng)
@@ -177,7 +188,7 @@ def dynamics_residuals(robot, R, perm, signs, q0=None, *, n: int = 16, seed=0, s
         raise ValueError(f"{robot.name}: non-finite base matrix or q0")
     perm_q, signs_q = expand_joint_action(robot, perm, signs)
     if samples is None:
-        S = _sample_states(robot, check_sample_count(n, "n"), seed)
+        S = sample_states(robot, check_sample_count(n, "n"), seed)
     else:
         S = samples
         if len(S.q) < 1:
@@ -288,43 +299,15 @@ class Verification:
         raise SymmetryError("\n".join(lines))
 
 
-def _mismatches(robot, geo, R, perm, signs, q0_ang) -> tuple[list[str], list[str]]:
-    """Joints whose (perm, sign) differ from the kinematic-tree match of R (empty lists when R matches nothing)."""
-    from .identification import match_joints
-
-    gp, gs, reason = match_joints(geo, R, q0_ang, check_limits=False)
-    if gp is None:
-        from .identification import _name_joints
-
-        return [], [f"(its base matrix maps no kinematic-tree symmetry: {_name_joints(reason, robot.joint_names)})"]
-    names = robot.joint_names
-    joints, msgs = [], []
-    for i in range(len(names)):
-        if perm[i] != gp[i]:
-            joints.append(names[i])
-            msgs.append(f"joint {names[i]} takes {names[perm[i]]} but the kinematic tree maps {names[gp[i]]} onto it")
-        elif signs[i] != gs[i]:
-            joints.append(names[i])
-            msgs.append(f"joint {names[i]} has sign {int(signs[i]):+d} but the kinematic tree gives {int(gs[i]):+d}")
-    return joints, msgs
-
-
 def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None) -> Verification:
     """Residuals of every element of ``symmetry`` on ``n`` random states (see the module docstring).
 
     An element fails when a residual exceeds ``threshold`` or its joint permutation/signs disagree with the
     kinematic-tree match of its base matrix; the failing joints are named (from that match, or else the joints
-    whose mass-matrix rows disagree most). Groups larger than ``identify.MAX_VERIFIED_ELEMENTS`` are checked on
+    whose mass-matrix rows disagree most). Groups larger than :data:`MAX_VERIFIED_ELEMENTS` are checked on
     their generators and longest words only (the generators bound the rest, see :mod:`.identification`); the others'
     residuals are NaN and ``verified_elements`` names the checked ones.
     """
-    from .identification import (
-        DEFAULT_THRESHOLD,
-        MAX_VERIFIED_ELEMENTS,
-        SAMPLED_ELEMENTS,
-        _q0_angles,
-        reference_geometry,
-    )
     from .robot import load_robot
 
     robot = load_robot(robot)
@@ -336,9 +319,9 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
     if symmetry.nq != robot.nq_j or symmetry.nv != robot.nv_j:
         raise SymmetryError(f"dimension mismatch: symmetry acts on nq={symmetry.nq}, nv={symmetry.nv}; "
                             f"{robot.name} has nq_j={robot.nq_j}, nv_j={robot.nv_j}")
-    S = _sample_states(robot, n, seed)
+    S = sample_states(robot, n, seed)
     geo = reference_geometry(robot, symmetry.q0)
-    q0_ang = _q0_angles(robot, symmetry.q0)
+    q0_ang = q0_angles(robot, symmetry.q0)
     G = symmetry.group
     if len(G) <= MAX_VERIFIED_ELEMENTS:
         checked = list(range(len(G)))
@@ -355,7 +338,7 @@ def verify(robot, symmetry, n: int = 32, seed=0, threshold: float | None = None)
         r = dynamics_residuals(robot, R, perm, signs, symmetry.q0, samples=S)
         res["centroidal_momentum"][a] = r["centroidal_momentum"]
         res["mass_matrix"][a] = r["mass_matrix"]
-        joints, msgs = _mismatches(robot, geo, R, perm, signs, q0_ang)
+        joints, msgs = joint_mismatches(robot, geo, R, perm, signs, q0_ang)
         if joints:
             mism[g.name] = msgs
         elif msgs:
@@ -375,7 +358,6 @@ def symmetrize(robot, symmetry):
     inertias at q0 replaced by their orbit averages ``x_i <- (1/|G|) sum_g R_g x_{pi_g(i)}``."""
     import pinocchio as pin
 
-    from .identification import reference_geometry
     from .robot import Robot, load_robot
 
     robot = load_robot(robot)
