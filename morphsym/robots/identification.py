@@ -6,7 +6,7 @@
    about an axis; a rotation order must divide every group's size and map each group's angles onto themselves,
    so every divisor of n is tried for n legs, whatever n), kept when the base body's inertia is invariant,
    ``R I_B R^T ~ I_B`` (its CoM only loosely: real bases are off-centre by centimetres).
-2. Matching: at the reference configuration q0, joint i is the image of joint pi(i) when
+2. Matching (:mod:`.matching`): at the reference configuration q0, joint i is the image of joint pi(i) when
    ``R p_pi(i) = p_i`` (world joint origins), ``R a_pi(i) = +-a_i`` (world axes), the links have equal mass and
    ``R c_pi(i) = c_i`` (world CoMs), within tolerances relative to the robot's size (world inertias
    ``R I R^T`` only rank the assignment) and joint limits map onto joint limits; the parent map must commute
