@@ -104,6 +104,8 @@ class _Samples:
 
 
 def sample_states(robot, n: int, seed) -> _Samples:
+    """``n`` random states of the dynamics check from ``seed``: joints within limits (:meth:`.model.Robot.random_q_js`,
+    ``random_v_js``) and, for a floating base, a base position in [-1, 1]^3, a uniform orientation and a twist."""
     rng = np.random.default_rng(seed)
     q_js = robot.random_q_js(n, rng)
     v_js = robot.random_v_js(n, rng)
