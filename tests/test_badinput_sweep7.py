@@ -81,3 +81,57 @@ def test_a_huge_sized_input_is_refused_before_it_is_copied(monkeypatch):
     with pytest.raises(ValueError, match="10,000,000 values needs"):
         mean_sd(range(10_000_000))  # list(range) + the float copy: 240 MB
     assert mean_sd(range(1000)) == pytest.approx((499.5, np.std(np.arange(1000.0), ddof=1)))
+
+
+# --- radial(n, odd_leg=k): the mirror through the heavy leg's plane maps every leg k + j onto leg k - j (same
+# masses, each leg symmetric about its own plane), so the group is C2 as documented. identify gave C1 for
+# (6, 2), (5, 2), (3, 1): the ring-angle screening took the arc distance 2 pi - eps (an image just below 2 pi) to
+# the sorted neighbour 0 as 2 pi - eps, not eps, and dropped that mirror plane before any dynamics was computed.
+def _check_mirror_through_leg(robot, sym, n: int, odd: int) -> None:
+    """``sym`` is C2 = {e, the reflection through the vertical plane of leg ``odd``}, derived from the geometry:
+    leg k's joint j goes to leg 2 odd - k's; the yaw joints (axis z, a pseudo-vector the mirror flips) change sign,
+    the tangential pitch joints do not; and that action leaves the dynamics invariant."""
+    from morphsym.robots.verification import dynamics_residuals
+
+    assert len(sym.group) == 2, sym.group  # the rotations are broken by the odd leg
+    theta = 2 * math.pi * odd / n
+    normal = np.array([-math.sin(theta), math.cos(theta), 0.0])
+    R = np.eye(3) - 2 * np.outer(normal, normal)
+    names = list(sym.joint_names)
+    perm = [names.index(f"leg{(2 * odd - int(nm[3:nm.index('_')])) % n}{nm[nm.index('_'):]}") for nm in names]
+    signs = [-1 if nm.endswith("_j0") else 1 for nm in names]
+    g = 1 if np.allclose(sym.rep_E3.matrix(1), R, atol=1e-9) else 0
+    np.testing.assert_allclose(sym.rep_E3.matrix(g), R, atol=1e-9)
+    P = np.zeros((len(names), len(names)))
+    P[np.arange(len(names)), perm] = signs  # (rho(g) q)[i] = s_i q[perm[i]]
+    np.testing.assert_array_equal(sym.rep_TqQ.matrix(g), P)
+    res = dynamics_residuals(robot, R, perm, signs, n=8)
+    assert max(res["centroidal_momentum"], res["mass_matrix"]) < 1e-9
+
+
+@pytest.mark.parametrize("n,odd", [(6, 2), (5, 2), (3, 1), (6, 0), (4, 1)])
+def test_radial_with_an_odd_leg_is_the_mirror_through_that_leg(n, odd, tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    robot = load_robot(str(synthetic.write(synthetic.radial(n, odd_leg=odd), tmp_path / "r.urdf")))
+    _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), n, odd)
+
+
+# --- a mirror plane of another class than those first tried (modulo the largest rotation the joint origins allow)
+# was tried only when some candidate had been accepted: radial(6) with leg 2's link CoMs moved 5 cm outwards (the
+# rotations and the mirrors g_s, g_t fail the CoM match, the mirror through leg 2 holds) gave C1.
+@pytest.mark.parametrize("n,odd", [(6, 2), (8, 3)])
+def test_the_only_mirror_is_found_when_no_first_candidate_is_accepted(n, odd, tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from morphsym.robots import identify, load_robot, synthetic
+
+    root = ET.fromstring(synthetic.radial(n))
+    theta = 2 * math.pi * odd / n
+    for link in root.iter("link"):
+        if link.get("name", "").startswith(f"leg{odd}_"):  # link frames are world-aligned at q = 0
+            origin = link.find("inertial/origin")
+            x, y, z = map(float, origin.get("xyz").split())
+            origin.set("xyz", f"{x + 0.05 * math.cos(theta):.15g} {y + 0.05 * math.sin(theta):.15g} {z:.15g}")
+    robot = load_robot(str(synthetic.write(ET.tostring(root, encoding="unicode"), tmp_path / "r.urdf")))
+    _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), n, odd)

@@ -170,8 +170,8 @@ def _angles_invariant(rings, fn, tol: float) -> bool:
         srt = np.sort(ang)
         tgt = fn(ang) % (2 * np.pi)
         pos = np.searchsorted(srt, tgt)
-        d = np.minimum(np.abs(tgt - srt[pos % len(srt)]), np.abs(tgt - srt[pos - 1]))
-        d = np.minimum(d, 2 * np.pi - d)
+        d = np.stack([np.abs(tgt - srt[pos % len(srt)]), np.abs(tgt - srt[pos - 1])])
+        d = np.minimum(d, 2 * np.pi - d).min(axis=0)  # arc distance to each neighbour: 2 pi - eps is near 0
         if np.any(d * rho > tol):
             return False
     return True
@@ -494,13 +494,14 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
     # order n generates those of its divisors), so that the generators come out minimal
     for c in sorted(ok, key=lambda c: (np.linalg.det(c.R) > 0, -_rotation_order(c.R), c.residual)):
         acc.offer(c)
-    if geo is not None and acc.C is not None:
+    if geo is not None:
         # mirror planes were tried once per class modulo the largest rotation the joint origins allow; when that
-        # rotation was not accepted, the other classes may hold the mirror
+        # rotation was not accepted (nothing accepted at all included), the other classes may hold the mirror
         K = max(rotation_orders(geo, 2) or [1])
-        k_acc = max([int(round(2 * np.pi / abs(np.arctan2(R[1, 0], R[0, 0])))) for R in acc.C.matrices
+        mats = acc.C.matrices if acc.C is not None else []
+        k_acc = max([int(round(2 * np.pi / abs(np.arctan2(R[1, 0], R[0, 0])))) for R in mats
                      if np.linalg.det(R) > 0 and np.allclose(R[:, 2], [0, 0, 1]) and abs(R[1, 0]) > 1e-9]
-                    + [2 if any(np.allclose(R, np.diag([-1.0, -1, 1])) for R in acc.C.matrices) else 1])
+                    + [2 if any(np.allclose(R, np.diag([-1.0, -1, 1])) for R in mats) else 1])
         if k_acc < K:
             tried = [c.R for c in cands]
             extra = _new(tried, [_mirror(psi) for psi in mirror_angles(geo, k_acc)])
