@@ -135,3 +135,46 @@ def test_the_only_mirror_is_found_when_no_first_candidate_is_accepted(n, odd, tm
             origin.set("xyz", f"{x + 0.05 * math.cos(theta):.15g} {y + 0.05 * math.sin(theta):.15g} {z:.15g}")
     robot = load_robot(str(synthetic.write(ET.tostring(root, encoding="unicode"), tmp_path / "r.urdf")))
     _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), n, odd)
+
+
+def _scaled_urdf(text: str, factor: float, edit=None) -> str:
+    """The URDF with every mass and inertia times ``factor`` (the same dynamics in other units: relative residuals
+    and the group do not change), after ``edit(link)`` on each link."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    for link in root.iter("link"):
+        if edit is not None:
+            edit(link)
+        mass, inertia = link.find("inertial/mass"), link.find("inertial/inertia")
+        mass.set("value", repr(float(mass.get("value")) * factor))
+        for k, v in inertia.attrib.items():
+            inertia.set(k, repr(float(v) * factor))
+    return ET.tostring(root, encoding="unicode")
+
+
+# --- the matching floors were absolute (1e-9 kg, 1e-12 kg m^2): a robot whose masses are all tiny (1e-12 of the
+# same robot in kg) had its mass test and its inertia tests switched off, so radial(6, odd_leg=2) came out D6
+# (the heavy leg's 8 % residual under the 0.2 threshold) and a quadruped whose trunk inertia breaks both mirrors K4.
+def test_all_tiny_masses_give_the_group_of_the_same_robot_in_kg(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    for factor in (1.0, 1e-12):
+        text = _scaled_urdf(synthetic.radial(6, odd_leg=2), factor)
+        robot = load_robot(str(synthetic.write(text, tmp_path / f"r{factor:g}.urdf")))
+        _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), 6, 2)
+
+
+def test_tiny_masses_keep_the_base_inertia_test(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    def tilt_trunk(link):  # diag(0.01, 0.1, 0.105) turned 45 deg about z: only the 180 deg turn about z keeps it
+        if link.get("name") == "trunk":
+            link.find("inertial/inertia").attrib.update(ixx="0.055", iyy="0.055", ixy="0.045", izz="0.105")
+
+    I = np.array([[0.055, 0.045, 0.0], [0.045, 0.055, 0.0], [0.0, 0.0, 0.105]])
+    for factor in (1.0, 1e-12):
+        text = _scaled_urdf(synthetic.quadruped(), factor, tilt_trunk)
+        sym = identify(load_robot(str(synthetic.write(text, tmp_path / f"q{factor:g}.urdf"))), allow_trivial=True)
+        mats = [sym.rep_E3.matrix(g) for g in range(len(sym.group))]
+        assert len(mats) == 2 and all(np.allclose(R @ I @ R.T, I) for R in mats), (factor, sym.group)

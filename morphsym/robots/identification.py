@@ -159,7 +159,7 @@ def _rings(geo: Geometry, axis: int) -> list[tuple[np.ndarray, np.ndarray, np.nd
     out = []
     for g1 in _split_sorted(rho, off, tol) if off.size else []:
         for g2 in _split_sorted(geo.pos[:, axis], g1, tol):
-            for g3 in _split_sorted(geo.mass, g2, MATCH_TOL["mass"] / 2, relative=True):
+            for g3 in _split_sorted(geo.mass / geo.mass_scale, g2, MATCH_TOL["mass"] / 2, relative=True):
                 out.append((g3, np.arctan2(geo.pos[g3, j], geo.pos[g3, i]) % (2 * np.pi), rho[g3]))
     return out
 

@@ -52,6 +52,11 @@ class Geometry:
     upper: np.ndarray
 
     @cached_property
+    def mass_scale(self) -> float:
+        """The heaviest body (kg): the matching floors are relative to it, so a tiny-mass robot matches as in kg."""
+        return max(float(self.base_mass), float(self.mass.max(initial=0.0)), np.finfo(float).tiny)
+
+    @cached_property
     def tree(self):
         """A k-d tree of the joint origins (matching looks up R p_k near p_i in O(log n))."""
         from scipy.spatial import cKDTree
@@ -111,15 +116,17 @@ def _pair_ratios(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarra
     """(5, npairs) tolerance ratios of joint rows[p] being the image of joint cols[p] under R (position, axis,
     CoM, mass, inertia; feasible when the first four are <= 1)."""
     tol, L = MATCH_TOL, geo.scale
+    m_floor = 1e-9 * geo.mass_scale  # "massless" relative to the robot: tiny-mass robots match as at 1 kg
     d_pos = np.linalg.norm(geo.pos[rows] - geo.pos[cols] @ R.T, axis=1) / L
     d_com = np.linalg.norm(geo.com[rows] - geo.com[cols] @ R.T, axis=1) / L
     d_axis = 1 - np.abs(np.einsum("pi,pi->p", geo.axis[rows], geo.axis[cols] @ R.T))
-    mm = np.maximum(np.maximum(geo.mass[rows], geo.mass[cols]), 1e-9)
+    mm = np.maximum(np.maximum(geo.mass[rows], geo.mass[cols]), m_floor)
     d_mass = np.abs(geo.mass[rows] - geo.mass[cols]) / mm
     RI = np.einsum("ab,pbc,dc->pad", R, geo.inertia[cols], R)
     nI = np.linalg.norm(geo.inertia, axis=(1, 2))
-    d_I = np.linalg.norm(geo.inertia[rows] - RI, axis=(1, 2)) / np.maximum(np.maximum(nI[rows], nI[cols]), 1e-12)
-    d_I[mm <= 1e-9] = 0.0
+    d_I = np.linalg.norm(geo.inertia[rows] - RI, axis=(1, 2)) / np.maximum(np.maximum(nI[rows], nI[cols]),
+                                                                             1e-3 * m_floor * L ** 2)
+    d_I[mm <= m_floor] = 0.0
     return np.stack([d_pos / tol["position"], d_axis / tol["axis"], d_com / tol["com"], d_mass / tol["mass"],
                      d_I / tol["inertia"]])
 
@@ -154,7 +161,7 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
     # base body invariance
     if geo.base_mass > 0:
         dc = np.linalg.norm(R @ geo.base_com - geo.base_com) / L
-        nI = max(np.linalg.norm(geo.base_inertia), 1e-12)
+        nI = max(np.linalg.norm(geo.base_inertia), 1e-12 * geo.mass_scale * L ** 2)
         dI = np.linalg.norm(R @ geo.base_inertia @ R.T - geo.base_inertia) / nI
         if dc > tol["base_com"] or dI > tol["inertia"]:
             return None, None, f"base body not invariant (CoM {dc * L * 1e3:.1f} mm, inertia {dI:.2f} relative)"
