@@ -178,3 +178,17 @@ def test_tiny_masses_keep_the_base_inertia_test(tmp_path):
         sym = identify(load_robot(str(synthetic.write(text, tmp_path / f"q{factor:g}.urdf"))), allow_trivial=True)
         mats = [sym.rep_E3.matrix(g) for g in range(len(sym.group))]
         assert len(mats) == 2 and all(np.allclose(R @ I @ R.T, I) for R in mats), (factor, sym.group)
+
+
+# --- masses so small that the squared momenta underflow (1e-200 kg in all) made every dynamics residual 0/0 -> 0:
+# reversing the joints with flipped signs "verified" with residual 0 and identify accepted whatever matched the tree.
+def test_masses_whose_dynamics_underflow_are_refused_at_load(tmp_path, capsys):
+    from morphsym.robots import load_robot, synthetic
+    from morphsym.robots.robot import URDFError
+
+    path = synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-200), tmp_path / "r.urdf")
+    with pytest.raises(URDFError, match="weigh 7.43e-200 kg in all"):
+        load_robot(str(path))
+    rc, line = _cli(["identify", path], capsys)
+    assert rc == 2 and line.startswith("morphsym: error:") and "below 1e-100 kg" in line
+    load_robot(str(synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-90), tmp_path / "ok.urdf")))

@@ -67,6 +67,9 @@ def _check_masses(model, robot_name: str, source: str) -> None:
     if not moving or not np.isfinite(moving).all() or sum(moving) <= 0.0:
         raise URDFError(f"{robot_name} ({source}): every moving link has zero mass, so the centroidal momentum and "
                         "mass matrix that verify a symmetry are zero; give the links their <mass> and <inertia>")
+    if sum(moving) < 1e-100:  # squared momenta underflow float64: every residual would be 0/0 -> 0, vacuous
+        raise URDFError(f"{robot_name} ({source}): the moving links weigh {sum(moving):.3g} kg in all, too little "
+                        "for the float64 dynamics that verify a symmetry (below 1e-100 kg); give the masses in kg")
 
 
 def _capture_c_stderr(fn):
