@@ -7,6 +7,7 @@ test). CLI cases assert exit status 2 and a one-line ``morphsym: error: ...`` (n
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 
@@ -192,3 +193,36 @@ def test_masses_whose_dynamics_underflow_are_refused_at_load(tmp_path, capsys):
     rc, line = _cli(["identify", path], capsys)
     assert rc == 2 and line.startswith("morphsym: error:") and "below 1e-100 kg" in line
     load_robot(str(synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-90), tmp_path / "ok.urdf")))
+
+
+# --- `morphsym identify ROBOT --json 2>&-` (stderr closed, as under some daemons): sys.stderr is None, so the
+# robot loader's `sys.stderr.flush()` raised AttributeError; the JSON never came and the exit status was 1.
+def test_a_closed_stderr_does_not_lose_the_output(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from morphsym.robots import synthetic
+
+    path = synthetic.write(synthetic.quadruped(), tmp_path / "q.urdf")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    out = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path), "--json"], env=env,
+                         stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, timeout=120,
+                         preexec_fn=lambda: os.close(2))
+    assert out.returncode == 0 and json.loads(out.stdout)["order"] == 4
+
+
+# --- identify(progress=lambda: ...) (a callable taking no message) raised TypeError from deep inside, after the
+# reference screening had run; now a ValueError naming it before any work. Callables of one argument still work.
+def test_progress_callable_of_another_arity_is_refused_before_any_work(tmp_path, monkeypatch):
+    from morphsym.robots import identification, identify, load_robot, synthetic
+
+    robot = load_robot(str(synthetic.write(synthetic.biped(), tmp_path / "b.urdf")))
+    monkeypatch.setattr(identification, "_identify", lambda *a, **k: pytest.fail("work started"))
+    for bad in (lambda: None, lambda a, b: None):
+        with pytest.raises(ValueError, match="progress must take one argument"):
+            identify(robot, progress=bad)
+    monkeypatch.undo()
+    messages: list[str] = []
+    assert len(identify(robot, progress=messages.append).group) == 2 and messages
+    assert len(identify(robot, progress=lambda m, *rest, sep=" ": None).group) == 2

@@ -63,7 +63,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _reopen_closed_std_streams() -> None:
+    """Put /dev/null on a closed stdin/stdout/stderr (``2>&-``): the next file opened would take that descriptor
+    (C libraries' messages landing in it), and ``sys.stderr`` is None then (``sys.stderr.flush()`` failed)."""
+    import os
+
+    for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            got = os.open(os.devnull, os.O_RDWR)  # the lowest free descriptor: this one
+            if got != fd:
+                os.close(got)
+                continue
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(fd, mode, closefd=False))
+
+
 def main(argv: list[str] | None = None) -> int:
+    _reopen_closed_std_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

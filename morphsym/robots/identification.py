@@ -538,6 +538,15 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     """
     if progress is not None and not callable(progress):
         raise ValueError(f"progress must be None or a callable taking a message, got {type(progress).__name__}")
+    try:  # a callable of another arity failed with a TypeError once the identification was under way
+        import inspect
+
+        if progress is not None:
+            inspect.signature(progress).bind("message")
+    except TypeError:
+        raise ValueError(f"progress must take one argument (the message), got {progress!r}") from None
+    except ValueError:  # no signature to inspect (some builtins): called as is
+        pass
     token = _PROGRESS.set(progress)
     try:
         return _identify(robot, threshold=threshold, subgroup=subgroup, q0=q0, n_samples=n_samples, seed=seed,
