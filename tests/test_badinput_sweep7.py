@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import warnings
 
 import numpy as np
@@ -226,3 +227,63 @@ def test_progress_callable_of_another_arity_is_refused_before_any_work(tmp_path,
     messages: list[str] = []
     assert len(identify(robot, progress=messages.append).group) == 2 and messages
     assert len(identify(robot, progress=lambda m, *rest, sep=" ": None).group) == 2
+
+
+# --- learning-rate tables and flags. Before: a rate of 1e300 (in --lr-from, --lr or --lr-range) passed every check
+# and torch's Adam step died with "RuntimeError: value cannot be converted to type float without overflow"; a field
+# over csv's 128 kB limit raised _csv.Error (no ValueError: a traceback); a CoM table key of another form ("solo")
+# raised IndexError in apply_lrs; --lr-cnn with --lr-from / --lr-search was silently replaced by the table's rate.
+def test_learning_rates_beyond_any_use_are_refused_everywhere(tmp_path):
+    from morphsym.experiments.com.train import RunConfig
+    from morphsym.experiments.common import TrainConfig
+    from morphsym.experiments.contact.train import ContactRunConfig
+    from morphsym.experiments.lr_search import MAX_LR, LrTableError, lr_grid, parse_lr_range, read_lr_table
+
+    table = tmp_path / "lr_search.csv"
+    table.write_text("key,lr,val_loss,chosen\necnn,1e300,0.5,1\n")
+    with pytest.raises(LrTableError, match=r"line 2: lr 1e\+300 must be a finite number > 0 \(at most 1000\)"):
+        read_lr_table(table)
+    for make in (lambda: lr_grid(3, 1e-3, 1e300), lambda: parse_lr_range("1e-3,1e300"),
+                 lambda: RunConfig(lr=1e300), lambda: TrainConfig(lr=1e300),
+                 lambda: ContactRunConfig(models=["ecnn"], lr={"ecnn": 1e300})):
+        with pytest.raises(ValueError, match="1000"):
+            make()
+    assert lr_grid(2, 1e-3, MAX_LR)[-1] == MAX_LR and RunConfig(lr=MAX_LR).lr == MAX_LR
+
+
+def test_a_csv_field_over_the_csv_limit_is_a_table_error(tmp_path):
+    from morphsym.experiments.lr_search import LrTableError, read_lr_table
+
+    table = tmp_path / "lr_search.csv"
+    table.write_text("key,lr,chosen\necnn,0.001,1," + "x" * 200_000 + "\n")
+    with pytest.raises(LrTableError, match="line 2: not a CSV"):
+        read_lr_table(table)
+
+
+def test_com_table_keys_of_another_form_are_no_rate_not_an_index_error(tmp_path):
+    from morphsym.experiments.com.lr import apply_lrs, lr_key
+    from morphsym.experiments.com.train import RunConfig
+    from morphsym.experiments.lr_search import LrTableError
+
+    cfg = RunConfig(robot="solo", group="K4", model="mlp", hidden=8)
+    for table in ({"solo": 1e-3}, {"cnn": 1e-3, "solo/K4": 2e-3}):
+        with pytest.raises(LrTableError, match=f"no rate for {lr_key(cfg)}"):
+            apply_lrs([cfg], table)
+    (done,) = apply_lrs([cfg], {"solo": 1e-3, "solo/C2/mlp/h64": 2e-3})  # the one rate of solo's mlp
+    assert done.lr == 2e-3
+
+
+@pytest.mark.parametrize("extra,match", [
+    (["--lr-cnn", "0.01", "--lr-from", "TABLE"], "--lr-cnn and --lr-from .* both set the rate of cnn"),
+    (["--lr-ecnn", "0.01", "--lr-from", "TABLE"], "--lr-ecnn and --lr-from .* both set the rate of ecnn"),
+    (["--lr-cnn", "0.01", "--lr-search"], "--lr-cnn fixes the rate of cnn-aug, which --lr-search searches"),
+])
+def test_an_explicit_contact_rate_is_never_silently_replaced(extra, match, tmp_path, capsys, monkeypatch):
+    import morphsym.experiments.contact.sim as sim
+
+    monkeypatch.setattr(sim, "generate_sim_dataset", lambda *a, **k: pytest.fail("the simulation started"))
+    table = tmp_path / "lr_search.csv"
+    table.write_text("key,lr,val_loss,chosen\ncnn,0.001,0.5,1\necnn,0.002,0.4,1\n")
+    argv = ["experiment", "contact", "--sim", "--quick", "--no-progress", "--out", tmp_path / "out"]
+    rc, line = _cli(argv + [table if a == "TABLE" else a for a in extra], capsys)
+    assert rc == 2 and line.startswith("morphsym: error:") and re.search(match, line), line

@@ -135,6 +135,12 @@ def run(args) -> int:
     unknown = [m for m in search_models if m not in MODELS]
     if args.lr_search and (unknown or not search_models):
         raise ValueError(f"--lr-search-models: unknown {unknown or search_models}; choose from {', '.join(MODELS)}")
+    # a rate given by --lr-cnn / --lr-ecnn was silently replaced by the searched or --lr-from one
+    fixed = {m: f"--{flag.replace('_', '-')}" for flag, ms in (("lr_cnn", ("cnn", "cnn-aug")), ("lr_ecnn", ("ecnn",)))
+             if getattr(args, flag) is not None for m in ms}
+    clash = [m for m in search_models if m in fixed] if args.lr_search else []
+    if clash:
+        raise ValueError(f"{fixed[clash[0]]} fixes the rate of {clash[0]}, which --lr-search searches; drop one")
     # the whole setting is checked (ContactRunConfig), the folders made and the --lr-from table read before the
     # simulation runs (a FIFO at --out failed only after it)
     lr_cnn = args.lr_cnn if args.lr_cnn is not None else quick.get("lr_cnn", FULL["lr_cnn"])
@@ -147,6 +153,10 @@ def run(args) -> int:
         unknown = [k for k in table if k not in lr]
         if unknown:
             raise LrTableError(f"{args.lr_from} is not a contact lr_search.csv (keys {unknown} are no contact model)")
+        clash = [m for m in table if m in fixed]
+        if clash:
+            raise ValueError(f"{fixed[clash[0]]} and --lr-from {args.lr_from} both set the rate of {clash[0]}; "
+                             "drop one")
         lr.update(table)
     cfg = ContactRunConfig(
         models=models, seeds=list(range(seeds)),

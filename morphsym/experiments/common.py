@@ -233,7 +233,9 @@ class TrainConfig:
         self.lr_patience = check_int("lr_patience", self.lr_patience, allow_none=True)
         for name in ("batch_size", "max_epochs", "eval_batch_size", "patience"):
             setattr(self, name, check_int(name, getattr(self, name)))
-        self.lr = check_number("lr (learning rate)", self.lr)
+        from .lr_search import MAX_LR
+
+        self.lr = check_number("lr (learning rate)", self.lr, high=MAX_LR)
         self.min_delta = check_number("min_delta", self.min_delta, low_open=False)
         self.weight_decay = check_number("weight_decay", self.weight_decay, low_open=False)
 

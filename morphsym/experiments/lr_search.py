@@ -16,12 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PAPER_GRID_SIZE", "lr_grid", "parse_lr_range", "choose", "write_lr_table", "read_lr_table",
+__all__ = ["PAPER_GRID_SIZE", "MAX_LR", "lr_grid", "parse_lr_range", "choose", "write_lr_table", "read_lr_table",
            "LR_COLUMNS", "LrTableError"]
 
 #: the paper's grid: 20 log-spaced learning rates (its range is not stated; each experiment sets a default)
 PAPER_GRID_SIZE = 20
 LR_COLUMNS = ["key", "lr", "val_loss", "chosen", "epochs", "stopped"]
+#: the largest learning rate accepted anywhere: Adam moves each weight by about lr per step, so a larger rate is no
+#: rate (from about 3e38 on, torch's Adam step fails with a RuntimeError instead of training)
+MAX_LR = 1e3
 
 
 class LrTableError(ValueError):
@@ -36,8 +39,8 @@ def lr_grid(size: int = PAPER_GRID_SIZE, low: float = 1e-5, high: float = 1e-1) 
     if size > 1000:
         raise ValueError(f"--lr-grid {size} is too many trials (at most 1000)")
     low, high = float(low), float(high)
-    if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
-        raise ValueError(f"--lr-range must be two finite rates 0 < LOW <= HIGH, got {low:g},{high:g}")
+    if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high <= MAX_LR):
+        raise ValueError(f"--lr-range must be two finite rates 0 < LOW <= HIGH <= {MAX_LR:g}, got {low:g},{high:g}")
     if size == 1:
         return [low]
     return [float(v) for v in np.geomspace(low, high, size)]
@@ -92,19 +95,23 @@ def read_lr_table(path: str | Path) -> dict[str, float]:
     path = Path(path)
     text = read_regular_text(path, max_bytes=16 * 1024 ** 2, what="learning-rate table")
     reader = csv.DictReader(io.StringIO(text))
+    try:  # a field over csv's 128 kB limit raised _csv.Error, no ValueError
+        fieldnames, rows = reader.fieldnames, list(reader)
+    except csv.Error as exc:
+        raise LrTableError(f"{path}, line {reader.line_num + 1}: not a CSV ({exc})") from None
     need = {"key", "lr", "chosen"}
-    if reader.fieldnames is None or not need <= set(reader.fieldnames):
+    if fieldnames is None or not need <= set(fieldnames):
         raise LrTableError(f"{path}: not an lr_search.csv (needs columns {', '.join(sorted(need))})")
     out: dict[str, float] = {}
-    for n, row in enumerate(reader, start=2):
+    for n, row in enumerate(rows, start=2):
         if str(row.get("chosen", "")).strip() not in ("1", "True", "true"):
             continue
         try:
             lr = float(row["lr"])
         except (TypeError, ValueError):
             raise LrTableError(f"{path}, line {n}: lr {row.get('lr')!r} is not a number") from None
-        if not (math.isfinite(lr) and lr > 0):
-            raise LrTableError(f"{path}, line {n}: lr {lr!r} must be a finite number > 0")
+        if not (math.isfinite(lr) and 0 < lr <= MAX_LR):
+            raise LrTableError(f"{path}, line {n}: lr {lr!r} must be a finite number > 0 (at most {MAX_LR:g})")
         key = str(row["key"])
         if key in out and out[key] != lr:
             raise LrTableError(f"{path}: two chosen rates for {key} ({out[key]:g} and {lr:g})")

@@ -118,7 +118,8 @@ def apply_lrs(configs: Sequence[RunConfig], table: Mapping[str, float], source: 
             out.append(replace(c, lr=float(table[key])))
             continue
         robot, _, model, _ = key.split("/")
-        same = {v for k, v in table.items() if k.split("/")[0] == robot and k.split("/")[2] == model}
+        same = {v for k, v in table.items()  # a key of another form ("solo", "cnn") is no rate of this variant
+                if len(k.split("/")) == 4 and k.split("/")[0] == robot and k.split("/")[2] == model}
         if len(same) != 1:
             why = "no rate" if not same else f"{len(same)} different rates (for other groups / widths)"
             raise LrTableError(f"{source} has {why} for {key}; run --lr-search for it")

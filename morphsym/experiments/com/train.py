@@ -88,8 +88,10 @@ class RunConfig:
             raise ValueError(f"unknown augmentation {self.aug!r}; choose from {', '.join(AUG_MODES)}")
         if self.model != "mlp-aug" and self.aug != "random":
             object.__setattr__(self, "aug", "random")  # only mlp-aug augments: one identity for the others
-        if self.lr is not None and not (math.isfinite(float(self.lr)) and float(self.lr) > 0):
-            raise ValueError(f"learning rate must be a finite number > 0, got {self.lr}")
+        from ..lr_search import MAX_LR
+
+        if self.lr is not None and not (math.isfinite(float(self.lr)) and 0 < float(self.lr) <= MAX_LR):
+            raise ValueError(f"learning rate must be a finite number > 0 (at most {MAX_LR:g}), got {self.lr}")
         if self.model not in MODELS:
             raise ValueError(f"unknown model {self.model!r}; choose from {', '.join(MODELS)}")
         if not 0.0 < float(self.fraction) <= 1.0:

@@ -37,6 +37,7 @@ from ..common import (
     plateau_patience,
     seed_everything,
 )
+from ..lr_search import MAX_LR
 from .loader import ContactSplits, WindowDataset
 from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
 from .models import MODEL_NAMES, build_model
@@ -90,7 +91,7 @@ class ContactRunConfig:
         missing = [m for m in self.models if m not in self.lr]
         if missing:
             raise ValueError(f"lr has no learning rate for {missing}")
-        self.lr = {k: check_number(f"lr[{k!r}]", v) for k, v in self.lr.items()}
+        self.lr = {k: check_number(f"lr[{k!r}]", v, high=MAX_LR) for k, v in self.lr.items()}
 
 
 def _listed(name: str, values) -> list:
