@@ -287,3 +287,35 @@ def test_an_explicit_contact_rate_is_never_silently_replaced(extra, match, tmp_p
     argv = ["experiment", "contact", "--sim", "--quick", "--no-progress", "--out", tmp_path / "out"]
     rc, line = _cli(argv + [table if a == "TABLE" else a for a in extra], capsys)
     assert rc == 2 and line.startswith("morphsym: error:") and re.search(match, line), line
+
+
+# --- results folders: a kept contact run counted as whatever its file name said. A copy of cnn-s0-f1.json saved as
+# cnn-s1-f1.json made `--seeds 2` report two seeds that were one (results.csv had seed 0 twice); a confusion
+# matrix of shape (1,) was broadcast into every cell of the summed confusion.npz; a metric "abc" or NaN reached
+# the tables and plots.
+def _contact_run(model="cnn", seed=0, fraction=1.0, **edit):
+    from morphsym.experiments.contact.metrics import METRIC_COLUMNS, NUM_STATES
+
+    result = {"model": model, "seed": seed, "fraction": fraction, **{k: 0.5 for k in METRIC_COLUMNS}}
+    obj = {"result": result, "setting": {"epochs": 1}, "confusion": np.eye(NUM_STATES, dtype=int).tolist()}
+    for k, v in edit.items():
+        (obj if k == "confusion" else result)[k] = v
+    return obj
+
+
+@pytest.mark.parametrize("name,edit,match", [
+    ("cnn-s1-f1", {}, "its result is run cnn-s0-f1, not cnn-s1-f1"),
+    ("cnn-s0-f1", {"confusion": [5]}, r"not 16 x 16 counts >= 0 \(shape \(1,\)\)"),
+    ("cnn-s0-f1", {"confusion": (-np.eye(16, dtype=int)).tolist()}, "counts >= 0"),
+    ("cnn-s0-f1", {"acc": "abc"}, "its acc is 'abc', not a finite number"),
+    ("cnn-s0-f1", {"mean_f1": math.nan}, "its mean_f1 is nan"),
+    ("cnn-s0-f1", {"gap_front": True}, "its gap_front is True"),
+])
+def test_a_kept_contact_run_must_be_the_run_its_file_names(name, edit, match, tmp_path):
+    from morphsym.experiments.contact.train import _read_contact_runs
+
+    (tmp_path / "cnn-s0-f1.json").write_text(json.dumps(_contact_run()))
+    assert list(_read_contact_runs(tmp_path)) == ["cnn-s0-f1"]
+    (tmp_path / f"{name}.json").write_text(json.dumps(_contact_run(**edit)))
+    with pytest.raises(ValueError, match=rf"malformed run file .*{name}\.json .*{match}"):
+        _read_contact_runs(tmp_path)

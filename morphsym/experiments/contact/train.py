@@ -39,7 +39,7 @@ from ..common import (
 )
 from ..lr_search import MAX_LR
 from .loader import ContactSplits, WindowDataset
-from .metrics import METRIC_COLUMNS, confusion_matrix, contact_metrics
+from .metrics import METRIC_COLUMNS, NUM_STATES, confusion_matrix, contact_metrics
 from .models import MODEL_NAMES, build_model
 from .symmetry import ContactSymmetry
 
@@ -231,6 +231,21 @@ def _stored_setting(setting: dict) -> dict:
     return {"lr_schedule": "constant", **setting}
 
 
+def _check_kept_run(stem: str, result: dict, confusion: np.ndarray) -> None:
+    """A kept run counts as the run its file names: a copied file (cnn-s1 holding seed 0's result) made one seed
+    count twice, and a confusion matrix of another shape was broadcast into the summed one."""
+    name = run_name(result["model"], result["seed"], result["fraction"])
+    if name != stem:
+        raise ValueError(f"its result is run {name}, not {stem} (a copied or renamed file?)")
+    if confusion.shape != (NUM_STATES, NUM_STATES) or (confusion < 0).any():
+        raise ValueError(f"its confusion matrix is not {NUM_STATES} x {NUM_STATES} counts >= 0 (shape "
+                         f"{confusion.shape})")
+    bad = [k for k in METRIC_COLUMNS if isinstance(result.get(k), bool) or not isinstance(result.get(k), (int, float))
+           or not math.isfinite(result[k])]
+    if bad:
+        raise ValueError(f"its {bad[0]} is {result.get(bad[0])!r}, not a finite number")
+
+
 def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
     runs = {}
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
@@ -239,6 +254,7 @@ def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
             runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])),
                             "result": {"lr_schedule": "constant", **dict(obj["result"])},
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
+            _check_kept_run(p.stem, runs[p.stem]["result"], runs[p.stem]["confusion"])
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "
                              "it") from None
