@@ -26,7 +26,7 @@ import numpy as np
 __all__ = ["FileInputError", "FigureSizeError", "WriteTargetError", "FileWriteError", "NonFiniteDataError",
            "read_regular_file",
            "read_regular_text", "atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "save_npz",
-           "load_npz", "save_figure", "current_umask"]
+           "load_npz", "save_figure", "current_umask", "check_write_targets"]
 
 
 class FileInputError(ValueError):
@@ -128,6 +128,13 @@ def _existing_regular_mode(path: Path) -> int | None:
         raise WriteTargetError(f"refusing to write {path}: it is {_kind(st.st_mode)}; "
                                "only a regular file is replaced (or a new one created)")
     return stat.S_IMODE(st.st_mode)
+
+
+def check_write_targets(*paths: str | os.PathLike) -> None:
+    """Refuse now (:class:`WriteTargetError`) the paths a later write would refuse: those that exist and are not
+    regular files. For commands that write their summaries only after hours of work."""
+    for p in paths:
+        _existing_regular_mode(Path(p))
 
 
 def current_umask() -> int:

@@ -319,3 +319,39 @@ def test_a_kept_contact_run_must_be_the_run_its_file_names(name, edit, match, tm
     (tmp_path / f"{name}.json").write_text(json.dumps(_contact_run(**edit)))
     with pytest.raises(ValueError, match=rf"malformed run file .*{name}\.json .*{match}"):
         _read_contact_runs(tmp_path)
+
+
+# --- a FIFO (or a folder) where a summary file goes was refused (never blocking) only when the summary was first
+# written: after the simulation and the first trained run (contact), after the dataset and the first run (CoM).
+@pytest.mark.parametrize("name", ["results.csv", "lr_search.csv", "confusion_cnn.png"])
+def test_contact_summary_target_that_is_no_file_fails_before_the_simulation(name, tmp_path, capsys, monkeypatch):
+    import os
+
+    import morphsym.experiments.contact.sim as sim
+
+    monkeypatch.setattr(sim, "generate_sim_dataset", lambda *a, **k: pytest.fail("the simulation started"))
+    (tmp_path / "out").mkdir()
+    os.mkfifo(tmp_path / "out" / name)
+    rc, line = _cli(["experiment", "contact", "--sim", "--quick", "--no-progress", "--models", "cnn", "--out",
+                     tmp_path / "out"], capsys)
+    assert rc == 2 and line == (f"morphsym: error: refusing to write {tmp_path / 'out' / name}: it is a FIFO; only a "
+                                "regular file is replaced (or a new one created)")
+
+
+@pytest.mark.parametrize("make", ["fifo", "dir"])
+def test_com_summary_target_that_is_no_file_fails_before_the_dataset(make, tmp_path, capsys, monkeypatch):
+    import os
+
+    import morphsym.experiments.com.sweep as sweep
+
+    monkeypatch.setattr(sweep, "load_dataset", lambda *a, **k: pytest.fail("the dataset was built"))
+    (tmp_path / "out").mkdir()
+    if make == "fifo":
+        os.mkfifo(tmp_path / "out" / "results.csv")
+    else:
+        (tmp_path / "out" / "results.csv").mkdir()
+    rc, line = _cli(["experiment", "com", "--quick", "--no-progress", "--samples", "300", "--models", "mlp",
+                     "--out", tmp_path / "out", "--cache", tmp_path / "cache"], capsys)
+    assert rc == 2 and f"refusing to write {tmp_path / 'out' / 'results.csv'}: it is a" in line, line
+    with pytest.raises(ValueError, match="it is a"):  # the API refuses as early
+        sweep.run_sweep([sweep.RunConfig(samples=300, max_epochs=1)], tmp_path / "out", progress=False)

@@ -192,6 +192,9 @@ def _prepare_folders(args, out) -> None:
     if args.cache is not None:
         check_out_dir(args.cache, "--cache")
     check_out_dir(out)
+    from morphsym.experiments.com.sweep import check_summary_targets
+
+    check_summary_targets(out)  # before the dataset and the learning-rate search
 
 
 def _learning_rates(args, cfgs, out, grid):

@@ -170,6 +170,9 @@ def run(args) -> int:
     from .args import check_out_dir
 
     check_out_dir(args.out)
+    from morphsym.experiments.contact.train import check_summary_targets
+
+    check_summary_targets(args.out, models)
     if args.sim and args.data_dir is not None:
         check_out_dir(args.data_dir, "--data-dir")
     if not args.sim and args.sim_controller is not None:

@@ -242,6 +242,14 @@ def _mkdir(folder: Path) -> None:
         raise NotADirectoryError(f"{folder} exists and is not a directory")
 
 
+def check_summary_targets(out: str | Path) -> None:
+    """Refuse now the summary files under ``out`` that exist and are not regular files (a FIFO at results.csv was
+    refused only once the first run had trained)."""
+    from ...io import check_write_targets
+
+    check_write_targets(*(Path(out) / n for n in ("results.csv", "sample_efficiency.png", "lr_search.csv")))
+
+
 def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_address: str | None = None,
               progress: bool = True, plot: bool = True, title: str | None = None,
               runs_dir: str | Path | None = None, lines: bool | None = None) -> list[dict]:
@@ -255,6 +263,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     """
     out = Path(out)
     check_jobs(jobs, ray_address)
+    check_summary_targets(out)
     shared = runs_dir is not None
     runs_dir = Path(runs_dir) if shared else out / "runs"
     configs = _resolve_model_hashes(configs)

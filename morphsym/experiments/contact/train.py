@@ -231,6 +231,17 @@ def _stored_setting(setting: dict) -> dict:
     return {"lr_schedule": "constant", **setting}
 
 
+def check_summary_targets(out_dir: str | Path, models: Sequence[str]) -> None:
+    """Refuse now the summary files of :func:`run_experiment` / :func:`run_lr_search` under ``out_dir`` that exist
+    and are not regular files (a FIFO at results.csv was refused only once the first run had trained)."""
+    from ...io import check_write_targets
+
+    out = Path(out_dir)
+    check_write_targets(*(out / n for n in ("results.csv", "confusion.npz", "config.json", "lr_search.csv",
+                                           "metrics_bars.png", "sample_efficiency.png")),
+                        *(out / f"confusion_{m}.png" for m in models))
+
+
 def _check_kept_run(stem: str, result: dict, confusion: np.ndarray) -> None:
     """A kept run counts as the run its file names: a copied file (cnn-s1 holding seed 0's result) made one seed
     count twice, and a confusion matrix of another shape was broadcast into the summed one."""
@@ -270,6 +281,7 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
 
     out = Path(out_dir)
     runs_dir = out / "runs"
+    check_summary_targets(out, cfg.models)
     try:
         runs_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
