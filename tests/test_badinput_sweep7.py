@@ -355,3 +355,24 @@ def test_com_summary_target_that_is_no_file_fails_before_the_dataset(make, tmp_p
     assert rc == 2 and f"refusing to write {tmp_path / 'out' / 'results.csv'}: it is a" in line, line
     with pytest.raises(ValueError, match="it is a"):  # the API refuses as early
         sweep.run_sweep([sweep.RunConfig(samples=300, max_epochs=1)], tmp_path / "out", progress=False)
+
+
+# --- a kept CoM run whose test_mse is null or a list raised TypeError (a traceback) in the summary table, "abc" an
+# error naming no file, `true` was averaged as 1; a missing test_mse named no file either. NaN / inf stay results.
+@pytest.mark.parametrize("value,match", [(None, "its test_mse is None, not a number"), ([1.0], r"is \[1.0\]"),
+                                         ("abc", "is 'abc'"), (True, "is True"), ("MISSING", "has no 'test_mse'")])
+def test_a_kept_com_run_with_a_test_mse_that_is_no_number_names_its_file(value, match, tmp_path):
+    from morphsym.experiments.com.sweep import write_summary
+
+    result = {"model": "mlp", "group": "K4", "hidden": 8, "n_train": 10, "fraction": 1.0, "seed": 0,
+              "test_mse": value}
+    if value == "MISSING":
+        del result["test_mse"]
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "solo-K4-mlp-h8-f1-s0.json").write_text(json.dumps({"config": {}, "result": result}))
+    with pytest.raises(ValueError, match=rf"malformed run file .*solo-K4-mlp-h8-f1-s0\.json .*{match}"):
+        write_summary([], tmp_path / "out", tmp_path / "runs", plot=False)
+    for ok in (math.nan, math.inf, 0.5):  # a diverged run is a result
+        result["test_mse"] = ok
+        (tmp_path / "runs" / "solo-K4-mlp-h8-f1-s0.json").write_text(json.dumps({"config": {}, "result": result}))
+        write_summary([], tmp_path / "out", tmp_path / "runs", plot=False)

@@ -97,6 +97,18 @@ def _key(d: dict) -> str:
     return json.dumps(d, sort_keys=True)
 
 
+def _check_result(result: dict) -> None:
+    """The result fields the summaries read are there, the errors numbers (NaN / inf: a diverged run, kept); a
+    null test_mse raised TypeError in the table, ``true`` was averaged as 1."""
+    missing = [k for k in ("model", "group", "hidden", "n_train", "test_mse") if k not in result]
+    if missing:
+        raise ValueError(f"its result has no {missing[0]!r}")
+    bad = [k for k in ("test_mse", "val_mse") if k in result and (isinstance(result[k], bool)
+                                                                  or not isinstance(result[k], (int, float)))]
+    if bad:
+        raise ValueError(f"its {bad[0]} is {result[bad[0]]!r}, not a number")
+
+
 def _read_runs(runs_dir: Path) -> dict[str, dict]:
     """``{file stem: {"config", "result"}}`` of every run file in ``runs_dir``; malformed files are refused."""
     runs = {}
@@ -106,6 +118,7 @@ def _read_runs(runs_dir: Path) -> dict[str, dict]:
             # a run written before lr_schedule existed trained at a constant rate
             runs[p.stem] = {"config": dict(obj["config"]), "result": {"lr_schedule": "constant", **obj["result"]},
                             "path": p}
+            _check_result(runs[p.stem]["result"])
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed run file {p} ({type(exc).__name__}: {exc}); move it away or delete "
                              "it") from None
