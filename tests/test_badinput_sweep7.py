@@ -376,3 +376,62 @@ def test_a_kept_com_run_with_a_test_mse_that_is_no_number_names_its_file(value, 
         result["test_mse"] = ok
         (tmp_path / "runs" / "solo-K4-mlp-h8-f1-s0.json").write_text(json.dumps({"config": {}, "result": result}))
         write_summary([], tmp_path / "out", tmp_path / "runs", plot=False)
+
+
+# --- export with a wrong example: a width, dtype or device other than the model's, a list or an unbatched tensor
+# failed inside torch.jit.trace / torch.onnx.export with a RuntimeError (no ValueError: a traceback).
+def _export_models():
+    import torch
+
+    from morphsym.experiments.contact.models import ContactECNN
+    from morphsym.groups import klein4
+    from morphsym.nn import EMLP, IsotypicEMLP
+    from morphsym.reps import regular
+
+    R = regular(klein4())
+    torch.manual_seed(0)
+    return {"emlp": (EMLP(R, R, 2, 1), 4, False), "isotypic": (IsotypicEMLP(R, R, 2, 1), 4, False),
+            "ecnn": (ContactECNN(R * 2, R, window=8, channels=(4, 4, 8, 8), fc=(8, 4)).eval(), 8, True)}
+
+
+@pytest.mark.parametrize("kind", ["emlp", "isotypic", "ecnn"])
+@pytest.mark.parametrize("case,match", [
+    ("wide", "has 5 input features|has 9 input features"), ("f64", "torch.float64 on cpu, the model's parameters "
+                                                                   "torch.float32"),
+    ("unbatched", "batched torch.Tensor"), ("empty", r"batch >= 1.*got shape \(0,"), ("list", "got list"),
+])
+def test_export_refuses_an_example_the_model_cannot_take(kind, case, match, tmp_path):
+    import torch
+
+    from morphsym.nn.export import ExportError, export_onnx, export_torchscript
+
+    model, dim, conv = _export_models()[kind]
+    shape = (2, dim, 8) if conv else (2, dim)
+    x = {"wide": torch.randn(*((2, dim + 1, 8) if conv else (2, dim + 1))),
+         "f64": torch.randn(*shape, dtype=torch.float64), "unbatched": torch.randn(dim),
+         "empty": torch.randn(0, *shape[1:]), "list": torch.randn(*shape).tolist()}[case]
+    for export in (export_torchscript, export_onnx):
+        with pytest.raises(ExportError, match=match):
+            export(model, tmp_path / "m.out", example=x)
+        assert not (tmp_path / "m.out").exists()
+    assert export_torchscript(model, tmp_path / "ok.pt", example=torch.randn(*shape)) < 1e-5
+
+
+# --- IsotypicLinear / IsotypicEMLP on an empty batch: "cannot reshape tensor of 0 elements into shape [0, -1]"
+# (RuntimeError); EMLP and EquivariantLinear return the empty output.
+@pytest.mark.parametrize("group", ["K4", "C3", "D4"])  # real, complex-type and 2-d irreps
+def test_isotypic_layers_take_an_empty_batch(group):
+    import torch
+
+    from morphsym.groups import cyclic, dihedral, klein4
+    from morphsym.nn import IsotypicEMLP
+    from morphsym.nn.isotypic import IsotypicLinear
+    from morphsym.reps import direct_sum, regular, trivial
+
+    G = {"K4": klein4, "C3": lambda: cyclic(3), "D4": lambda: dihedral(4)}[group]()
+    R = regular(G)
+    for m in (IsotypicEMLP(direct_sum(R, trivial(G)), R, 2, 1), IsotypicLinear(R, direct_sum(R, R))):
+        x = torch.randn(3, m.in_rep.dim)
+        for empty in (torch.randn(0, m.in_rep.dim), torch.randn(2, 0, m.in_rep.dim)):
+            assert m(empty).shape == empty.shape[:-1] + (m.out_rep.dim,)
+        torch.testing.assert_close(m(torch.cat([x, x[:0]])), m(x))

@@ -304,6 +304,30 @@ def example_input(model: nn.Module, batch: int = 2) -> torch.Tensor:
     return torch.randn(batch, dim, device=p.device, dtype=p.dtype)
 
 
+def _check_example(model: nn.Module, x) -> torch.Tensor:
+    """``x`` as an export example: a float tensor with a batch axis of at least one sample, the model's dtype and
+    device and its input width (on the last axis; on axis 1, of three, for a convolution). A wrong one failed deep
+    inside ``torch.jit.trace`` / ``torch.onnx.export`` with a RuntimeError."""
+    if not isinstance(x, torch.Tensor) or x.dim() < 2 or x.shape[0] < 1:
+        what = f"shape {tuple(x.shape)}" if isinstance(x, torch.Tensor) else type(x).__name__
+        raise ExportError(f"example must be a batched torch.Tensor (batch >= 1, features, ...), got {what}")
+    p = next(model.parameters(), None)
+    if p is not None and (x.dtype != p.dtype or x.device != p.device):
+        raise ExportError(f"example is {x.dtype} on {x.device}, the model's parameters {p.dtype} on {p.device}")
+    first = next((m for m in model.modules() if isinstance(m, (nn.Linear, nn.Conv1d, _EquivariantMap, IsotypicLinear))),
+                 None)
+    conv = isinstance(first, (nn.Conv1d, EquivariantConv1d))
+    dim = getattr(first, "in_features", getattr(first, "in_channels", None))
+    dim = model.in_rep.dim if hasattr(model, "in_rep") else dim
+    if conv and x.dim() != 3:
+        raise ExportError(f"example must be (batch, channels, time) for a convolutional model, got shape "
+                          f"{tuple(x.shape)}")
+    width = x.shape[1 if conv else -1]
+    if dim is not None and width != dim:
+        raise ExportError(f"example has {width} input features (shape {tuple(x.shape)}); the model takes {dim}")
+    return x
+
+
 def _check_close(name: str, got: np.ndarray, want: torch.Tensor, tol: float) -> float:
     want = want.detach().cpu().numpy()
     if got.shape != want.shape:
@@ -321,9 +345,7 @@ def export_onnx(model: nn.Module, path, example: torch.Tensor | None = None, *, 
     ``y``). With ``check``, run it in onnxruntime on a fresh batch and return the max |difference| to the model
     (raising :class:`ExportError` above ``tol`` times max(1, |y|))."""
     dense = to_dense(model).eval()
-    x = example_input(model) if example is None else example
-    if not isinstance(x, torch.Tensor) or x.dim() < 1:
-        raise ExportError("example must be a batched torch.Tensor")
+    x = example_input(model) if example is None else _check_example(model, example)
     try:
         import onnxscript  # noqa: F401 - needed by torch.onnx's exporter
     except ImportError:
@@ -375,10 +397,13 @@ def export_torchscript(model: nn.Module, path, example: torch.Tensor | None = No
     import warnings
 
     dense = to_dense(model).eval()
-    x = example_input(model) if example is None else example
+    x = example_input(model) if example is None else _check_example(model, example)
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", category=DeprecationWarning)
-        traced = torch.jit.trace(dense, (x,))
+        try:
+            traced = torch.jit.trace(dense, (x,))
+        except RuntimeError as exc:  # what no check above foresaw: one line, not torch's traceback
+            raise ExportError(f"torch.jit.trace failed: {str(exc).splitlines()[0] if str(exc) else exc!r}") from None
         buf = io.BytesIO()
         torch.jit.save(traced, buf)
     atomic_write_bytes(path, buf.getvalue())

@@ -94,7 +94,7 @@ class _Layout(ExactConstantsMixin, nn.Module):
                             if m > 1 else y)
             return self.from_iso_stacked(torch.cat(rows, 0) if len(rows) > 1 else rows[0])
         B = parts[0].shape[1]
-        z = torch.cat([y.transpose(0, 1).reshape(B, -1) for y in parts], 1)
+        z = torch.cat([y.transpose(0, 1).reshape(B, y.shape[0] * y.shape[2]) for y in parts], 1)  # B = 0: no -1
         return z @ self.Q.t()
 
 
@@ -131,7 +131,7 @@ def block_products(lin: _Layout, lout: _Layout, maps, irreps, h: torch.Tensor, b
             else:
                 E = endos[i].to(A.dtype)
                 M = torch.einsum("tij,tab->iajb", E, A).reshape(d * Kout, d * A.shape[2])
-                y = (x.transpose(0, 1).reshape(B, -1) @ M.t()).view(B, d, Kout).transpose(0, 1)
+                y = (x.transpose(0, 1).reshape(B, d * x.shape[2]) @ M.t()).view(B, d, Kout).transpose(0, 1)
         if bias is not None and irreps[i].is_trivial:
             y = y + bias
         outs.append(y)
