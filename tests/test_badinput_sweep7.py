@@ -435,3 +435,40 @@ def test_isotypic_layers_take_an_empty_batch(group):
         for empty in (torch.randn(0, m.in_rep.dim), torch.randn(2, 0, m.in_rep.dim)):
             assert m(empty).shape == empty.shape[:-1] + (m.out_rep.dim,)
         torch.testing.assert_close(m(torch.cat([x, x[:0]])), m(x))
+
+
+# --- state dict entries an equivariant model cannot take as they are: complex ones lost their imaginary part (a
+# warning), bool / integer ones loaded as 0/1 and integers, 1e300 in float64 loaded as inf in float32 (the NaN check
+# looked at the float64 values), numpy arrays / lists failed in torch's multi-line RuntimeError, meta tensors in
+# "Tensor.item() cannot be called on meta tensors".
+@pytest.mark.parametrize("case,match", [
+    ("complex", "is torch.complex64; this module's is torch.float32"), ("int", "is torch.int64"),
+    ("bool", "is torch.bool"), ("f64_overflow", "non-finite value.* once cast to torch.float32"),
+    ("numpy", "is a ndarray, not a tensor"), ("list", "is a list, not a tensor"), ("meta", "is on the meta device"),
+])
+@pytest.mark.parametrize("kind", ["emlp", "isotypic", "linear"])
+def test_state_dict_entries_that_would_load_with_loss_are_refused(kind, case, match):
+    import torch
+
+    from morphsym.groups import klein4
+    from morphsym.nn import EMLP, EquivariantLinear, IsotypicEMLP
+    from morphsym.nn.fingerprint import StateDictValueError
+    from morphsym.reps import regular
+
+    R = regular(klein4())
+    make = {"emlp": lambda: EMLP(R, R, 2, 1), "isotypic": lambda: IsotypicEMLP(R, R, 2, 1),
+            "linear": lambda: EquivariantLinear(R, R)}[kind]
+    torch.manual_seed(0)
+    sd = make().state_dict()
+    key = next(k for k, v in sd.items() if v.is_floating_point())
+    v = sd[key]
+    bad = {"complex": v.to(torch.complex64) + 1j, "int": (v * 10).to(torch.int64), "bool": v > 0,
+           "f64_overflow": torch.full_like(v, 1e300, dtype=torch.float64), "numpy": v.numpy(), "list": v.tolist(),
+           "meta": torch.empty_like(v, device="meta")}[case]
+    model = make()
+    before = {k: t.clone() for k, t in model.state_dict().items()}
+    with pytest.raises(StateDictValueError, match=rf"entry {key!r} {match}" if case != "f64_overflow" else match):
+        model.load_state_dict({**sd, key: bad})
+    assert all(torch.equal(before[k], t) for k, t in model.state_dict().items())  # nothing copied
+    model.load_state_dict({**sd, key: v.double()})  # float64 that fits float32 still loads
+    torch.testing.assert_close(model.state_dict()[key], v)

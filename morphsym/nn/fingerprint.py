@@ -152,13 +152,24 @@ def _check_state_dict(module, state_dict, strict: bool) -> None:
 
 
 def _check_finite(module, state_dict, prefix: str) -> None:
-    """Refuse NaN / inf in the state-dict entries of ``module``'s own parameters and buffers."""
+    """Refuse NaN / inf in the state-dict entries of ``module``'s own parameters and buffers, also once cast to the
+    entry's dtype (1e300 in float64 is inf in float32), and entries a float one cannot take without loss: complex
+    (torch dropped the imaginary part with a warning), bool or integer ones, no tensor, no values (meta)."""
     for name in (*module._parameters, *module._buffers):
-        value = state_dict.get(prefix + name)
-        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
-            bad = int((~torch.isfinite(value)).sum())
-            raise StateDictValueError(f"{type(module).__name__}: state dict entry {prefix + name!r} holds {bad} "
-                                      f"non-finite value(s) (NaN or inf) of {value.numel()}")
+        value, target = state_dict.get(prefix + name), getattr(module, name, None)
+        if value is None or not isinstance(target, torch.Tensor) or not target.is_floating_point():
+            continue
+        where = f"{type(module).__name__}: state dict entry {prefix + name!r}"
+        if not isinstance(value, torch.Tensor):
+            raise StateDictValueError(f"{where} is a {type(value).__name__}, not a tensor")
+        if not value.is_floating_point() or (value.is_meta and not target.is_meta):
+            what = "on the meta device (no values)" if value.is_meta else f"{value.dtype}"
+            raise StateDictValueError(f"{where} is {what}; this module's is {target.dtype}")
+        cast = value if value.dtype == target.dtype else value.to(target.dtype)
+        if not cast.is_meta and not bool(torch.isfinite(cast).all()):
+            bad = int((~torch.isfinite(cast)).sum())
+            how = "" if cast is value else f" once cast to {target.dtype}"
+            raise StateDictValueError(f"{where} holds {bad} non-finite value(s) (NaN or inf){how} of {value.numel()}")
 
 
 class FingerprintMixin(CheckedLoadMixin):
