@@ -472,3 +472,34 @@ def test_state_dict_entries_that_would_load_with_loss_are_refused(kind, case, ma
     assert all(torch.equal(before[k], t) for k, t in model.state_dict().items())  # nothing copied
     model.load_state_dict({**sd, key: v.double()})  # float64 that fits float32 still loads
     torch.testing.assert_close(model.state_dict()[key], v)
+
+
+# --- the robot size behind the position / CoM tolerances had a floor of 1 mm: in a robot of 50 um (the same URDF
+# with its lengths in other units) every joint matched every other, so quadruped(front_back=False) came out K4 (the
+# dynamics residual of the false mirror, 2e-5, is dominated by the symmetric linear momentum) and
+# radial(6, odd_leg=2) C1.
+def _shrunk_urdf(text: str, factor: float) -> str:
+    """Every length times ``factor`` (origins; inertias times factor^2): the same robot in other units."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    for el in root.iter("origin"):
+        el.set("xyz", " ".join(repr(float(v) * factor) for v in el.get("xyz").split()))
+    for el in root.iter("inertia"):
+        for k, v in el.attrib.items():
+            el.set(k, repr(float(v) * factor ** 2))
+    return ET.tostring(root, encoding="unicode")
+
+
+def test_a_robot_in_small_units_gets_the_group_of_the_same_robot_in_metres(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    for factor in (1.0, 1e-4):
+        robot = load_robot(str(synthetic.write(_shrunk_urdf(synthetic.quadruped(front_back=False), factor),
+                                               tmp_path / f"q{factor:g}.urdf")))
+        sym = identify(robot, allow_trivial=True)
+        mats = [sym.rep_E3.matrix(g) for g in range(len(sym.group))]  # {e, the sagittal mirror g_s}
+        assert len(mats) == 2 and any(np.allclose(M, np.diag([1.0, -1.0, 1.0])) for M in mats), (factor, sym.group)
+        text = _shrunk_urdf(synthetic.radial(6, odd_leg=2), factor)
+        robot = load_robot(str(synthetic.write(text, tmp_path / f"r{factor:g}.urdf")))
+        _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), 6, 2)

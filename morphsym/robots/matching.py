@@ -79,7 +79,8 @@ def reference_geometry(robot, q0: np.ndarray | None = None) -> Geometry:
     par = K.parents[ids]
     parent = np.where(par >= K.first, par - K.first, -1).astype(np.int64)
     base_j = 1 if robot.floating_base else 0
-    scale = float(max(np.abs(np.concatenate([pos, com])).max(), 1e-3))
+    # a floor of 1e-3 m made every joint of a 50 um robot (a URDF in other units) match every other
+    scale = float(max(np.abs(np.concatenate([pos, com])).max(), 1e-9))
     lo, hi = robot.position_limits
     return Geometry(pos, axis, K.prismatic[ids].copy(), robot.is_continuous.copy(), K.mass[ids].copy(), com,
                     inertia, parent, float(K.mass[base_j]), K.lever[base_j].copy(), K.inertia[base_j].copy(), scale,
