@@ -167,26 +167,21 @@ class Robot:
     # ---------------------------------------------------------------- full state
     def full_q(self, q_js: np.ndarray, base_q: np.ndarray | None = None) -> np.ndarray:
         """Pinocchio configuration: base pose [x, y, z, qx, qy, qz, qw] (identity by default) then q_js."""
-        q_js = np.asarray(q_js, dtype=np.float64)
-        if q_js.shape[-1] != self.nq_j:
-            raise ValueError(f"{self.name}: q_js has {q_js.shape[-1]} entries, expected nq_j={self.nq_j}")
-        if not self.floating_base:
-            return q_js
-        if base_q is None:
-            base_q = np.zeros(q_js.shape[:-1] + (7,))
-            base_q[..., 6] = 1.0
-        return np.concatenate([np.broadcast_to(base_q, q_js.shape[:-1] + (7,)), q_js], axis=-1)
+        return self._with_base(q_js, base_q, "q_js", "nq_j", self.nq_j, np.array([0, 0, 0, 0, 0, 0, 1.0]))
 
     def full_v(self, v_js: np.ndarray, base_v: np.ndarray | None = None) -> np.ndarray:
         """Pinocchio velocity: base twist [v, w] in the base frame (zero by default) then v_js."""
-        v_js = np.asarray(v_js, dtype=np.float64)
-        if v_js.shape[-1] != self.nv_j:
-            raise ValueError(f"{self.name}: v_js has {v_js.shape[-1]} entries, expected nv_j={self.nv_j}")
+        return self._with_base(v_js, base_v, "v_js", "nv_j", self.nv_j, np.zeros(6))
+
+    def _with_base(self, x, base, name: str, size_name: str, size: int, default: np.ndarray) -> np.ndarray:
+        """``[base, x]`` on the last axis for a floating base (``base`` broadcast, ``default`` when None), else x."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape[-1] != size:
+            raise ValueError(f"{self.name}: {name} has {x.shape[-1]} entries, expected {size_name}={size}")
         if not self.floating_base:
-            return v_js
-        if base_v is None:
-            base_v = np.zeros(v_js.shape[:-1] + (6,))
-        return np.concatenate([np.broadcast_to(base_v, v_js.shape[:-1] + (6,)), v_js], axis=-1)
+            return x
+        base = default if base is None else base
+        return np.concatenate([np.broadcast_to(base, x.shape[:-1] + default.shape), x], axis=-1)
 
     def centroidal_momentum(self, q_js, v_js, base=None) -> np.ndarray:
         """h = A_G(q) v = [l, k] (linear, angular momentum about the CoM, world frame), batched: (..., 6).
