@@ -1,14 +1,26 @@
-"""Shared fixtures: a Solo12 whose K4 symmetry is written by hand (independent of identification)."""
+"""Shared fixtures: a Solo12 whose K4 symmetry is written by hand (independent of identification).
+
+Light-core mode (``MORPHSYM_LIGHT_CORE=1``, the CI venv without the extras): only test files that carry the
+``light`` marker are collected, so files importing Pinocchio, MuJoCo or matplotlib at module level are not imported.
+"""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
-from morphsym.robots.library import resolve
+LIGHT_CORE = os.environ.get("MORPHSYM_LIGHT_CORE") == "1"
+
+
+def pytest_ignore_collect(collection_path: Path, config):
+    """In light-core mode, skip test modules with no ``light`` marker (they may import the extras at import)."""
+    if not LIGHT_CORE or collection_path.suffix != ".py" or not collection_path.name.startswith("test_"):
+        return None
+    return "mark.light" not in collection_path.read_text(encoding="utf-8")
 
 
 @pytest.fixture(scope="session")
@@ -16,6 +28,9 @@ def hand_made_solo():
     """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
     from morphsym.groups import from_generators
     from morphsym.reps import Rep, signed_perm
+    import pinocchio as pin
+
+    from morphsym.robots.library import resolve
     from morphsym.robots.symmetry import RobotSymmetry
 
     urdf = resolve("solo")[1]  # example-robot-data's Solo12, found by the library's own lookup
