@@ -11,6 +11,8 @@ from morphsym.groups import (
     klein4,
 )
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 
 def _is_group(G: FiniteGroup) -> None:
     n = len(G)

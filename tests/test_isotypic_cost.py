@@ -13,6 +13,8 @@ from torch.utils.flop_counter import FlopCounterMode
 from morphsym import groups, reps
 from morphsym.nn.isotypic import IsotypicLinear
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = {"C2": lambda: groups.cyclic(2), "K4": groups.klein4,
           "C2^3": lambda: groups.direct_product(groups.cyclic(2), groups.klein4())}
 

@@ -7,6 +7,8 @@ from morphsym.groups import cyclic, dihedral, direct_product, klein4
 from morphsym.irreps import IrrepError, character_inner, isotypic_decomposition, isotypic_projector, real_irreps
 from morphsym.reps import Rep, copies, dense, direct_sum, regular, trivial
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = {
     "C2": lambda: cyclic(2),
     "K4": klein4,

@@ -89,14 +89,21 @@ def _source_of(module: str) -> Path | None:
     return None
 
 
+#: modules the package root's ``__getattr__`` imports on first access of a facade name (never at ``import morphsym``:
+#: test_import_morphsym_imports_nothing_else checks that)
+ROOT_FACADE = {"morphsym.robots.spec"}
+
+
 def violations(source: str, module: str, is_package: bool, order: list[str]) -> list[str]:
     rank = {name: k for k, name in enumerate(order)}
     own = layer_of(module, order)
     found = []
     for line, target in imported_modules(source, module, is_package):
         dep = layer_of(target, order)
-        if own is None:  # the root may run process set-up from a module that itself imports nothing of morphsym
+        if own is None:  # the root imports only leaves, and its lazy facade (``morphsym.load_symmetry``)
             leaf = _source_of(target)
+            if target in ROOT_FACADE:
+                continue
             if leaf is None or imported_modules(leaf.read_text(), target, leaf.name == "__init__.py"):
                 found.append(f"{module}:{line} imports {target}, which is not a module importing nothing of "
                              "morphsym (the package root imports only such leaves)")
@@ -160,6 +167,24 @@ def test_the_package_root_imports_only_leaf_modules():
     order = layer_order()
     assert violations("from .workers import configure_openmp", "morphsym", True, order) == []  # stdlib only
     assert violations("from .robots import load_robot", "morphsym", True, order)
+    assert violations("from .robots.spec import load_symmetry", "morphsym", True, order) == []  # the facade
+
+
+@pytest.mark.light
+def test_import_morphsym_imports_nothing_else_and_sets_nothing():
+    """``import morphsym`` loads no other module of morphsym, no extra, not even torch, and leaves the environment
+    as it was; ``morphsym.load_symmetry`` resolves on first access."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import os, sys, json; env = dict(os.environ); import morphsym; "
+            "print(json.dumps([sorted(m for m in sys.modules if m.startswith('morphsym') or m.split('.')[0] in "
+            "('torch', 'numpy', 'pinocchio', 'mujoco', 'matplotlib')), dict(os.environ) == env, "
+            "callable(morphsym.load_symmetry)]))")
+    mods, same_env, facade = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                                       check=True, timeout=120).stdout)
+    assert mods == ["morphsym"] and same_env and facade
 
 
 def test_the_checker_accepts_downward_and_same_layer_imports():

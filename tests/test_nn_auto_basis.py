@@ -10,6 +10,8 @@ from morphsym.nn.isotypic import ISOTYPIC_MIN_BATCH, ISOTYPIC_MIN_WIDTH, Isotypi
 from morphsym.nn.models import ModelError
 from morphsym.reps import dense, regular, trivial
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 K4 = klein4()
 R = regular(K4)
 

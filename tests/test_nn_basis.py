@@ -7,6 +7,8 @@ from test_nn_helpers import all_groups, random_signed_rep
 from morphsym import reps
 from morphsym.nn.basis import copy_blocks, orbit_basis, orbit_basis_direct
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = all_groups()
 
 

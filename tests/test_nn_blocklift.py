@@ -16,6 +16,8 @@ from morphsym.bench.layers import vector_rep
 from morphsym.nn import EquivariantLinear
 from morphsym.nn.blocklift import block_lift_plan
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = all_groups()
 
 

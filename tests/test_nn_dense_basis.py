@@ -11,6 +11,8 @@ from test_nn_helpers import all_groups, random_signed_rep
 from morphsym import reps
 from morphsym.nn.basis import BasisError, dense_hom_basis
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = all_groups()
 
 

@@ -11,6 +11,8 @@ from morphsym.irreps import isotypic_decomposition
 from morphsym.nn import EquivariantBatchNorm, InvariantHead, InvariantMLP, IsotypicCoordinates, build_model
 from morphsym.nn.models import ModelError
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 
 def _rot(theta):
     c, s = math.cos(theta), math.sin(theta)

@@ -17,6 +17,8 @@ from morphsym import groups, reps
 from morphsym.nn import BasisError, EquivariantLinear, EquivariantShapeError
 from morphsym.nn.basis import DENSE_FALLBACK_MAX_ENTRIES, dense_hom_basis, orbit_basis
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = all_groups()
 
 

@@ -8,6 +8,8 @@ from test_nn_helpers import all_groups, equivariance_errors, random_signed_rep
 from morphsym import groups, reps
 from morphsym.nn import EMLP, MLP, EquivariantLinear, ModelError, build_model
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = all_groups()
 
 

@@ -24,6 +24,8 @@ from morphsym.observables import (
 from morphsym.observables.examples import mini_cheetah_like_symmetry, solo_like_symmetry
 from morphsym.reps import signed_perm
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 

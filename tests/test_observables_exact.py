@@ -12,6 +12,8 @@ from morphsym.groups import cyclic, dihedral
 from morphsym.observables import augment, augment_labels
 from morphsym.reps import Rep, dense, regular
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 
 def _rotation_c3() -> Rep:
     G = cyclic(3)

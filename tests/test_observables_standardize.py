@@ -15,6 +15,8 @@ from morphsym.observables import (
 )
 from morphsym.reps import RepError, regular, signed_perm, trivial
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 
 def _k4_rep():
     G = klein4()

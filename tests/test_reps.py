@@ -19,6 +19,8 @@ from morphsym.reps import (
     trivial,
 )
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 GROUPS = [cyclic(2), cyclic(3), klein4(), dihedral(4), direct_product(direct_product(cyclic(2), cyclic(2)), cyclic(2))]
 
 

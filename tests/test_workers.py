@@ -24,14 +24,19 @@ def test_configure_openmp_respects_the_user_and_import_order(env, loaded, expect
     assert env.get("OMP_WAIT_POLICY") == policy
 
 
-def test_package_import_sets_passive_before_torch_loads():
-    """A fresh interpreter importing morphsym first has OMP_WAIT_POLICY=PASSIVE when torch loads."""
-    code = ("import os, morphsym, torch; from morphsym import workers; "
-            "print(os.environ.get('OMP_WAIT_POLICY'), workers.openmp_wait_policy().split()[0])")
+def test_the_cli_sets_passive_before_torch_loads_and_the_package_import_does_not():
+    """The ``morphsym`` CLI's process has OMP_WAIT_POLICY=PASSIVE when torch loads; a library user's
+    ``import morphsym`` changes nothing in their process (they may call ``workers.configure_openmp()`` themselves)."""
+    report = ("import torch; from morphsym import workers; "
+              "print(os.environ.get('OMP_WAIT_POLICY'), workers.openmp_wait_policy().split()[0])")
+    cli = ("import os, contextlib, io\nfrom morphsym.cli.main import main\n"
+           "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n    main(['--version'])\n"
+           + report)
     env = {k: v for k, v in os.environ.items() if k not in workers.OPENMP_ENV}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
-                         check=True).stdout.split()
-    assert out == ["PASSIVE", "passive"]
+    outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120,
+                           check=True).stdout.split() for code in (cli, "import os, morphsym; " + report)]
+    assert outs[0] == ["PASSIVE", "passive"]
+    assert outs[1][0] == "None"
 
 
 @pytest.mark.parametrize("load,cpus,own,cap,expected", [

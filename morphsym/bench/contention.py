@@ -5,7 +5,7 @@ The models are the CoM experiment's (Solo, K4: ``q_js, v_js`` (24) -> ``com_mome
 A competing load is ``--load`` busy-loop processes that this benchmark starts and stops itself.
 
 libgomp reads its wait policy once, when torch loads, so each policy runs in its own worker process:
-``passive`` (``OMP_WAIT_POLICY=PASSIVE``, what ``import morphsym`` sets) and ``spin``
+``passive`` (``OMP_WAIT_POLICY=PASSIVE``, what the ``morphsym`` command sets) and ``spin``
 (``GOMP_SPINCOUNT=300000``, libgomp's default when nothing is set). The parent hands the workers one timed
 block at a time (policy x threads x model), so all cells are interleaved in time under the same load; each
 block runs train steps for ``--block-seconds`` (at least 1 step) and the median over ``--repeats`` blocks of

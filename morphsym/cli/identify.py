@@ -121,7 +121,7 @@ def run(args) -> int:
         robot = symmetrize(robot, sym)
         sym = robot.symmetry
     if args.save:
-        save_spec(sym, args.save, robot_ref=source, tolerances=tolerances)
+        save_spec(sym, args.save, robot_ref=source, tolerances=tolerances, robot=robot)
     if args.export:
         export_reference_config(sym, args.export[1])
     if args.json:

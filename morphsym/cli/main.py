@@ -81,6 +81,9 @@ def _reopen_closed_std_streams() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from morphsym.workers import configure_openmp
+
+    configure_openmp()  # the CLI owns its process: OpenMP threads sleep, not spin (before torch loads; docs/nn.md)
     _reopen_closed_std_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -89,6 +92,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = args.func(args)
+    except ModuleNotFoundError as exc:  # an optional dependency: one line naming the extra that installs it
+        from morphsym.extras import missing_extra
+
+        err = missing_extra(exc)
+        if err is None:
+            raise
+        print(f"morphsym: error: `morphsym {args.command}` {str(err).replace('this needs', 'needs')}",
+              file=sys.stderr)
+        return 2
     except (ValueError, FileNotFoundError, KeyError, NotADirectoryError, IsADirectoryError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"morphsym: error: {msg}", file=sys.stderr)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..extras import needs_extras
 from .layout import Layout, LayoutError, action_layout, command_rep, obs_layout
 
 __all__ = ["EnvConfig", "QuadrupedVelocityEnv", "quadruped_symmetry", "POLICY_TERMS", "CRITIC_TERMS"]
@@ -108,6 +109,7 @@ class QuadrupedVelocityEnv:
     and figures ``snapshot()``, ``restore(snap)``, ``mirror_snapshot(g, snap)``, ``pop_episodes()``.
     """
 
+    @needs_extras(extra="rl")
     def __init__(self, cfg: EnvConfig | None = None, device: str | torch.device = "cpu", seed: int = 0):
         import mujoco
 

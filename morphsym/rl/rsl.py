@@ -13,11 +13,17 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import torch
-from rsl_rl.env import VecEnv
-from rsl_rl.models import MLPModel
-from rsl_rl.modules.distribution import GaussianDistribution
 from torch import nn
 from torch.distributions import Normal
+
+from ..extras import missing_extra
+
+try:
+    from rsl_rl.env import VecEnv
+    from rsl_rl.models import MLPModel
+    from rsl_rl.modules.distribution import GaussianDistribution
+except ModuleNotFoundError as _exc:  # one line naming the [rl] extra, not a bare "No module named 'rsl_rl'"
+    raise (missing_extra(_exc, "morphsym.rl.rsl", extra="rl") or _exc) from None
 
 from .env import QuadrupedVelocityEnv
 from .layout import Layout, LayoutError, concat_layouts

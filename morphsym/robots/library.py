@@ -69,7 +69,15 @@ def _erd_dir() -> Path:
         d = prefix / "share" / "example-robot-data" / "robots"
         if d.is_dir():
             return d
-    raise FileNotFoundError("example-robot-data robots not found (pip install example-robot-data)")
+    import importlib.util
+
+    from ..extras import MissingExtraError
+
+    if importlib.util.find_spec("example_robot_data") is None:
+        raise MissingExtraError("the bundled robots need example-robot-data, which is not installed: "
+                                "pip install 'morphsym[robots]'", name="example_robot_data")
+    raise FileNotFoundError("example-robot-data is installed but its robots folder was not found under "
+                            f"{', '.join(str(c) for c in candidates)}; reinstall it: pip install 'morphsym[robots]'")
 
 
 def resolve(name: str) -> tuple[RobotEntry, Path]:

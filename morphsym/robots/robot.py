@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..extras import needs_extras
 from .library import BUNDLED, resolve
 from .model import DEFAULT_POSITION_RANGE, DEFAULT_VELOCITY_LIMIT, Robot, URDFError
 
@@ -100,6 +101,7 @@ def _capture_c_stderr(fn):
     return result, error, text
 
 
+@needs_extras
 def load_robot(name_or_path, *, floating_base: bool | None = None, name: str | None = None) -> Robot:
     """A bundled robot by name (``morphsym.robots.bundled_names()``) or any URDF or MJCF file by path.
 

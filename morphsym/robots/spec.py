@@ -11,6 +11,10 @@ Format (keys)::
     elements:                        # (g.q)[i] = joint_signs[i] * (q - q0)[joint_perm[i]] + q0[i]
       - {name: e, joint_perm: [...], joint_signs: [...], base_matrix: [[1,0,0],[0,1,0],[0,0,1]]}
     residuals: {centroidal_momentum: 1e-3, mass_matrix: 1e-4}   # max over elements (informative)
+    model:                           # what load_symmetry needs of the robot, without loading it
+      floating_base: true
+      continuous_joints: []          # joints stored as (cos, sin) pairs in q
+      limbs: [[FL_FOOT, FL_KFE], ...]  # end effector and its parent joint
 """
 
 from __future__ import annotations
@@ -23,10 +27,11 @@ import numpy as np
 # both read specs), and are importable from here as before
 from .spec_build import ELEMENT_KEYS as ELEMENT_KEYS
 from .spec_build import SPEC_KEYS as SPEC_KEYS
-from .spec_build import SPEC_VERSION, SpecError, symmetry_from_dict
+from .spec_build import SPEC_VERSION, SpecError, model_section, spec_model, symmetry_from_dict
 from .symmetry import RobotSymmetry
 
-__all__ = ["SpecError", "symmetry_to_dict", "spec_dict", "save_spec", "load_spec", "symmetry_from_dict"]
+__all__ = ["SpecError", "symmetry_to_dict", "spec_dict", "save_spec", "load_spec", "load_symmetry",
+           "symmetry_from_dict"]
 
 
 def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict:
@@ -76,7 +81,7 @@ def candidate_reason(c: dict, sym: RobotSymmetry) -> str:
 
 
 def spec_dict(sym: RobotSymmetry, robot_ref: str | None = None, spec_path=None,
-              tolerances: dict | None = None) -> dict:
+              tolerances: dict | None = None, robot=None) -> dict:
     """The spec file content: :func:`symmetry_to_dict` plus generators, q0 and per-element residuals.
 
     ``robot``: ``robot_ref`` (else the symmetry's source): a bundled name stays a name; a URDF path becomes the
@@ -89,18 +94,22 @@ def spec_dict(sym: RobotSymmetry, robot_ref: str | None = None, spec_path=None,
     d["q0"] = [float(x) for x in sym.q0]
     if all(x == x for v in sym.residuals.values() for x in v):  # not for a large group verified on a subset
         d["element_residuals"] = {k: [float(x) for x in v] for k, v in sym.residuals.items()}
+    if robot is not None:
+        d["model"] = model_section(robot)
     d["spec_version"] = SPEC_VERSION
     d.pop("rejected_candidates", None)  # informative in `identify --json`, noise in an editable spec
     return d
 
 
-def save_spec(sym: RobotSymmetry, path, robot_ref: str | None = None, tolerances: dict | None = None) -> Path:
+def save_spec(sym: RobotSymmetry, path, robot_ref: str | None = None, tolerances: dict | None = None,
+              robot=None) -> Path:
     """Write the spec as YAML (``.yaml``/``.yml``) or JSON (anything else), atomically; ``robot:`` is stored as in
-    :func:`spec_dict` (a bundled name or a path relative to the spec file)."""
+    :func:`spec_dict` (a bundled name or a path relative to the spec file). With ``robot`` (the Robot the symmetry
+    belongs to) the file also holds the ``model`` section, so :func:`load_symmetry` reads it without the robot."""
     from ..io import atomic_write_text, write_json
 
     path = Path(path)
-    d = spec_dict(sym, robot_ref, spec_path=path, tolerances=tolerances)
+    d = spec_dict(sym, robot_ref, spec_path=path, tolerances=tolerances, robot=robot)
     if path.suffix.lower() in (".yaml", ".yml"):
         import yaml
 
@@ -178,6 +187,29 @@ def robot_reference(ref: str, spec_path, floating_base: bool | None = None) -> s
     rel = Path(rel).as_posix()
     # a relative path that reads like a bundled name would load the bundled robot instead
     return rel if _looks_like_path(rel) and not is_bundled(rel) else str(urdf)
+
+
+def load_symmetry(path) -> RobotSymmetry:
+    """The :class:`RobotSymmetry` saved by ``morphsym identify ROBOT --save FILE`` (JSON or YAML), without loading
+    the robot: everything layouts, augmentation, equivariant models and export need, in the light core (no
+    Pinocchio). The file is checked (a group: identity, closure, signed permutations, orthogonal base matrices) but
+    not verified against the robot's dynamics; :func:`load_spec` does that where the ``[robots]`` extra is installed.
+
+    >>> sym = load_symmetry("anymal_c.json")   # written by: morphsym identify anymal_c --save anymal_c.json
+    """
+    from .morphosymm import is_reference_config
+
+    path = Path(path)
+    data = _read(path)
+    if is_reference_config(data):
+        raise SpecError(f"{path}: a MorphoSymm robot config needs its robot: load it with load_spec (the [robots] "
+                        "extra), then save it with save_spec or `morphsym identify --spec FILE --save NEW`")
+    if not isinstance(data, dict) or not isinstance(data.get("robot", ""), str):
+        raise SpecError(f"{path}: a symmetry file is a mapping with a 'robot' name")
+    model = spec_model(data, Path(data.get("robot") or path.stem).stem, str(path))
+    sym = symmetry_from_dict(data, model, source=str(path), check_geometry=False)
+    sym.robot_source = data.get("robot") or None
+    return sym
 
 
 def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None = None, n: int = 32):

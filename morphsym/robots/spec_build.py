@@ -14,9 +14,10 @@ from .spec_input import FieldReader
 from .symmetry import RobotSymmetry, limb_rep
 from .verification import SymmetryError, expand_joint_action
 
-__all__ = ["SpecError", "symmetry_from_dict", "SPEC_VERSION", "SPEC_KEYS", "ELEMENT_KEYS"]
+__all__ = ["SpecError", "symmetry_from_dict", "SPEC_VERSION", "SPEC_KEYS", "ELEMENT_KEYS", "MODEL_KEYS",
+           "SpecModel", "model_section"]
 
-SPEC_VERSION = 1
+SPEC_VERSION = 2  # 2 adds the ``model`` section (base, continuous joints, limbs) that load_symmetry needs
 
 
 class SpecError(ValueError):
@@ -25,7 +26,7 @@ class SpecError(ValueError):
 
 #: the keys a spec may hold (``tolerances`` and ``rejected_candidates`` are informative, from ``identify --json``)
 SPEC_KEYS = ("robot", "joints", "group", "order", "elements", "generators", "q0", "residuals", "element_residuals",
-             "spec_version", "tolerances", "rejected_candidates")
+             "spec_version", "tolerances", "rejected_candidates", "model")
 ELEMENT_KEYS = ("name", "joint_perm", "joint_signs", "base_matrix")
 
 
@@ -114,6 +115,68 @@ def symmetry_from_dict(data: dict, robot, source: str = "spec", check_geometry: 
                          rep_TqQ=Rep(G, perms=perms, signs=signs, name="TqQ_js", check=False),
                          rep_E3=Rep(G, matrices=Rs, name="E3"), q0=q0, floating_base=robot.floating_base,
                          limb_names=limbs, rep_limbs=rep_limbs, residuals=res)
+
+
+#: the ``model`` section of a spec file: what a RobotSymmetry needs of the robot beyond the joint names
+MODEL_KEYS = ("floating_base", "continuous_joints", "limbs")
+
+
+class SpecModel:
+    """The robot as a spec file's ``model`` section describes it: joint names in model order, which of them are
+    continuous (stored as (cos, sin) pairs), the base, and each limb's end-effector name with its parent joint.
+
+    It stands in for a :class:`~.model.Robot` where only the symmetry is needed (no Pinocchio): a continuous joint
+    takes two configuration coordinates, every other joint one; the neutral configuration is 0 (cos 1, sin 0)."""
+
+    def __init__(self, name: str, joint_names: list[str], continuous: list[str], floating_base: bool,
+                 limbs: list[tuple[str, str]]):
+        self.name, self.joint_names, self.floating_base = name, list(joint_names), bool(floating_base)
+        self.is_continuous = np.array([j in set(continuous) for j in self.joint_names], dtype=bool)
+        self.joint_nq = np.where(self.is_continuous, 2, 1)
+        self.nv_j, self.nq_j = len(self.joint_names), int(self.joint_nq.sum())
+        self.joint_ids = list(range(self.nv_j))
+        self.limb_names = [a for a, _ in limbs]
+        self.limb_joint_ids = [self.joint_names.index(j) for _, j in limbs]
+        self.source = None
+
+    def neutral_q(self) -> np.ndarray:
+        """Joint configuration at zero angles (nq_j,): 0 for a 1-coordinate joint, (1, 0) for a continuous one."""
+        return np.concatenate([[1.0, 0.0] if c else [0.0] for c in self.is_continuous]) if self.nv_j else np.zeros(0)
+
+
+def model_section(robot) -> dict:
+    """The ``model`` section written into spec files: base, continuous joints, limbs as ``[end effector, joint]``."""
+    joint_of = {jid: name for jid, name in zip(robot.joint_ids, robot.joint_names)}
+    limbs = [[str(limb), joint_of[jid]] for limb, jid in zip(robot.limb_names, robot.limb_joint_ids) if jid in joint_of]
+    return {"floating_base": bool(robot.floating_base),
+            "continuous_joints": [j for j, c in zip(robot.joint_names, robot.is_continuous) if c],
+            "limbs": limbs if len(limbs) == len(robot.limb_names) else []}
+
+
+def spec_model(data: dict, name: str, source: str) -> SpecModel:
+    """The :class:`SpecModel` of a spec mapping's ``model`` section, checked against its ``joints``."""
+    f = FieldReader(source, SpecError)
+    if data.get("model") is None:
+        raise SpecError(f"{source}: no 'model' section (base, continuous joints, limbs): the file was written "
+                        "before spec_version 2; save it again with `morphsym identify ROBOT --save FILE`, or load it "
+                        "with its robot (load_spec, which needs the [robots] extra)")
+    m = f.mapping(data["model"], "model")
+    f.keys(m, "model", MODEL_KEYS, required=MODEL_KEYS)
+    joints = f.strings(f.sequence(data.get("joints"), "joints"), "joints")
+    if len(set(joints)) != len(joints):
+        f.fail("joints", "names a joint more than once")
+    if not isinstance(m["floating_base"], bool):
+        f.fail("model.floating_base", f"must be true or false, got {m['floating_base']!r}")
+    cont = f.strings(m["continuous_joints"], "model.continuous_joints")
+    if set(cont) - set(joints):
+        f.fail("model.continuous_joints", f"not in joints: {sorted(set(cont) - set(joints))}")
+    limbs = []
+    for k, pair in enumerate(f.sequence(m["limbs"], "model.limbs")):
+        pair = f.strings(pair, f"model.limbs[{k}]")
+        if len(pair) != 2 or pair[1] not in joints:
+            f.fail(f"model.limbs[{k}]", f"must be [end effector, one of the joints], got {pair}")
+        limbs.append((pair[0], pair[1]))
+    return SpecModel(name, joints, cont, m["floating_base"], limbs)
 
 
 def _check_joints(joints: list[str], robot, source: str) -> None:
