@@ -3,11 +3,17 @@
 ``worker_pool(n)`` returns a shared executor with at least ``n`` threads. It is rebuilt after a fork: the child
 of a fork has none of the parent's threads, so a pool inherited from the parent would never run its tasks.
 
-``configure_openmp()`` (run when ``morphsym`` is imported) makes OpenMP threads sleep at the end of a parallel
-region instead of spinning (``OMP_WAIT_POLICY=PASSIVE``) unless the user chose a policy. libgomp's default
-spin (up to ~300,000 iterations after every region) holds a core that other processes need; on a loaded
-2-core machine a torch train step with 2 threads then took 8-15x its single-thread time (docs/nn.md).
+``configure_openmp()`` (run by the ``morphsym`` command for its own process; ``import morphsym`` changes nothing)
+makes OpenMP threads sleep at the end of a parallel region instead of spinning (``OMP_WAIT_POLICY=PASSIVE``) unless
+the user chose a policy. libgomp's default spin (up to ~300,000 iterations after every region) holds a core that
+other processes need; on a loaded 2-core machine a torch train step with 2 threads then took 8-15x its
+single-thread time (docs/nn.md).
 ``adaptive_threads()`` is the thread count the spare cores allow: cores - (load average - own threads).
+
+Load-adaptive threading is opt-in (``set_adaptive(True)``; the ``morphsym`` command turns it on for the processes it
+owns): by default nothing in the library reads the machine's load or changes torch's thread count. Either way the
+numbers are the same: every kernel whose work is split over threads splits it the same way at any thread count
+and load (see ``nn.linear._index_add``), so the same inputs and seed give bit-identical results.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 __all__ = ["worker_pool", "configure_openmp", "openmp_wait_policy", "available_cpus", "machine_load",
-           "runnable_now", "running_threads_self", "adaptive_threads", "OPENMP_ENV"]
+           "runnable_now", "running_threads_self", "adaptive_threads", "OPENMP_ENV", "set_adaptive", "adaptive_enabled"]
 
 _POOL: tuple[ThreadPoolExecutor, int, int] | None = None  # (executor, threads, pid that made it)
 _LOCK = threading.Lock()
@@ -28,6 +34,22 @@ _LOCK = threading.Lock()
 #: environment variables through which a user chooses libgomp's waiting; any of them set: morphsym leaves it alone
 OPENMP_ENV = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")
 _CONFIGURED: str | None = None  # what configure_openmp did in this process
+_ADAPTIVE = [False]  # set_adaptive: may library code size its thread use by the machine's load?
+
+
+def set_adaptive(enabled: bool = True) -> bool:
+    """Let the library size its thread use by the machine's load (:func:`adaptive_threads`): the CPU kernels' worker
+    count and, in the experiments' training loops, torch's thread count per epoch. Returns the previous setting.
+    Off by default; results do not depend on it (only wall time does)."""
+    if not isinstance(enabled, bool):
+        raise TypeError(f"set_adaptive takes True or False, got {type(enabled).__name__}")
+    before, _ADAPTIVE[0] = _ADAPTIVE[0], enabled
+    return before
+
+
+def adaptive_enabled() -> bool:
+    """Whether :func:`set_adaptive` turned load-adaptive threading on in this process."""
+    return _ADAPTIVE[0]
 
 
 def worker_pool(workers: int) -> ThreadPoolExecutor:

@@ -22,8 +22,20 @@ def machine(monkeypatch):
     before = torch.get_num_threads()
     torch.set_num_threads(common._IMPORT_THREADS)
     monkeypatch.setattr(common, "_LAST_SET", [None])
+    adaptive = workers.set_adaptive(True)  # as the morphsym command runs it
     yield state
+    workers.set_adaptive(adaptive)
     torch.set_num_threads(before)
+
+
+def test_a_library_caller_keeps_its_thread_count_unless_adaptive_is_on(machine):
+    """Without set_adaptive(True) (the CLI's choice for its own processes) the loop never changes torch's threads."""
+    workers.set_adaptive(False)
+    t = common.EpochThreads()
+    start = torch.get_num_threads()
+    for load in ((0.0, 1), (6.0, 7)):
+        machine["load"] = load
+        assert t.next_epoch() == start and torch.get_num_threads() == start
 
 
 def test_adaptive_count_follows_the_spare_cores(machine):

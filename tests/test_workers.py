@@ -82,26 +82,76 @@ def test_machine_load_is_a_finite_nonnegative_number_or_none():
     assert v is None or (v >= 0 and v == v)
 
 
-def test_index_add_uses_the_pool_only_with_free_cores(monkeypatch):
-    """Same sums either way; the pool is asked for threads only when the load leaves a core free."""
+def test_index_add_uses_the_pool_only_with_free_cores_when_adaptive(monkeypatch):
+    """Bit-identical sums in every case; the machine's load is read only with set_adaptive(True), and then the pool
+    is asked for threads only when the load leaves a core free."""
     n = 4 * lin_mod._PARALLEL_MIN_ENTRIES
     gen = torch.Generator().manual_seed(0)
     index = torch.randint(0, 1000, (n,), generator=gen)
     src = torch.randn(n, generator=gen, dtype=torch.float64)
-    expected = torch.zeros(1000, dtype=torch.float64).index_add_(0, index, src)
-    calls = []
+    calls, loads = [], []
     real_pool = lin_mod.worker_pool
     monkeypatch.setattr(lin_mod, "worker_pool", lambda k: calls.append(k) or real_pool(k))
+    monkeypatch.setattr(workers, "runnable_now", lambda: 1)
     threads = torch.get_num_threads()
-    torch.set_num_threads(2)
+    outs = []
     try:
-        for load, pooled in ((0.0, True), (10.0 * workers.available_cpus(), False)):
+        for adaptive, nthreads, load, pooled in ((False, 1, 0.0, False), (False, 2, 1e3, True), (True, 2, 0.0, True),
+                                                 (True, 2, 10.0 * workers.available_cpus(), False)):
             calls.clear()
-            monkeypatch.setattr(workers, "machine_load", lambda max_age=1.0, v=load: v)
-            monkeypatch.setattr(workers, "runnable_now", lambda: 1)
-            out = lin_mod._index_add(1000, index, src)
-            assert torch.allclose(out, expected, atol=1e-9)
-            assert bool(calls) == (pooled and workers.available_cpus() >= 2)
+            loads.clear()
+            torch.set_num_threads(nthreads)
+            monkeypatch.setattr(workers, "machine_load", lambda max_age=1.0, v=load: loads.append(v) or v)
+            before = workers.set_adaptive(adaptive)
+            try:
+                outs.append(lin_mod._index_add(1000, index, src))
+            finally:
+                workers.set_adaptive(before)
+            assert bool(loads) == (adaptive and nthreads >= 2)  # the library reads the load only when asked to
+            assert bool(calls) == (pooled and torch.get_num_threads() >= 2 and workers.available_cpus() >= 2)
+    finally:
+        torch.set_num_threads(threads)
+    for out in outs[1:]:
+        assert torch.equal(out, outs[0])  # every bit, whatever ran the chunks
+
+
+def test_gradients_and_training_are_bit_identical_at_any_thread_count_and_load(monkeypatch):
+    """Same inputs and seed: the same bits with 1 or 2 threads, adaptive threading on or off, at any load
+    (a gather-path layer large enough to split its backward index_add, trained a few Adam steps)."""
+    from morphsym.groups import dihedral
+    from morphsym.nn import EquivariantLinear
+    from morphsym.reps import regular, tensor, trivial
+
+    def run(nthreads: int, adaptive: bool, load: float) -> list[torch.Tensor]:
+        monkeypatch.setattr(workers, "machine_load", lambda max_age=1.0: load)
+        monkeypatch.setattr(workers, "runnable_now", lambda: 1 + int(load))
+        torch.set_num_threads(nthreads)
+        before = workers.set_adaptive(adaptive)
+        try:
+            torch.manual_seed(0)
+            R = regular(dihedral(4))
+            # element-major coordinates (g, k) -> g * 150 + k: an orbit's 8 entries lie in rows far apart, so any
+            # split of the entries over chunks reorders their sums. A permutation rep: the gather path, whose
+            # backward pass is the index_add
+            wide = tensor(R, trivial(R.group, 150))
+            layer = EquivariantLinear(wide, wide)
+            opt = torch.optim.Adam(layer.parameters(), lr=1e-2)
+            x = torch.randn(64, wide.dim)
+            for _ in range(3):
+                opt.zero_grad()
+                layer(x).square().mean().backward()
+                opt.step()
+            return [p.detach().clone() for p in layer.parameters()]
+        finally:
+            workers.set_adaptive(before)
+
+    threads = torch.get_num_threads()
+    try:
+        ref = run(1, False, 0.0)
+        assert lin_mod._index_chunks(1200 * 1200) >= 2  # the split backward path is exercised
+        for args in ((2, False, 0.0), (2, True, 0.0), (2, True, 50.0), (1, True, 50.0)):
+            for a, b in zip(ref, run(*args)):
+                assert torch.equal(a, b), args
     finally:
         torch.set_num_threads(threads)
 

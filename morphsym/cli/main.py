@@ -81,9 +81,10 @@ def _reopen_closed_std_streams() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from morphsym.workers import configure_openmp
+    from morphsym.workers import configure_openmp, set_adaptive
 
     configure_openmp()  # the CLI owns its process: OpenMP threads sleep, not spin (before torch loads; docs/nn.md)
+    set_adaptive(True)  # and may size its thread use by the machine's load (results do not depend on it)
     _reopen_closed_std_streams()
     parser = build_parser()
     args = parser.parse_args(argv)

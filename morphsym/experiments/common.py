@@ -39,7 +39,7 @@ import torch
 from ..io import read_regular_text, write_csv, write_json
 from ..observables.equivariance import RandomGroupAugment, act, equivariance_error, orbit
 from ..observables.standardize import EquivariantStandardizer, coordinate_blocks
-from ..workers import adaptive_threads
+from ..workers import adaptive_enabled, adaptive_threads
 
 __all__ = [
     "seed_everything",
@@ -264,7 +264,9 @@ class EpochThreads:
     """The torch CPU thread count of each training epoch.
 
     Adaptive (threads = :func:`morphsym.workers.adaptive_threads`, the cores other processes leave free, read
-    afresh per epoch from ``/proc``) unless the user pinned it: ``threads`` given (a flag), ``OMP_NUM_THREADS``
+    afresh per epoch from ``/proc``) only where :func:`morphsym.workers.set_adaptive` turned it on (the ``morphsym``
+    command does, for its own processes; a library caller's torch thread count is left alone) and the user did not
+    pin it: ``threads`` given (a flag), ``OMP_NUM_THREADS``
     set, or ``torch.set_num_threads`` called with a count other than the one torch had at import (or that this
     class last set). A pinned count is applied (``threads``) or left alone. :meth:`next_epoch` returns the count.
     """
@@ -284,7 +286,7 @@ class EpochThreads:
 
     def next_epoch(self) -> int:
         """Set (when adaptive) and return this epoch's thread count."""
-        if self.pinned is None:
+        if self.pinned is None and adaptive_enabled():
             n = adaptive_threads()
             if n != torch.get_num_threads():
                 torch.set_num_threads(n)

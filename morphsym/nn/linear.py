@@ -23,7 +23,7 @@ from torch.autograd.function import once_differentiable
 
 from ..irreps import _copies_of
 from ..reps import Rep, hom_dim
-from ..workers import adaptive_threads, worker_pool
+from ..workers import adaptive_enabled, adaptive_threads, worker_pool
 from . import init as _init
 from .basis import BasisError, check_same_group, coordinate_orbit_basis, copy_blocks, lift_plan, orbit_basis
 from .blocklift import block_lift_buffers, block_lift_plan, block_lifted_linear, register_block_lift
@@ -55,31 +55,47 @@ MACS_PER_VALUE = 64.0
 LIFT_MIN_ENTRIES = 1 << 16
 
 _PARALLEL_MIN_ENTRIES = 1 << 18
+_MAX_CHUNKS = 4  # the backward pass's index_add: at most 4 chunks (buffers) whatever the thread count
+
+
+def _index_chunks(n: int) -> int:
+    """How many chunks ``_index_add`` splits ``n`` entries into: a function of ``n`` alone (never of threads or
+    load), so the summation order, hence every bit of the result, is the same on any machine state."""
+    return max(1, min(_MAX_CHUNKS, n // _PARALLEL_MIN_ENTRIES))
 
 
 def _index_add(size: int, index: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
-    """zeros(size, ...).index_add_(0, index, src), split into chunks over threads on CPU.
+    """zeros(size, ...).index_add_(0, index, src), split into chunks on CPU.
 
-    CPU index_add over a 1-D target runs on one thread; each chunk accumulates into its own buffer
-    (torch releases the GIL inside the op) and the buffers are summed. Only as many chunks as there are
-    cores that other processes leave free (:func:`~morphsym.workers.adaptive_threads`): on a loaded machine
-    a hand-off to a pool thread waits for a scheduler slot (measured: 2.2x slower than one thread at load 13).
+    CPU index_add over a 1-D target runs on one thread; each of the :func:`_index_chunks` chunks accumulates into
+    its own buffer and the buffers are summed in chunk order, so the result is bit-identical whether the chunks
+    run on one thread or several (torch releases the GIL inside the op). Workers: torch's thread count, or with
+    :func:`morphsym.workers.set_adaptive` only the cores other processes leave free (on a loaded machine a
+    hand-off to a pool thread waits for a scheduler slot: measured 2.2x slower than one thread at load 13).
     """
     shape = (size,) + tuple(src.shape[1:])
     n = index.shape[0]
-    chunks = min(torch.get_num_threads(), 8, n // _PARALLEL_MIN_ENTRIES)
-    if chunks >= 2:
-        chunks = adaptive_threads(chunks)
+    chunks = _index_chunks(n)
     if src.device.type != "cpu" or chunks < 2:
         return src.new_zeros(shape).index_add_(0, index, src)
+    workers = min(chunks, torch.get_num_threads())
+    if workers >= 2 and adaptive_enabled():
+        workers = adaptive_threads(workers)
     bounds = [n * k // chunks for k in range(chunks + 1)]
     bufs = [src.new_zeros(shape) for _ in range(chunks)]
-    pool = worker_pool(chunks - 1)
-    futs = [pool.submit(bufs[k].index_add_, 0, index[bounds[k]:bounds[k + 1]], src[bounds[k]:bounds[k + 1]])
-            for k in range(1, chunks)]
-    out = bufs[0].index_add_(0, index[:bounds[1]], src[:bounds[1]])
-    for f in futs:
-        out.add_(f.result())
+
+    def run(k: int) -> torch.Tensor:
+        return bufs[k].index_add_(0, index[bounds[k]:bounds[k + 1]], src[bounds[k]:bounds[k + 1]])
+
+    if workers < 2:
+        parts = [run(k) for k in range(chunks)]
+    else:
+        pool = worker_pool(workers - 1)
+        futs = {k: pool.submit(run, k) for k in range(chunks) if k % workers}
+        parts = [futs[k].result() if k in futs else run(k) for k in range(chunks)]
+    out = parts[0]
+    for part in parts[1:]:
+        out.add_(part)
     return out
 
 
