@@ -9,10 +9,7 @@ import pytest
 from morphsym import groups, reps
 from morphsym.observables import ObservableError, decompose_signals, isotypic_projectors
 
-REC = next((p for p in (Path(__file__).resolve().parents[2] / "shared/data/mini_cheetah_real/asphalt_road_train.npz",
-                        Path("/work/shared/data/mini_cheetah_real/asphalt_road_train.npz")) if p.exists()),
-           Path("/work/shared/data/mini_cheetah_real/asphalt_road_train.npz"))
-needs_recording = pytest.mark.skipif(not REC.exists(), reason="shared mini_cheetah_real recording not present")
+REC = Path(__file__).resolve().parents[1] / "morphsym" / "data" / "mini_cheetah_real" / "asphalt_road_train.npz"
 
 
 def _cases():
@@ -121,11 +118,10 @@ def test_spec_fields_split_their_energy_and_affine_offsets_are_the_reference():
     assert rows[0]["field"] == "q_js" and abs(rows[0]["trivial"] + rows[0]["A1"] - 1) < 1e-12
 
 
-@needs_recording
 def test_real_recording_energy_per_component(tmp_path):
     from morphsym.experiments.mini_cheetah_real import decompose_recording, load_recording, plot_isotypic_energy
 
-    data = load_recording(REC)
+    data = load_recording()  # the packaged recording is the default
     assert data["q_js"].shape == (18329, 24) and data["dt"] > 0
     dec = decompose_recording(REC, center=True)
     assert dec.irreps == ["trivial", "A1"] and dec.n_samples == 18329
@@ -161,3 +157,45 @@ def test_recording_loader_rejects_bad_files(tmp_path):
         load_recording(tmp_path / "nope.npz")
     with pytest.raises(IsADirectoryError):
         load_recording(tmp_path)
+
+
+def test_packaged_recording_is_the_default_and_ships_with_its_license():
+    from morphsym.experiments.mini_cheetah_real import PACKAGED_SHA256, default_recording_path
+
+    assert default_recording_path() == REC.resolve()
+    import hashlib
+
+    assert hashlib.sha256(REC.read_bytes()).hexdigest() == PACKAGED_SHA256
+    assert "MIT License" in (REC.parent / "LICENSE").read_text(encoding="utf-8")
+    assert "MorphoSymm" in (REC.parent / "README.md").read_text(encoding="utf-8")
+
+
+def test_truncated_or_missing_recording_is_one_error(tmp_path, monkeypatch, capsys):
+    from morphsym.cli.main import main
+    from morphsym.experiments import mini_cheetah_real as mcr
+
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(REC.read_bytes()[: REC.stat().st_size // 2])
+    with pytest.raises(mcr.RecordingError, match="truncated or damaged"):
+        mcr.load_recording(trunc)
+    corrupt = bytearray(REC.read_bytes())
+    corrupt[5000:5100] = bytes(100)  # inside the first member: the archive opens, its CRC check fails
+    (tmp_path / "crc.npz").write_bytes(bytes(corrupt))
+    with pytest.raises(mcr.RecordingError, match="truncated or damaged"):
+        mcr.load_recording(tmp_path / "crc.npz")
+    assert main(["decompose", str(trunc)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error: recording") and err.count("\n") == 1
+    # the packaged default: a damaged copy and a missing file
+    monkeypatch.setattr(mcr, "default_recording_path", lambda: trunc)
+    with pytest.raises(mcr.RecordingError, match="packaged recording .* is damaged"):
+        mcr.load_recording()
+    monkeypatch.setattr(mcr, "default_recording_path", lambda: tmp_path / "gone.npz")
+    with pytest.raises(mcr.RecordingError, match="packaged recording .* is missing"):
+        mcr.load_recording()
+    assert main(["decompose"]) == 2
+    err = capsys.readouterr().err
+    assert "is missing" in err and err.count("\n") == 1
+    assert main(["decompose", str(tmp_path / "nope.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"morphsym: error: recording not found: {tmp_path / 'nope.npz'}\n"

@@ -8,7 +8,7 @@ def register(cli) -> None:
                                       "robot's C2 and print each field's energy per component")
     p.add_argument("data", nargs="?", default=None, metavar="NPZ",
                    help="recording with q_js (cos, sin), v_js, torques, imu_ori, imu_ang_vel, dt "
-                        "(default: the shared mini_cheetah_real/asphalt_road_train.npz)")
+                        "(default: the packaged Mini-Cheetah asphalt_road recording)")
     p.add_argument("--raw", action="store_true", help="decompose the raw signal instead of its fluctuation x - mean")
     p.add_argument("--out", default=None, metavar="PNG", help="also draw the energy shares as a bar chart here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")

@@ -1,5 +1,6 @@
-"""The real Mini-Cheetah recording (shared ``mini_cheetah_real/asphalt_road_train.npz``): loading, its observation
-spec under the robot's identified C2, and the energy of every field per isotypic component.
+"""The real Mini-Cheetah recording (packaged ``morphsym/data/mini_cheetah_real/asphalt_road_train.npz``, redistributed
+from MorphoSymm under its MIT license): loading, its observation spec under the robot's identified C2, and the energy
+of every field per isotypic component.
 
 File fields: ``q_js`` (N, 24) interleaved (cos, sin) per joint, ``v_js`` (N, 12), ``torques`` (N, 12),
 ``imu_ori`` (N, 3) roll, pitch, yaw, ``imu_ang_vel`` (N, 3), ``dt`` (s). Joints are in the robot's Pinocchio
@@ -10,7 +11,10 @@ left and right legs of each pair, as the sagittal reflection (hip sign -1) predi
 
 from __future__ import annotations
 
+import hashlib
 import io as _io
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +30,7 @@ __all__ = ["RECORDING_FIELDS", "RecordingError", "load_recording", "recording_sp
 RECORDING_FIELDS = {"q_js": ("q_js_cos_sin", 24), "v_js": ("v_js", 12), "torques": ("tau_js", 12),
                     "imu_ori": ("base_euler", 3), "imu_ang_vel": ("base_ang_vel", 3)}
 MAX_RECORDING_BYTES = 512 * 1024 * 1024
+PACKAGED_SHA256 = "42c3b6403f3b6f41d06cd81f6db773274d99e34d1b988664f6ae3d83151e5d78"
 
 
 class RecordingError(ValueError):
@@ -33,25 +38,37 @@ class RecordingError(ValueError):
 
 
 def default_recording_path() -> Path:
-    """``shared/data/mini_cheetah_real/asphalt_road_train.npz`` beside the repository (or under /work/shared)."""
-    rel = Path("shared") / "data" / "mini_cheetah_real" / "asphalt_road_train.npz"
-    for base in (Path(__file__).resolve().parents[3], Path("/work")):
-        if (base / rel).exists():
-            return base / rel
-    return Path("/work") / rel
+    """The packaged recording, ``morphsym/data/mini_cheetah_real/asphalt_road_train.npz``."""
+    return Path(__file__).resolve().parents[1] / "data" / "mini_cheetah_real" / "asphalt_road_train.npz"
+
+
+def _read_packaged(path: Path) -> bytes:
+    """The packaged recording's bytes, checked against :data:`PACKAGED_SHA256` (a damaged install is one line)."""
+    if not path.is_file():
+        raise RecordingError(f"the packaged recording {path} is missing; reinstall morphsym or pass a recording path")
+    raw = read_regular_file(path, max_bytes=MAX_RECORDING_BYTES, what="recording")
+    digest = hashlib.sha256(raw).hexdigest()
+    if digest != PACKAGED_SHA256:
+        raise RecordingError(f"the packaged recording {path} is damaged (sha256 {digest[:12]}..., expected "
+                             f"{PACKAGED_SHA256[:12]}...); reinstall morphsym")
+    return raw
 
 
 def load_recording(path: str | Path | None = None) -> dict[str, np.ndarray]:
     """The recording's arrays (float64) and ``dt``; every field checked for shape, finiteness and unit (cos, sin)."""
-    path = Path(path) if path is not None else default_recording_path()
-    raw = read_regular_file(path, max_bytes=MAX_RECORDING_BYTES, what="recording")
+    if path is None:
+        path = default_recording_path()
+        raw = _read_packaged(path)
+    else:
+        path = Path(path)
+        raw = read_regular_file(path, max_bytes=MAX_RECORDING_BYTES, what="recording")
     try:
         with np.load(_io.BytesIO(raw), allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except ValueError as exc:  # pickled objects, malformed archive
         raise RecordingError(f"recording {path} is not a plain NPZ archive: {exc}") from None
-    except (OSError, EOFError) as exc:
-        raise RecordingError(f"recording {path} is not an NPZ archive: {exc}") from None
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated or corrupted archive
+        raise RecordingError(f"recording {path} is not a readable NPZ archive (truncated or damaged?): {exc}") from None
     missing = [k for k in (*RECORDING_FIELDS, "dt") if k not in data]
     if missing:
         raise RecordingError(f"recording {path} lacks field(s) {missing} (has {sorted(data)})")

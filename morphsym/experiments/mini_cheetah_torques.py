@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m morphsym.experiments.mini_cheetah_torques",
                                 description="Mini-Cheetah torques from state: MLP, MLP-aug, EMLP, RPP under C2")
     p.add_argument("--out", default="runs/mc-torques", help="output folder (default runs/mc-torques)")
-    p.add_argument("--data", default=None, help="recording NPZ (default: the shared asphalt_road_train.npz)")
+    p.add_argument("--data", default=None, help="recording NPZ (default: the packaged asphalt_road_train.npz)")
     p.add_argument("--fractions", default="0.1,1.0", help="training fractions, comma list (default 0.1,1.0)")
     p.add_argument("--seeds", type=_positive_int, default=2, help="number of seeds 0..N-1 (default 2)")
     p.add_argument("--models", default=",".join(MODELS), help=f"comma list of {', '.join(MODELS)}")
