@@ -4,7 +4,7 @@
 
 Peak memory is the subprocess's ``ru_maxrss`` (the whole interpreter, NumPy/Pinocchio/SciPy imports included),
 minus nothing; ``import s`` is the interpreter's RSS after the imports, before loading the robot, for reference.
-Target (issue 12): 200 legs x 3 joints in < 30 s and < 2 GB in total, with cost about linear in the joints.
+Target: 200 legs x 3 joints in < 30 s and < 2 GB in total, with cost about linear in the joints.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Bad input, files and writes (issue 12): each class through the CLI and the API.
+"""Bad input, files and writes: each class through the CLI and the API.
 
 Every case asserts the exit code (or the exception), the first line of the message (never a traceback) and
 that no file other than the one requested changed (a snapshot of the whole test folder, links not followed).

@@ -1,4 +1,4 @@
-"""Bad input to the neural-network layers and augmentation (issue 12, "Neural network layers").
+"""Bad input to the neural-network layers and augmentation ("Neural network layers").
 
 Each class here was silently wrong before: a state dict of another group loaded, a huge layer allocated
 gigabytes (or died with MemoryError), complex data lost its imaginary part, equal groups could not be combined.

@@ -392,7 +392,7 @@ def test_success_reports_tolerances(tmp_path, capsys, monkeypatch):
 
 
 def test_no_symmetry_is_a_result(tmp_path, capsys, monkeypatch):
-    # Panda: no symmetry at any searched reference configuration (the UR5 is C2 at a coplanar one since issue 16)
+    # Panda: no symmetry at any searched reference configuration (the UR5 is C2 at a coplanar one)
     from morphsym.robots.library import resolve
 
     entry, solo = resolve("solo")  # example-robot-data (a core dependency), found by the library's own lookup

@@ -1,4 +1,4 @@
-"""Red-team sweep of issue 12's classes over every CLI command and the main APIs (new cases found after the fixes).
+"""Red-team sweep of the bad-input classes over every CLI command and the main APIs (new cases found after the fixes).
 
 Each test is one class of bad input; each failed on the code before this change (noted per test). CLI cases assert
 the exit status, the first line of the message (never a traceback) and that nothing was written.
@@ -426,7 +426,7 @@ def test_memory_table_and_torque_study_refuse_empty_or_bad_settings(tmp_path, mo
     assert list(tmp_path.iterdir()) == []
 
 
-# --- the hostile-input sweep of every command (issue 12 red team, pass 2) ------------------------------------------
+# --- the hostile-input sweep of every command (second pass) ------------------------------------------
 # before, each of these either hung, printed a traceback or failed only after minutes of work:
 # `memory-table --kernel-size 100000000`: torch's DefaultCPUAllocator RuntimeError traceback (the layer memory check
 # ignored the kernel taps); `bench contention --hidden 100000000` and `experiment rl --hidden 100000000` allocated

@@ -1,4 +1,4 @@
-"""The C2 reps of the contact data against the issue's facts, the paper's supp. table 3 and the real lcm sample."""
+"""The C2 reps of the contact data against the robot's stated facts, the paper's supp. table 3 and the lcm sample."""
 
 from pathlib import Path
 
@@ -16,7 +16,7 @@ TABLE3_GY = [0, 2, 1, 3, 8, 10, 9, 11, 4, 6, 5, 7, 12, 14, 13, 15]
 
 
 def _expected_x_action():
-    """The issue's facts: legs RF<->LF, RH<->LH; q/qd signs (-1,1,1) per leg; acc (1,-1,1); omega (-1,1,-1);
+    """The stated facts: legs RF<->LF, RH<->LH; q/qd signs (-1,1,1) per leg; acc (1,-1,1); omega (-1,1,-1);
     p, v (1,-1,1) per foot with the swap."""
     leg_swap = [1, 0, 3, 2]
     perm, signs = [], []
@@ -44,7 +44,7 @@ def test_group_is_c2(sym):
     assert sym.rep_x.dim == 54 and sym.rep_y.dim == 16 and sym.rep_y.is_permutation
 
 
-def test_input_rep_matches_issue_facts(sym):
+def test_input_rep_matches_stated_facts(sym):
     perm, signs = _expected_x_action()
     x = np.random.default_rng(0).normal(size=54)
     expected = signs * x[perm]

@@ -38,7 +38,7 @@ def test_save_figure_writes_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-# ------------------------------------------------------------------ write targets (issue 12, files and writes)
+# ------------------------------------------------------------------ write targets (files and writes)
 import os  # noqa: E402
 import stat  # noqa: E402
 

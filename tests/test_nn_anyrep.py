@@ -1,4 +1,4 @@
-"""Any orthogonal rep through the drop-in layers (issue 18, part 1): rotation (vector) and pseudo-vector actions
+"""Any orthogonal rep through the drop-in layers: rotation (vector) and pseudo-vector actions
 of C3, D3, D4 and TriFinger's identified actions, in EquivariantLinear, EquivariantConv1d, EMLP, make_emlp and
 build_model. Expected values: hom_dim from characters, and equivariance checked with the reps' own matrices."""
 

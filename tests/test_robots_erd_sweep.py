@@ -23,7 +23,7 @@ URDFS = sorted(ERD.rglob("*.urdf"))
 #: a change to identification (e.g. a reference-configuration search) or to how "no symmetry" is reported
 #: updates these four numbers and nothing else. History: 32 C2 / 6 K4 / 28 none / 3 unreadable; URDF validation
 #: moved romeo_laas_small to "unreadable" (base inertia not positive semi-definite); the reference-configuration
-#: search (issue 16) turned 11 "no symmetry" arms into 10 C2 and 1 K4; the tree-commuting joint matcher
+#: search turned 11 "no symmetry" arms into 10 C2 and 1 K4; the tree-commuting joint matcher
 #: (coincident joints told apart by their subtrees) turned tiago_dual into C2 (checked by hand: all 101 joints on
 #: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3).
 SWEEP_COUNTS = {"C2": 43, "K4": 7, "no symmetry": 15, "unreadable": 4}
@@ -37,7 +37,7 @@ EXPECTED = {
     "talos_data/robots/talos_reduced.urdf": "C2",
     "g1_description/urdf/g1_29dof_rev_1_0.urdf": "C2",
     "panda_description/urdf/panda.urdf": None,  # no symmetry
-    # found by the reference-configuration search (issue 16), each verified on the dynamics there:
+    # found by the reference-configuration search, each verified on the dynamics there:
     "ur_description/urdf/ur5_robot.urdf": "C2",  # coplanar: all joint origins in one vertical plane
     "ur_description/urdf/ur10_robot.urdf": "C2",
     "kinova_description/robots/kinova.urdf": "K4",  # mid-range: the arm straight up (residuals < 0.01)

@@ -1,4 +1,4 @@
-"""Reference configurations: the q0 search (zero, mid-range, coplanar) and kinetic-only elements (issue 16)."""
+"""Reference configurations: the q0 search (zero, mid-range, coplanar) and kinetic-only elements."""
 
 import numpy as np
 import pytest

@@ -155,7 +155,7 @@ def test_cli_q0_offset(tmp_path, capsys):
     assert main(["identify", str(urdf), "--no-q0-search", "--require-symmetry"]) == 1
     out, err = capsys.readouterr()
     assert "group C1" in out and "no morphological symmetry found" in out
-    assert "matches the kinematic tree at the mid-range configuration: try `--q0 " in out  # issue 13, item 9
+    assert "matches the kinematic tree at the mid-range configuration: try `--q0 " in out
     assert "no morphological symmetry found" in err and "--require-symmetry" in err
     assert main(["identify", str(urdf)]) == 0  # the reference-configuration search finds it
     assert "reference configuration: mid-range (--q0 " in capsys.readouterr().out

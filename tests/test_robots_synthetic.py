@@ -88,7 +88,7 @@ def test_affine_action_needs_q0(urdfs):
     robot = load_robot(urdfs["biped_offset"])
     with pytest.raises(NoSymmetryError, match="no morphological symmetry") as exc:
         identify(robot, search_q0=False)
-    # the hint names the configuration where the mirror matches, as a --q0 that works (issue 13, item 9)
+    # the hint names the configuration where the mirror matches, as a --q0 that works
     msg = str(exc.value)
     assert "g_s matches the kinematic tree at the mid-range configuration: try `--q0 " in msg
     hinted = np.array([float(x) for x in msg.split("--q0 ")[1].split("`")[0].split(",")])

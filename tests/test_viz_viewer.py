@@ -241,7 +241,7 @@ def test_skeleton_viewer_for_a_robot_without_meshes():
         v.stop()
 
 
-# ------------------------------------------------------------------ Host / Origin checks (issue 12, viewer)
+# ------------------------------------------------------------------ Host / Origin checks of the viewer
 def _status(port: int, host: str, origin: str | None = None, websocket: bool = False) -> int:
     """Status code of a GET (or WebSocket upgrade) sent with these Host / Origin headers."""
 

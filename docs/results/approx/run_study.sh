@@ -1,7 +1,7 @@
 #!/bin/bash
 # The approximate-equivariance study of docs/limitations.md: raw (--symmetrize none) CoM momentum of four nearly
-# symmetric robots, 4 models, equal optimizer-step budget. One stream per training fraction (run two at once),
-# seeds outermost so that an interrupted stream leaves whole seeds of every robot; resumable (finished runs are
+# symmetric robots, 4 models, equal optimizer-step budget. One process per training fraction (run two at once),
+# seeds outermost so that an interrupted process leaves whole seeds of every robot; resumable (finished runs are
 # skipped). Usage, from the repository root: docs/results/approx/run_study.sh FRACTION [MAX_EPOCHS] [SEEDS]
 # then: python docs/results/approx/study.py runs/approx2/com-*-f*
 set -eu

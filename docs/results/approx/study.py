@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-#: identification residuals of the raw URDFs (issue 18), the x axis
+#: identification residuals of the raw URDFs, the x axis
 RESIDUAL = {"hyq": 9.6e-2, "baxter": 3.8e-2, "anymal_c": 2.1e-2, "atlas": 9.3e-3}
 NAMES = {"hyq": "HyQ", "baxter": "Baxter", "anymal_c": "ANYmal-C", "atlas": "Atlas"}
 MODELS = ("mlp", "mlp-aug", "emlp", "rpp")
