@@ -344,7 +344,10 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
             return self._expand_weight(), self._expand_bias()
         if self.training or (torch.is_grad_enabled() and (c.requires_grad or (cb is not None and cb.requires_grad))):
             return self._expand_weight(), self._expand_bias()
-        key = self._key()
+        try:
+            key = self._key()
+        except RuntimeError:  # coefficients without storage (batched by torch.func.vmap): nothing to cache on
+            return self._expand_weight(), self._expand_bias()
         if self._cache is None or self._cache_key != key:
             with torch.no_grad():
                 self._cache = (self._expand_weight(), self._expand_bias())

@@ -26,7 +26,8 @@ from .. import common
 from .dataset import DEFAULT_CACHE, ComDataset, DatasetSpec, load_dataset, split_indices
 
 __all__ = ["RunConfig", "MODELS", "AUG_MODES", "RESULT_COLUMNS", "DEFAULT_LR", "run_one", "build_com_model",
-           "run_id", "PerBatchGroupAugment", "BUDGETS"]
+           "run_id", "PerBatchGroupAugment", "BUDGETS", "PreparedRun", "prepare_run", "finish_run",
+           "run_stacked", "STACKABLE_MODELS"]
 
 MODELS = ("mlp", "mlp-aug", "emlp", "rpp")
 RESULT_COLUMNS = ["model", "group", "hidden", "fraction", "n_train", "seed", "test_mse", "lin_cos", "ang_cos",
@@ -38,6 +39,8 @@ AUG_MODES = ("random", "batch", "orbit")
 #: ``epochs``: max_epochs and patience are epochs at every fraction; ``steps``: they count full-data epochs, so a
 #: run at fraction f gets ceil(max_epochs / f) epochs and ceil(patience / f) patience (equal optimizer steps)
 BUDGETS = ("epochs", "steps")
+#: models :func:`run_stacked` trains as one stacked model (plain MSE; rpp's prior is per run)
+STACKABLE_MODELS = ("mlp", "mlp-aug", "emlp")
 
 
 @dataclass(frozen=True)
@@ -167,15 +170,35 @@ def _cos_and_norm_error(pred: np.ndarray, true: np.ndarray) -> tuple[float, floa
     return cos, norm_err
 
 
-def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Path | None = None,
-            progress: bool = False, on_epoch=None) -> dict:
-    """Train and evaluate one configuration; returns the results row (and writes ``out_dir/<run_id>.json``).
+@dataclass
+class PreparedRun:
+    """One run's data, model and loss before training: what :func:`run_one` and the stacked trainer share."""
 
-    ``on_epoch(history_row)`` is called after every epoch (``epoch``, ``train_loss``, ``val_loss``, ``seconds``).
-    """
+    cfg: RunConfig
+    ds: ComDataset
+    t0: float
+    gen: torch.Generator
+    n_train: int
+    sx: common.EquivariantStandardizer
+    sy: common.EquivariantStandardizer
+    train: tuple[torch.Tensor, torch.Tensor]
+    val: tuple[torch.Tensor, torch.Tensor]
+    test: tuple[torch.Tensor, torch.Tensor]
+    model: torch.nn.Module
+    augment: object
+    loss_fn: object
+
+    @property
+    def train_config(self) -> common.TrainConfig:
+        c = self.cfg
+        return common.TrainConfig(lr=c.learning_rate, batch_size=c.batch_size, max_epochs=c.epoch_cap,
+                                  patience=c.patience_epochs, lr_schedule=c.lr_schedule)
+
+
+def prepare_run(cfg: RunConfig, ds: ComDataset, device: torch.device) -> PreparedRun:
+    """Seed, split, standardize and build the model of one run: ``seed`` picks the training subset (NumPy rng
+    ``[seed, 11]``) and, through :func:`common.seed_everything`, the initialization and the shuffling stream."""
     t0 = time.perf_counter()
-    ds = dataset if dataset is not None else load_dataset(cfg.dataset_spec, cfg.cache_dir, progress=progress)
-    device = common.choose_device(cfg.device)
     gen = common.seed_everything(cfg.seed)
     tr, va, te = split_indices(len(ds), cfg.data_seed)
     n_train = max(1, int(round(cfg.fraction * len(tr))))
@@ -189,8 +212,6 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
                 torch.as_tensor(sy.transform(ds.y[idx]), dtype=torch.float32, device=device))
 
     xtr, ytr = tensors(tr)
-    xva, yva = tensors(va)
-    xte, yte = tensors(te)
     model = build_com_model(cfg.model, in_rep, out_rep, cfg.hidden, cfg.num_layers, cfg.activation).to(device)
     augment = None
     if cfg.model == "mlp-aug" and cfg.aug == "orbit":
@@ -205,10 +226,35 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
 
         model.set_prior(cfg.rpp_prior / n_train)
         loss_fn = with_prior(loss_fn, model)
-    tcfg = common.TrainConfig(lr=cfg.learning_rate, batch_size=cfg.batch_size, max_epochs=cfg.epoch_cap,
-                              patience=cfg.patience_epochs, progress=progress, lr_schedule=cfg.lr_schedule)
-    result = common.train(model, (xtr, ytr), (xva, yva), loss_fn, tcfg, generator=gen,
-                          augment=augment, on_epoch=on_epoch)
+    return PreparedRun(cfg, ds, t0, gen, n_train, sx, sy, (xtr, ytr), tensors(va), tensors(te), model, augment,
+                       loss_fn)
+
+
+def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Path | None = None,
+            progress: bool = False, on_epoch=None) -> dict:
+    """Train and evaluate one configuration; returns the results row (and writes ``out_dir/<run_id>.json``).
+
+    ``on_epoch(history_row)`` is called after every epoch (``epoch``, ``train_loss``, ``val_loss``, ``seconds``).
+    """
+    t0 = time.perf_counter()
+    ds = dataset if dataset is not None else load_dataset(cfg.dataset_spec, cfg.cache_dir, progress=progress)
+    run = prepare_run(cfg, ds, common.choose_device(cfg.device))
+    run.t0 = t0
+    tcfg = run.train_config
+    tcfg.progress = progress
+    result = common.train(run.model, run.train, run.val, run.loss_fn, tcfg, generator=run.gen,
+                          augment=run.augment, on_epoch=on_epoch)
+    return finish_run(run, result, out_dir)
+
+
+def finish_run(run: PreparedRun, result: common.TrainResult, out_dir: str | Path | None = None,
+               **extra) -> dict:
+    """Score the trained ``run.model`` on the test set's orbit; the results row (plus ``extra`` columns), also
+    written to ``out_dir/<run_id>.json``."""
+    cfg, ds, model, sy = run.cfg, run.ds, run.model, run.sy
+    in_rep, out_rep = ds.in_rep, ds.out_rep
+    xte, yte = run.test
+    n_train = run.n_train
     # evaluation on the full group orbit of the test set
     x_orb = common.orbit(in_rep, xte).reshape(-1, xte.shape[1])
     y_orb = common.orbit(out_rep, yte).reshape(-1, yte.shape[1])
@@ -226,7 +272,7 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
     row = {"model": cfg.model, "group": in_rep.group.name, "hidden": int(cfg.hidden), "fraction": float(cfg.fraction),
            "n_train": int(n_train), "seed": int(cfg.seed), "test_mse": test_mse, "lin_cos": lin_cos,
            "ang_cos": ang_cos, "equivariance_error": eq_err, "epochs": int(result.epochs),
-           "seconds": time.perf_counter() - t0, "robot": cfg.robot, "lin_norm_err": lin_norm_err,
+           "seconds": time.perf_counter() - run.t0, "robot": cfg.robot, "lin_norm_err": lin_norm_err,
            "ang_norm_err": ang_norm_err, "val_mse": float(result.best_val_loss), "best_epoch": int(result.best_epoch),
            "params": common.parameter_count(model), "max_epochs": int(cfg.epoch_cap),
            "stopped_early": bool(result.stopped_early), "train_seconds": float(result.seconds),
@@ -239,8 +285,44 @@ def run_one(cfg: RunConfig, dataset: ComDataset | None = None, out_dir: str | Pa
     if cfg.model == "rpp":
         gap = model.symmetry_gap()
         row.update(symmetry_gap=gap["gap"], free_to_equivariant=gap["free_to_equivariant"])
+    row.update(extra)
     if out_dir is not None:
         common.write_run_json(Path(out_dir) / f"{run_id(cfg)}.json", row, result.history, asdict(cfg),
-                              standardizer={"x": sx.to_dict(), "y": sy.to_dict()}, dataset=ds.meta)
+                              standardizer={"x": run.sx.to_dict(), "y": sy.to_dict()}, dataset=ds.meta)
     return row
 
+
+def run_stacked(cfgs: list[RunConfig], dataset: ComDataset | None = None, out_dir: str | Path | None = None,
+                progress: bool = False) -> list[dict]:
+    """Train runs that differ only in ``seed`` as one stacked model (:func:`morphsym.experiments.stacked.
+    train_stacked`); each is prepared (subset, standardization, initialization, generator) and scored exactly as
+    :func:`run_one` does, and its row adds ``stacked_runs`` (how many shared the stack). ``seconds`` and
+    ``train_seconds`` are the stack's wall time divided by that count."""
+    from ..stacked import StackError, train_stacked
+
+    if not cfgs:
+        raise StackError("no runs to stack")
+    ref = {**asdict(cfgs[0]), "seed": None}
+    if any({**asdict(c), "seed": None} != ref for c in cfgs[1:]):
+        raise StackError("stacked runs must share every setting but the seed")
+    if len({c.seed for c in cfgs}) != len(cfgs):
+        raise StackError(f"stacked runs need distinct seeds, got {[c.seed for c in cfgs]}")
+    if cfgs[0].model not in STACKABLE_MODELS:
+        raise StackError(f"model {cfgs[0].model!r} cannot be stacked; stackable: {', '.join(STACKABLE_MODELS)}")
+    t0 = time.perf_counter()
+    ds = dataset if dataset is not None else load_dataset(cfgs[0].dataset_spec, cfgs[0].cache_dir,
+                                                          progress=progress)
+    device = common.choose_device(cfgs[0].device)
+    runs = [prepare_run(c, ds, device) for c in cfgs]
+    results = train_stacked([r.model for r in runs], [r.train for r in runs], [r.val for r in runs],
+                            runs[0].train_config, [r.gen for r in runs], [r.augment for r in runs])
+    rows = []
+    for r, res in zip(runs, results):
+        res.seconds /= len(runs)
+        row = finish_run(r, res, None, stacked_runs=len(runs))
+        row["seconds"] = (time.perf_counter() - t0) / len(runs)
+        if out_dir is not None:
+            common.write_run_json(Path(out_dir) / f"{run_id(r.cfg)}.json", row, res.history, asdict(r.cfg),
+                                  standardizer={"x": r.sx.to_dict(), "y": r.sy.to_dict()}, dataset=ds.meta)
+        rows.append(row)
+    return rows
