@@ -75,3 +75,23 @@ def test_settings_the_stack_cannot_share_are_refused(tmp_path):
         train_stacked([torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)],
                       [(torch.zeros(4, 3), torch.zeros(4, 2)), (torch.zeros(5, 3), torch.zeros(5, 2))],
                       [(torch.zeros(4, 3), torch.zeros(4, 2))] * 2, common.TrainConfig(), [None, None], [None, None])
+
+
+def test_sweep_with_stack_seeds_matches_the_plain_sweep_and_resumes(tmp_path, capsys):
+    from morphsym.cli.main import main
+    from morphsym.experiments.com.sweep import run_sweep, sweep_configs
+
+    base = _cfg(tmp_path, max_epochs=3)
+    cfgs = sweep_configs(base, ["mlp", "emlp", "rpp"], [16], [0.5], [0, 1])
+    plain = run_sweep(cfgs, tmp_path / "plain", progress=False, plot=False)
+    stacked = run_sweep(cfgs, tmp_path / "stacked", progress=False, plot=False, stack_seeds=True)
+    for a, b in zip(plain, stacked):
+        assert (a["model"], a["seed"], a["best_epoch"]) == (b["model"], b["seed"], b["best_epoch"])
+        assert b["test_mse"] == pytest.approx(a["test_mse"], rel=1e-4)
+        assert b.get("stacked_runs") == (None if a["model"] == "rpp" else 2)
+    again = run_sweep(cfgs, tmp_path / "stacked", progress=False, plot=False, stack_seeds=True)  # all reused
+    assert [r["test_mse"] for r in again] == [r["test_mse"] for r in stacked]
+    with pytest.raises(ValueError, match="--stack-seeds trains in one process"):
+        run_sweep(cfgs, tmp_path / "x", jobs=2, stack_seeds=True)
+    assert main(["experiment", "com", "--stack-seeds", "--jobs", "2", "--out", str(tmp_path / "y")]) == 2
+    assert "--stack-seeds trains in one process" in capsys.readouterr().err

@@ -81,6 +81,9 @@ def register(cli) -> None:
     p.add_argument("--activation", default="elu", help="pointwise activation (default elu)")
     add_device_argument(p)
     p.add_argument("--jobs", type=positive_int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--stack-seeds", action="store_true",
+                   help="train the seeds of each cell as one stacked model (mlp, mlp-aug, emlp at a constant rate; "
+                        "one process, so not with --jobs > 1 or --ray)")
     p.add_argument("--ray", type=ray_address, default=None, metavar="ADDRESS",
                    help="run on a Ray cluster: HOST:PORT of its head (GCS), ray://HOST:PORT (Ray client), auto, or "
                         "local (starts a one-CPU local instance); checked to answer before any work (default: no Ray)")
@@ -168,17 +171,18 @@ def run(args) -> int:
     _prepare_folders(args, out)
     cfgs = _learning_rates(args, cfgs, out, grid)
     rows = run_sweep(cfgs, out, jobs=args.jobs, ray_address=args.ray, progress=progress,
-                     title=f"{args.robot} CoM momentum", plot=not args.no_plots)
+                     title=f"{args.robot} CoM momentum", plot=not args.no_plots, stack_seeds=args.stack_seeds)
     _print_table(rows)
     return 0
 
 
 def _check_resources(args) -> None:
     """--jobs and --samples, before any dataset is generated or model trained."""
-    from morphsym.experiments.com.sweep import check_jobs
+    from morphsym.experiments.com.sweep import check_jobs, check_stack_seeds
     from morphsym.nn.memory import check_fits
 
     check_jobs(args.jobs, args.ray)  # before the learning-rate search, which spawns workers too
+    check_stack_seeds(getattr(args, "stack_seeds", False), args.jobs, args.ray)
     if args.samples is not None:  # 10^12 died in NumPy's MemoryError after the robot was loaded
         check_fits(f"--samples {args.samples:,}", args.samples * MIN_BYTES_PER_SAMPLE,
                    f"at least {MIN_BYTES_PER_SAMPLE} B per sample while the dataset is generated",

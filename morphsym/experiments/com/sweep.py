@@ -25,10 +25,10 @@ from pathlib import Path
 from ...io import read_regular_text
 from .. import common
 from .dataset import load_dataset, robot_fingerprint
-from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, RunConfig, run_id, run_one
+from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, STACKABLE_MODELS, RunConfig, run_id, run_one, run_stacked
 
-__all__ = ["sweep_configs", "run_sweep", "collect_results", "write_summary", "GRID_FIELDS", "IGNORED_FIELDS",
-           "SweepProgress"]
+__all__ = ["sweep_configs", "run_sweep", "check_stack_seeds", "collect_results", "write_summary", "GRID_FIELDS",
+           "IGNORED_FIELDS", "SweepProgress"]
 
 #: Config fields a sweep varies; runs differing only in these share a folder and a summary.
 GRID_FIELDS = ("group", "model", "hidden", "fraction", "seed", "aug")
@@ -61,6 +61,12 @@ def check_jobs(jobs: int, ray_address: str | None = None) -> None:
     if not ray_address and int(jobs) > MAX_JOBS_PER_CPU * cpus:  # 100000 spawned a pool of 100000 processes
         raise ValueError(f"--jobs {jobs} is more than {MAX_JOBS_PER_CPU} worker processes per CPU ({cpus} CPUs "
                          f"usable here); give at most {MAX_JOBS_PER_CPU * cpus}")
+
+
+def check_stack_seeds(stack_seeds: bool, jobs: int, ray_address: str | None = None) -> None:
+    """Stacked seeds train in this process: refused with worker processes or Ray."""
+    if stack_seeds and (int(jobs) > 1 or ray_address):
+        raise ValueError("--stack-seeds trains in one process; it cannot be combined with --jobs > 1 or --ray")
 
 
 def _worker_init() -> None:
@@ -265,17 +271,21 @@ def check_summary_targets(out: str | Path) -> None:
 
 def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_address: str | None = None,
               progress: bool = True, plot: bool = True, title: str | None = None,
-              runs_dir: str | Path | None = None, lines: bool | None = None) -> list[dict]:
+              runs_dir: str | Path | None = None, lines: bool | None = None,
+              stack_seeds: bool = False) -> list[dict]:
     """Run (or resume) ``configs``; write results.csv and sample_efficiency.png under ``out``; return the rows
     of ``configs``.
 
     Run files go to ``runs_dir`` (default ``out/runs``); sweeps sharing it reuse each other's finished runs.
     The summary files describe every run in ``runs_dir`` (with an explicit, shared ``runs_dir``: every run of
     the same robot, setting, group and width as one of ``configs``). ``progress`` shows a bar with per-epoch
-    detail; ``lines`` (default: ``not progress``) prints one line per finished run instead.
+    detail; ``lines`` (default: ``not progress``) prints one line per finished run instead. ``stack_seeds``
+    (one process only) trains the pending seeds of each cell as one stacked model (:func:`.train.run_stacked`;
+    mlp, mlp-aug and emlp at a constant rate, others one at a time).
     """
     out = Path(out)
     check_jobs(jobs, ray_address)
+    check_stack_seeds(stack_seeds, jobs, ray_address)
     check_summary_targets(out)
     shared = runs_dir is not None
     runs_dir = Path(runs_dir) if shared else out / "runs"
@@ -318,12 +328,18 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
             _run_ray(todo, str(runs_dir), ray_address, record)
         elif int(jobs) == 1:
             datasets = {}
-            for c in todo:
+            for cell in (_stacks(todo) if stack_seeds else [[c] for c in todo]):
+                c = cell[0]
                 if c.dataset_spec not in datasets:
                     datasets = {c.dataset_spec: load_dataset(c.dataset_spec, c.cache_dir, progress=False)}
-                reporter.start(c)
-                record(run_one(c, datasets[c.dataset_spec], out_dir=runs_dir,
-                               on_epoch=lambda r, c=c: reporter.epoch(c, r)), c)
+                for m in cell:
+                    reporter.start(m)
+                if len(cell) > 1:
+                    for m, row in zip(cell, run_stacked(cell, datasets[c.dataset_spec], out_dir=runs_dir)):
+                        record(row, m)
+                else:
+                    record(run_one(c, datasets[c.dataset_spec], out_dir=runs_dir,
+                                   on_epoch=lambda r, c=c: reporter.epoch(c, r)), c)
         else:
             ctx = mp.get_context("spawn")
             with ctx.Pool(max(1, min(int(jobs), len(todo))), initializer=_worker_init) as pool:
@@ -340,6 +356,17 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
         print(f"{len(todo)} runs in {time.perf_counter() - t0:.1f} s; {len(summary)} in {out / 'results.csv'}",
               flush=True)
     return ordered
+
+
+def _stacks(todo: Sequence[RunConfig]) -> list[list[RunConfig]]:
+    """``todo`` grouped into cells whose runs differ only in the seed (stackable models at a constant rate; any
+    other run alone), in the order of each cell's first run."""
+    cells: dict[str, list[RunConfig]] = {}
+    for c in todo:
+        stackable = c.model in STACKABLE_MODELS and c.lr_schedule == "constant"
+        key = _key({**asdict(c), "seed": None}) if stackable else run_id(c)
+        cells.setdefault(key, []).append(c)
+    return list(cells.values())
 
 
 def _selected(cfg: dict, configs: Sequence[RunConfig], shared: bool) -> bool:
