@@ -3,7 +3,7 @@
 Actor: ``mu(o) = EMLP(o - c_obs) + c_act`` with the EMLP equivariant from the observation rep to the action
 rep and c the fixed point of each affine action nearest 0 (:func:`anchor`), so
 ``mu(rho_o(g)(o - x0) + x0) = rho_a(g)(mu(o) - x0_a) + x0_a``. Critic: ``V(o) = EMLP(o - c_obs)`` into the
-trivial rep, so ``V(g.o) = V(o)``. Hidden layers are ``hidden // |G|`` copies of the regular rep with a
+trivial rep, so ``V(g.o) = V(o)``. Hidden layer k is ``hidden_k // |G|`` copies of the regular rep with a
 pointwise activation. A Gaussian policy stays equivariant when its std is constant on the action's
 coordinate orbits (:func:`action_orbits` ties them).
 """
@@ -16,11 +16,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..nn import EMLP
-from ..reps import coordinate_orbits, trivial
+from ..nn import EMLP, EquivariantLinear
+from ..nn.basis import check_same_group
+from ..nn.fingerprint import FingerprintMixin
+from ..nn.models import _Perceptron
+from ..reps import coordinate_orbits, regular, trivial
 from .layout import Layout, LayoutError
 
-__all__ = ["EquivariantActor", "InvariantCritic", "action_orbits", "anchor", "emlp_for", "parameter_count"]
+__all__ = ["EquivariantActor", "InvariantCritic", "WidthsEMLP", "action_orbits", "anchor", "emlp_for",
+           "parameter_count"]
 
 
 def parameter_count(module: nn.Module) -> int:
@@ -28,27 +32,47 @@ def parameter_count(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
-def _hidden_copies(hidden_dims: Sequence[int], order: int) -> tuple[int, int]:
-    dims = [int(h) for h in hidden_dims]
+def _hidden_copies(hidden_dims: Sequence[int], order: int) -> list[int]:
+    """Regular-rep copies per hidden layer (each width a positive multiple of |G|)."""
+    dims = [h for h in hidden_dims]
     if not dims:
         raise LayoutError("hidden_dims must list at least one hidden layer width")
-    if len(set(dims)) != 1:
-        raise LayoutError(f"the EMLP uses one hidden width for all layers, got hidden_dims {dims}")
-    if dims[0] < order or dims[0] % order:
-        raise LayoutError(f"hidden width {dims[0]} must be a positive multiple of |G| = {order}")
-    return dims[0] // order, len(dims)
+    bad = [h for h in dims if isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < order or h % order]
+    if bad:
+        raise LayoutError(f"hidden widths {bad} of hidden_dims {dims} must be positive multiples of |G| = {order}")
+    return [int(h) // order for h in dims]
+
+
+class WidthsEMLP(FingerprintMixin, _Perceptron):
+    """EMLP with its own width per hidden layer: in_rep -> regular(G) * c_1 -> ... -> regular(G) * c_L -> out_rep."""
+
+    def __init__(self, in_rep, out_rep, copies: Sequence[int], activation: str = "elu"):
+        super().__init__()
+        check_same_group(in_rep, out_rep)
+        self.in_rep, self.out_rep, self.group = in_rep, out_rep, in_rep.group
+        self.hidden_reps = [regular(in_rep.group) * int(c) for c in copies]
+        chain = [in_rep, *self.hidden_reps, out_rep]
+        self._finish([EquivariantLinear(a, b) for a, b in zip(chain[:-1], chain[1:])], activation)
+
+    def _fingerprint_reps(self) -> dict:
+        hidden = {f"hidden_rep_{k}": r for k, r in enumerate(self.hidden_reps)}
+        return {"in_rep": self.in_rep, **hidden, "out_rep": self.out_rep}
 
 
 def emlp_for(in_layout: Layout, out_rep, hidden_dims: Sequence[int], activation: str = "elu",
-             init: str = "torch") -> EMLP:
-    """EMLP from a layout's rep to ``out_rep`` with hidden widths ``hidden_dims`` (all equal, multiples of |G|).
+             init: str = "torch") -> nn.Module:
+    """EMLP from a layout's rep to ``out_rep`` with hidden widths ``hidden_dims`` (multiples of |G|; all equal gives
+    an :class:`~morphsym.nn.EMLP`, else a :class:`WidthsEMLP`).
 
     ``init="torch"``: every weight entry with the variance of ``nn.Linear``'s default, 1 / (3 fan_in) (what
     rsl_rl's MLP uses; an orbit-basis weight entry is +-one coefficient), so both start at the same output
     scale; ``init="emlp"``: the EMLP's own init (supp. D.2).
     """
-    copies, layers = _hidden_copies(hidden_dims, len(in_layout.group))
-    net = EMLP(in_layout.rep, out_rep, copies, layers, activation=activation)
+    copies = _hidden_copies(hidden_dims, len(in_layout.group))
+    if len(set(copies)) == 1:
+        net = EMLP(in_layout.rep, out_rep, copies[0], len(copies), activation=activation)
+    else:
+        net = WidthsEMLP(in_layout.rep, out_rep, copies, activation)
     if init == "torch":
         for lin in net.layers:
             lin.reset_parameters(std=float(1.0 / np.sqrt(3.0 * lin.in_features)))
