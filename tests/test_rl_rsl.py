@@ -135,9 +135,10 @@ def test_cli_bad_flags(argv, msg, capsys, tmp_path):
 
 def _model(env, obs_set="actor", output_dim=12, **kw):
     kw.setdefault("hidden_dims", [16, 16])
+    kw.setdefault("act_layout", env.act_layout)
     with contextlib.redirect_stdout(io.StringIO()):
         return EquivariantMLPModel(env.get_observations(), {"actor": ["policy"], "critic": ["critic"]}, obs_set,
-                                   output_dim, obs_layouts=env.obs_layouts, act_layout=env.act_layout, **kw)
+                                   output_dim, obs_layouts=env.obs_layouts, **kw)
 
 
 def test_takes_every_mlpmodel_keyword():
@@ -194,6 +195,18 @@ def test_keywords_that_break_equivariance_are_refused(kw, msg):
     env = QuadrupedVelocityEnv(EnvConfig(num_envs=2), seed=0)
     with pytest.raises(LayoutError, match=msg.replace("[", r"\[").replace("]", r"\]")):
         _model(env, **kw)
+
+
+def test_critic_and_actor_arguments_are_checked():
+    from morphsym.rl import LayoutError
+
+    env = QuadrupedVelocityEnv(EnvConfig(num_envs=2), seed=0)
+    with pytest.raises(LayoutError, match="critic outputs one value"):
+        _model(env, "critic", 1, distribution_cfg={"class_name": "GaussianDistribution"})
+    with pytest.raises(LayoutError, match="needs act_layout"):
+        _model(env, act_layout=None)
+    with pytest.raises(LayoutError, match="neither the action dim 12 nor 1"):
+        _model(env, output_dim=11)
 
 
 def test_coarser_std_tying_is_accepted():

@@ -4,7 +4,8 @@ actor-critic, and a MuJoCo quadruped velocity task.
 >>> env = QuadrupedVelocityEnv(EnvConfig(num_envs=8))
 >>> aug = symmetry_augmentation(env.symmetry, env.obs_layouts, env.act_layout)   # rsl_rl data_augmentation_func
 
-rsl_rl adapters (``EquivariantMLPModel``, ``OrbitGaussianDistribution``) live in :mod:`morphsym.rl.rsl`
+rsl_rl adapters (``EquivariantMLPModel``, ``EquivariantNormalization``, ``OrbitGaussianDistribution``) live in
+:mod:`morphsym.rl.rsl`
 (imports ``rsl_rl``; install with ``pip install morphsym[rl]``).
 """
 

@@ -211,8 +211,8 @@ def _orbit_gaussian_kwargs(distribution_cfg, act_layout: Layout) -> dict | None:
 class EquivariantMLPModel(MLPModel):
     """rsl_rl model with a G-equivariant actor network (output_dim = actions) or invariant critic (output 1).
 
-    The keywords of rsl_rl's ``MLPModel`` keep their meaning: ``hidden_dims`` (all equal, multiples of |G|; -1
-    is the input dim), ``activation`` (any of rsl_rl's, all pointwise), ``obs_normalization`` (an
+    The keywords of rsl_rl's ``MLPModel`` keep their meaning: ``hidden_dims`` (one width per hidden layer, each a
+    multiple of |G|; -1 is the input dim), ``activation`` (any of rsl_rl's, all pointwise), ``obs_normalization`` (an
     :class:`EquivariantNormalization`; the network then sees z, which transforms linearly),
     ``distribution_cfg`` (a Gaussian, its std tied per action orbit); ``network_cfg`` other than None (an
     arbitrary network, not equivariant) is refused. ``obs_layouts``: observation group -> Layout (the groups
