@@ -35,6 +35,7 @@ from .fingerprint import FingerprintMixin
 from .inputs import EquivariantShapeError, check_input
 from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
 from .memory import check_fits, format_bytes
+from .planner import EMLP_PATHS, emlp_path
 from .models import EMLP, ModelError, make_activation, register_model, regular_copies
 from .schur import _Layout, block_maps, block_products
 
@@ -61,6 +62,11 @@ def _period_dim(rep: Rep) -> int:
 
     cs = _copies_of(rep)
     return rep.dim if cs is None else cs[0].dim
+
+
+#: IsotypicLinear keeps the constants of its differentiable dense expansion (:meth:`IsotypicLinear.expanded_weight`)
+#: when they have at most this many entries (p_out p_in R: copies of small reps, or small dense reps)
+EXPAND_MAX_ENTRIES = 1 << 21
 
 
 class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
@@ -105,10 +111,18 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
         self.num_params = sum(T * Kin * Kout for _, pin, _, T, Kin, Kout in self._maps if pin >= 0)
         self.num_bias_params = 0 if self.bias is None else int(self.bias.numel())
         self._regular_in_out = _is_regular_copies(self.lin) and _is_regular_copies(self.lout)
+        R = sum(T * s_o[2] * self.lin.slabs[pin][2] for (i, pin, _, T, _, _), s_o in zip(self._maps, self.lout.slabs)
+                if pin >= 0)
+        self.expandable = self.lout.p * self.lin.p * R <= EXPAND_MAX_ENTRIES
+        if self.expandable:
+            self._expansion_constants()
         self.reset_parameters()
 
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "out_rep": self.out_rep}
+
+    def _param_tensors_first(self) -> torch.Tensor:
+        return next(v for v in self._parameters.values() if v is not None)
 
     def _param_dtype(self) -> torch.dtype | None:
         """The dtype of the blocks (None for a map with no parameters: Hom_G = 0 and no bias)."""
@@ -180,6 +194,85 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
         lead = x.shape[:-1]
         h = self.lin.to_internal(x.reshape(-1, self.in_features))
         return self.lout.to_api(self.forward_internal(h)).reshape(*lead, self.out_features)
+
+    # ------------------------------------------------------------------ dense expansion (differentiable)
+    def _expansion_constants(self) -> None:
+        """S (U, R) and the index J (p_out p_in,) with W[(g, h)] = (S @ A)[J[g, h]] (see :meth:`expanded_weight`).
+
+        Per side, P_psi[q, j, mu] = Q[q, offset + j m + mu] (q a coordinate of sigma, j one of psi, mu a copy of
+        psi in sigma); S[(g, h), (psi, t, mu_o, mu_i)] = sum_{i,j} P^out_psi[g, i, mu_o] E_t[i, j] P^in_psi[h, j, mu_i],
+        of which only the U distinct rows are kept (between regular reps W is a group convolution: U = |G|).
+        Built once in float64 and kept exact under dtype moves.
+        """
+        po, pi = self.lout.p, self.lin.p
+        cols, order = [], []
+        for i, pos_in, d, T, _, _ in self._maps:
+            if pos_in < 0:
+                continue
+            _, _, mo, oo, _ = next(s for s in self.lout.slabs if s[0] == i)
+            _, _, mi, oi, _ = self.lin.slabs[pos_in]
+            Po = self.lout.Q_source[:, oo:oo + d * mo].reshape(po, d, mo)
+            Pi = self.lin.Q_source[:, oi:oi + d * mi].reshape(pi, d, mi)
+            E = np.asarray(self.irreps[i].endomorphisms, dtype=np.float64)[:T]
+            cols.append(np.einsum("gim,tij,hjn->ghtmn", Po, E, Pi).reshape(po * pi, T * mo * mi))
+            order.append((i, T, mo, mi))
+        self._expand_order = order
+        S = np.concatenate(cols, 1) if cols else np.zeros((po * pi, 0))
+        _, first, inverse = np.unique(np.round(S, 12), axis=0, return_index=True, return_inverse=True)
+        self.register_constant("expand_S", S[first])
+        self.register_buffer("expand_index", torch.as_tensor(inverse.reshape(-1), dtype=torch.long), persistent=False)
+        triv = [s for s in self.lout.slabs if self.irreps[s[0]].is_trivial]
+        if self.bias is not None and triv:
+            _, _, m0, o0, _ = triv[0]
+            self.register_constant("expand_bias", self.lout.Q_source[:, o0:o0 + m0].T)  # (m0, p_out)
+
+    def _stacked_blocks(self) -> torch.Tensor:
+        """The blocks as one (R, k_out k_in) matrix, rows (psi, t, mu_o, mu_i) as in ``expand_S``."""
+        ko, ki = self.lout.k, self.lin.k
+        if self.uniform:
+            return self.blocks.reshape(self.blocks.shape[0], ko * ki)
+        parts = []
+        for i, T, mo, mi in self._expand_order:
+            A = self._block(i)
+            if mo > 1 or mi > 1:
+                A = A.view(T, mo, ko, mi, ki).permute(0, 1, 3, 2, 4)
+            parts.append(A.reshape(T * mo * mi, ko * ki))
+        return torch.cat(parts, 0) if len(parts) > 1 else parts[0]
+
+    def expanded_weight(self, element_major: tuple[bool, bool] = (False, False)
+                        ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(W (m, n), b (m,)) in the parameters' dtype, differentiable in the blocks: W = sum_r A_r (x) S_r.
+
+        With rep = copies(sigma, k), W[(a, g), (b, h)] = sum_r A_r[a, b] S_r[g, h]: one GEMM (U, R) @ (R, k_out k_in),
+        one gather of its U rows into the p_out p_in blocks and one transpose. ``element_major`` (rows, columns):
+        order that side's coordinates (g, a) (coordinate of sigma first) instead of the rep's (a, g); the
+        transpose then moves runs of k_in contiguous values (the dense path's internal layout).
+        """
+        if not self.expandable:
+            raise EquivariantShapeError(f"{self.in_features} -> {self.out_features}: the expansion constants would "
+                                        f"exceed {EXPAND_MAX_ENTRIES} entries; use dense_weight()")
+        ko, ki, po, pi = self.lout.k, self.lin.k, self.lout.p, self.lin.p
+        S = self.expand_S
+        rows_e, cols_e = element_major
+        if S.shape[1] == 0:
+            W = S.new_zeros(self.out_features, self.in_features, dtype=self._param_dtype())
+        else:
+            A = self._stacked_blocks()
+            B = S.to(A.dtype) @ A
+            if B.shape[0] != po * pi:
+                B = B.index_select(0, self.expand_index)
+            W = B.view(po, pi, ko, ki)
+            perm = (0 if rows_e else 2, 2 if rows_e else 0, 1 if cols_e else 3, 3 if cols_e else 1)
+            if perm != (0, 1, 2, 3) and not (ko == 1 and ki == 1):
+                W = W.permute(*perm)
+            W = W.reshape(self.out_features, self.in_features)
+        b = None
+        if self.bias is not None and hasattr(self, "expand_bias"):
+            m0 = self.expand_bias.shape[0]
+            eb = self.expand_bias.to(self.bias.dtype)
+            b = (eb.t() @ self.bias.view(m0, ko)) if rows_e else (self.bias.view(m0, ko).t() @ eb)
+            b = b.reshape(self.out_features)
+        return W, b
 
     # ------------------------------------------------------------------ dense <-> blocks
     def _block_list(self):
@@ -254,13 +347,43 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
                 f", uniform={self.uniform}, bias={self.bias is not None}")
 
 
+class _CachedExpansion(torch.autograd.Function):
+    """The folded (W, b) of every layer as outputs of the parameters: forward returns the cache, backward
+    differentiates the expansion (``expand()``) at the same parameters."""
+
+    @staticmethod
+    def forward(ctx, expand, folded, n_params, *params):
+        ctx.expand = expand
+        ctx.save_for_backward(*params)
+        out = []
+        for w, b in folded:
+            out.append(w.view_as(w))
+            out.append(b.view_as(b) if b is not None else w.new_zeros(0))
+        return tuple(out)
+
+    @staticmethod
+    def backward(ctx, *grads):
+        params = ctx.saved_tensors
+        with torch.enable_grad():
+            outs, gouts = [], []
+            for k, (w, b) in enumerate(ctx.expand()):
+                for t, g in ((w, grads[2 * k]), (b, grads[2 * k + 1])):
+                    if t is not None and g is not None:
+                        outs.append(t)
+                        gouts.append(g)
+            want = [p for p in params if p.requires_grad]
+            got = iter(torch.autograd.grad(outs, want, gouts, allow_unused=True))
+        return (None, None, None) + tuple(next(got) if p.requires_grad else None for p in params)
+
+
 class IsotypicEMLP(FingerprintMixin, nn.Module):
     """The EMLP of :class:`~morphsym.nn.EMLP` (in_rep -> (regular(G) * hidden_copies, sigma) x num_layers ->
     out_rep) with every map an :class:`IsotypicLinear`; hidden activations stay in the internal
     (|G|, batch, copies) layout, where the pointwise sigma is applied in the permutation basis.
     """
 
-    def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu"):
+    def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
+                 path: str = "auto", threads: int | None = None):
         super().__init__()
         check_same_group(in_rep, out_rep)
         hidden_copies = check_positive_int("hidden_copies", hidden_copies)
@@ -273,6 +396,11 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         self.act = make_activation(self.activation_name)
         chain = [in_rep] + [self.hidden_rep] * num_layers + [out_rep]
         self.linears = nn.ModuleList([IsotypicLinear(a, b) for a, b in zip(chain[:-1], chain[1:])])
+        self.path = path
+        self.threads = None if threads is None else check_positive_int("threads", threads)
+        self._fold = None
+        self._fold_key = None
+        self._plans: dict = {}  # (rows, gradient needed, dtype, device) -> path: the planner asked once per key
         self.reset_parameters()
 
     @property
@@ -292,8 +420,93 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
+    @property
+    def path(self) -> str:
+        """"auto" (the planner's choice per call, :func:`morphsym.nn.planner.emlp_path`), "blocks" or "dense"."""
+        return self._path
+
+    @path.setter
+    def path(self, value: str) -> None:
+        if value not in EMLP_PATHS:
+            raise ModelError(f"unknown path {value!r}; use one of {EMLP_PATHS}")
+        self._path = value
+
+    def _param_tensors(self) -> list[torch.Tensor]:
+        return [p for lin in self.linears for p in lin._parameters.values() if p is not None]
+
+    def _needs_grad(self) -> bool:
+        return torch.is_grad_enabled() and any(p.requires_grad for p in self._param_tensors())
+
+    def chosen_path(self, rows: int) -> str:
+        """The path a call on ``rows`` samples runs: ``path`` if set, else the planner's (shapes, group, dtype,
+        device, mode, ``threads`` given at construction or torch's count: never the machine's load)."""
+        if self._path != "auto":
+            return self._path
+        p = self.linears[0]._param_tensors_first()
+        key = (rows, self.training and self._needs_grad(), p.dtype, p.device)
+        path = self._plans.get(key)
+        if path is None:
+            path = self._plans[key] = emlp_path(
+                self.group, self.in_rep.dim, self.hidden_rep.dim, self.out_rep.dim, self.num_layers, rows,
+                training=key[1], dtype=p.dtype, device=p.device, threads=self.threads,
+                expandable=all(lin.expandable for lin in self.linears))
+        return path
+
+    def _fold_key_now(self) -> tuple:
+        return tuple((id(p), p._version, p.data_ptr(), p.dtype, p.device) for p in self._param_tensors())
+
+    def folded(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+        """The layers' dense (W, b), expanded once (:meth:`IsotypicLinear.expanded_weight`) and cached until a
+        parameter changes (version counter, storage, dtype, device), ``train()`` or a device / dtype move."""
+        key = self._fold_key_now()
+        if self._fold is None or self._fold_key != key:
+            with torch.no_grad():
+                self._fold = self._dense_weights()
+            self._fold_key = key
+        return self._fold
+
+    def clear_cache(self) -> None:
+        """Drop the folded weights (needed only after edits through ``.data``, which bypass versioning)."""
+        self._fold = None
+        self._fold_key = None
+
+    def train(self, mode: bool = True):
+        self.clear_cache()
+        return super().train(mode)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.clear_cache()
+        return super()._apply(fn, *args, **kwargs)
+
+    def _dense_weights(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+        """Every layer's (W, b), hidden coordinates element-major (the network's input and output as the reps')."""
+        last = len(self.linears) - 1
+        return [lin.expanded_weight((k < last, k > 0)) for k, lin in enumerate(self.linears)]
+
+    def _forward_dense(self, x: torch.Tensor) -> torch.Tensor:
+        """The network as dense F.linear maps: W expanded from the blocks per call (differentiable) or, when no
+        gradient reaches the parameters, folded once and cached."""
+        if not self._needs_grad():
+            weights = self.folded()
+        elif self.training:
+            weights = self._dense_weights()
+        else:  # eval mode with gradients: the cached fold, its backward through the expansion
+            params = self._param_tensors()
+            flat = _CachedExpansion.apply(self._dense_weights, self.folded(), len(params), *params)
+            weights = [(flat[2 * k], flat[2 * k + 1] if self.linears[k].bias is not None else None)
+                       for k in range(len(self.linears))]
+        h = x
+        last = len(weights) - 1
+        for k, (w, b) in enumerate(weights):
+            h = F.linear(h, w, b)
+            if k < last:
+                h = self.act(h)
+        return h
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
+        if self.chosen_path(x.numel() // max(self.in_rep.dim, 1)) == "dense":
+            return self._forward_dense(x)
         lead = x.shape[:-1]
         first, last = self.linears[0], self.linears[-1]
         h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))

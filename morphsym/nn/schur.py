@@ -41,6 +41,7 @@ class _Layout(ExactConstantsMixin, nn.Module):
         self.k = dec.n_copies
         self.p = dec.period
         self.register_constant("Q", loc.local_Q)
+        self.Q_source = loc.local_Q  # float64 (p, p)
         self.slabs = [(ir.index, ir.dim, int(m), int(o), int(K)) for (ir, m, o), K in
                       zip(loc.components(), [K for K in dec.multiplicities if K])]
         self.decomposition = dec
