@@ -220,11 +220,13 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
         S = np.concatenate(cols, 1) if cols else np.zeros((po * pi, 0))
         _, first, inverse = np.unique(np.round(S, 12), axis=0, return_index=True, return_inverse=True)
         self.register_constant("expand_S", S[first])
-        self.register_buffer("expand_index", torch.as_tensor(inverse.reshape(-1), dtype=torch.long), persistent=False)
+        self._expand_shape = (len(first), S.shape[1])  # Python ints: no tensor-sized branch under torch.jit.trace
+        self._expand_index = torch.as_tensor(inverse.reshape(-1), dtype=torch.long)  # moved on use, not a buffer
         triv = [s for s in self.lout.slabs if self.irreps[s[0]].is_trivial]
         if self.bias is not None and triv:
             _, _, m0, o0, _ = triv[0]
             self.register_constant("expand_bias", self.lout.Q_source[:, o0:o0 + m0].T)  # (m0, p_out)
+            self._expand_bias_rows = m0
 
     def _stacked_blocks(self) -> torch.Tensor:
         """The blocks as one (R, k_out k_in) matrix, rows (psi, t, mu_o, mu_i) as in ``expand_S``."""
@@ -254,13 +256,16 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
         ko, ki, po, pi = self.lout.k, self.lin.k, self.lout.p, self.lin.p
         S = self.expand_S
         rows_e, cols_e = element_major
-        if S.shape[1] == 0:
+        U, R = self._expand_shape
+        if R == 0:
             W = S.new_zeros(self.out_features, self.in_features, dtype=self._param_dtype())
         else:
             A = self._stacked_blocks()
             B = S.to(A.dtype) @ A
-            if B.shape[0] != po * pi:
-                B = B.index_select(0, self.expand_index)
+            if U != po * pi:
+                if self._expand_index.device != B.device:
+                    self._expand_index = self._expand_index.to(B.device)
+                B = B.index_select(0, self._expand_index)
             W = B.view(po, pi, ko, ki)
             perm = (0 if rows_e else 2, 2 if rows_e else 0, 1 if cols_e else 3, 3 if cols_e else 1)
             if perm != (0, 1, 2, 3) and not (ko == 1 and ki == 1):
@@ -268,7 +273,7 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
             W = W.reshape(self.out_features, self.in_features)
         b = None
         if self.bias is not None and hasattr(self, "expand_bias"):
-            m0 = self.expand_bias.shape[0]
+            m0 = self._expand_bias_rows
             eb = self.expand_bias.to(self.bias.dtype)
             b = (eb.t() @ self.bias.view(m0, ko)) if rows_e else (self.bias.view(m0, ko).t() @ eb)
             b = b.reshape(self.out_features)
@@ -486,8 +491,13 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     def _forward_dense(self, x: torch.Tensor) -> torch.Tensor:
         """The network as dense F.linear maps: W expanded from the blocks per call (differentiable) or, when no
         gradient reaches the parameters, folded once and cached."""
-        if not self._needs_grad():
-            weights = self.folded()
+        if torch.jit.is_tracing():  # native ops only, nothing frozen as a constant (as EquivariantLinear)
+            weights = self._dense_weights()
+        elif not self._needs_grad():
+            try:
+                weights = self.folded()
+            except RuntimeError:  # parameters without storage (batched by torch.func.vmap): expand afresh
+                weights = self._dense_weights()
         elif self.training:
             weights = self._dense_weights()
         else:  # eval mode with gradients: the cached fold, its backward through the expansion
@@ -505,16 +515,46 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
-        if self.chosen_path(x.numel() // max(self.in_rep.dim, 1)) == "dense":
+        if torch.jit.is_tracing():  # one shape-generic graph: the block path unless a path is set
+            path = "blocks" if self._path == "auto" else self._path
+        else:
+            path = self.chosen_path(x.numel() // max(self.in_rep.dim, 1))
+        if path == "dense":
             return self._forward_dense(x)
         lead = x.shape[:-1]
         first, last = self.linears[0], self.linears[-1]
-        h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))
+        x2 = x.reshape(-1, self.in_rep.dim)
+        if self._edges_dense():
+            return self._forward_edges_dense(x2).reshape(*lead, self.out_rep.dim)
+        h = first.lin.to_internal(x2)
         for k, lin in enumerate(self.linears):
             h = lin.forward_internal(h)
             if k < len(self.linears) - 1:
                 h = self.act(h)
         return last.lout.to_api(h).reshape(*lead, self.out_rep.dim)
+
+    def _edges_dense(self) -> bool:
+        """Whether the block path runs its first and last maps as dense products into and out of the internal
+        (|G|, batch, copies) layout (hidden layers between copies of the regular rep, both edges expandable)."""
+        first, last = self.linears[0], self.linears[-1]
+        return (self.num_layers >= 1 and first.expandable and last.expandable and first.lout.copies
+                and last.lin.copies)
+
+    def _forward_edges_dense(self, x: torch.Tensor) -> torch.Tensor:
+        """Block path with dense edges: h_1[g] = x W_1[g]^T + b_1[g] as one batched product over g (straight into
+        the internal layout, no change of basis of the input), block products between hidden layers, and
+        y = sum_g h_L[g] W_L[:, g]^T + b_L (one batched product and a sum over g)."""
+        first, last = self.linears[0], self.linears[-1]
+        p, k = first.lout.p, first.lout.k
+        w1, b1 = first.expanded_weight((True, False))
+        w1 = w1.view(p, k, -1).transpose(1, 2)
+        xb = x.unsqueeze(0).expand(p, -1, -1)
+        h = torch.bmm(xb, w1) if b1 is None else torch.baddbmm(b1.view(p, 1, k), xb, w1)
+        for lin in self.linears[1:-1]:
+            h = lin.forward_internal(self.act(h))
+        wl, bl = last.expanded_weight((False, True))
+        y = torch.bmm(self.act(h), wl.view(-1, p, k).permute(1, 2, 0)).sum(0)
+        return y if bl is None else y + bl
 
     @classmethod
     def from_emlp(cls, emlp: EMLP) -> IsotypicEMLP:

@@ -343,6 +343,10 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
             return signed_gather(cb, self.bias_index, *self._bias_layout)
         return self.schur.bias_vector(cb)
 
+    def _expand_weight_and_bias(self) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(W, b) expanded afresh from the coefficients."""
+        return self._expand_weight(), self._expand_bias()
+
     def _key(self) -> tuple:
         """Identity, version counter, storage, device and dtype of the coefficient tensors."""
         c, cb = self.coefficients, self.bias_coefficients

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from ..reps import Rep, regular
@@ -137,6 +138,50 @@ class EMLP(FingerprintMixin, _Perceptron):
 
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "hidden_rep": self.hidden_rep, "out_rep": self.out_rep}
+
+    def _coefficient_tensors(self) -> list[torch.Tensor]:
+        return [p for lin in self.linears for p in lin._parameters.values() if p is not None]
+
+    def folded(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+        """Every layer's expanded (W, b), cached until a coefficient changes (version counter, storage, dtype,
+        device), ``train()`` or a move: the eval forward is then the MLP's chain of ``F.linear``."""
+        key = tuple((id(p), p._version, p.data_ptr(), p.dtype, p.device) for p in self._coefficient_tensors())
+        if self.__dict__.get("_fold_key") != key:
+            with torch.no_grad():
+                self._fold = [lin._expand_weight_and_bias() for lin in self.linears]
+            self._fold_key = key
+        return self._fold
+
+    def clear_cache(self) -> None:
+        """Drop the folded weights (needed only after edits through ``.data``, which bypass versioning)."""
+        self.__dict__.pop("_fold_key", None)
+        self.__dict__.pop("_fold", None)
+
+    def train(self, mode: bool = True):
+        self.clear_cache()
+        return super().train(mode)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.clear_cache()
+        return super()._apply(fn, *args, **kwargs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """In eval mode without gradients (and outside ``torch.jit.trace``): the folded weights, one ``F.linear``
+        per layer; otherwise the layers themselves (each picks its training path)."""
+        if self.training or torch.jit.is_tracing() or (
+                torch.is_grad_enabled() and any(p.requires_grad for p in self._coefficient_tensors())):
+            return super().forward(x)
+        check_input("EMLP", x, self.in_rep.dim, self.linears[0].coefficients.dtype, what="in_rep.dim")
+        try:
+            weights = self.folded()
+        except RuntimeError:  # coefficients without storage (batched by torch.func.vmap): nothing to cache on
+            return super().forward(x)
+        h = x
+        for k, (w, b) in enumerate(weights):
+            h = F.linear(h, w, b)
+            if k < len(weights) - 1:
+                h = self.net[2 * k + 1](h)
+        return h
 
 
 class MLP(_Perceptron):
