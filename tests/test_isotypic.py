@@ -169,15 +169,13 @@ def test_bad_input_raises():
 
 
 def test_choose_basis_and_make_emlp():
+    """make_emlp(basis="auto") builds the model the planner picks (tests/test_nn_auto_basis.py has the rule)."""
     K4, C3 = klein4(), cyclic(3)
-    assert choose_basis(regular(K4), 2) == "orbit"  # width 8: the transforms do not pay
+    assert choose_basis(regular(K4), 2, batch=1) == "orbit"  # width 8, batch 1: the block path's kernels do not pay
     assert choose_basis(regular(K4), 512) == "isotypic"
-    assert choose_basis(regular(C3), 64) == "orbit"  # per-irrep products need a larger width
-    assert choose_basis(regular(C3), 512, threads=1) == "isotypic"  # width 1536 = 3 x 512
-    assert choose_basis(regular(cyclic(1)), 4096) == "orbit"  # the trivial group: blocks save nothing
-    assert choose_basis(regular(K4), 512, device="cuda") == "isotypic"
-    assert isinstance(make_emlp(regular(K4), trivial(K4), 512, 1, basis="auto"), IsotypicEMLP)
-    assert isinstance(make_emlp(regular(K4), trivial(K4), 2, 1, basis="auto"), EMLP)
+    assert choose_basis(regular(C3), 512) == "isotypic"  # width 1536
+    assert isinstance(make_emlp(regular(K4), trivial(K4), 512, 2, basis="auto"), IsotypicEMLP)
+    assert isinstance(make_emlp(regular(K4), trivial(K4), 2, 1, basis="auto", batch=1), EMLP)
 
 
 def test_bench_json_keys(capsys):

@@ -1,12 +1,16 @@
-"""The automatic orbit / isotypic choice of make_emlp(basis="auto") (refitted rule, docs/nn.md): behaviour only."""
+"""The automatic model choice of make_emlp(basis="auto") / build_model("emlp", basis="auto"): behaviour only.
+
+The rule is :func:`morphsym.nn.planner.emlp_basis` (a cost model over shapes, docs/isotypic.md); these tests
+check that the front ends ask it, the cases the documented speed targets rest on, and the argument checks.
+"""
 
 import numpy as np
 import pytest
 import torch
 
-from morphsym.groups import cyclic, klein4
-from morphsym.nn import EMLP
-from morphsym.nn.isotypic import ISOTYPIC_MIN_BATCH, ISOTYPIC_MIN_WIDTH, IsotypicEMLP, choose_basis, make_emlp
+from morphsym.groups import cyclic, dihedral, klein4
+from morphsym.nn import EMLP, build_model, planner
+from morphsym.nn.isotypic import DEFAULT_BATCH, IsotypicEMLP, choose_basis, make_emlp
 from morphsym.nn.models import ModelError
 from morphsym.reps import dense, regular, trivial
 
@@ -14,44 +18,44 @@ pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyam
 
 K4 = klein4()
 R = regular(K4)
+IN, OUT = R * 6, trivial(K4, 6)  # 24 -> 6, the CoM experiment's sizes
 
 
-@pytest.mark.parametrize("copies,batch,threads,expected", [
-    (32, 256, 1, "orbit"),       # the CoM EMLP at hidden 128: the orbit path was 1.16x the MLP, isotypic 2.05x
-    (64, 256, 1, "orbit"),       # width 256
-    (128, 256, 1, "isotypic"),   # width 512, one thread
-    (128, 256, 2, "orbit"),      # width 512, two threads: the isotypic path's extra parallel regions cost more
-    (256, 256, 2, "isotypic"),   # width 1024
-    (512, 1, 1, "orbit"),        # batch 1, the control loop: orbit at every width measured
-    (512, ISOTYPIC_MIN_BATCH - 1, 2, "orbit"),
-    (512, ISOTYPIC_MIN_BATCH, 2, "isotypic"),
+@pytest.mark.parametrize("group", [cyclic(2), K4, dihedral(4)])
+@pytest.mark.parametrize("copies", [8, 32, 128, 512])
+@pytest.mark.parametrize("batch", [1, 16, 256, 4096])
+def test_choose_basis_is_the_planners_choice(group, copies, batch):
+    reg = regular(group)
+    n = len(group) * copies
+    want = planner.emlp_basis(group, reg.dim * 3, n, reg.dim, 2, batch, True)
+    assert choose_basis(reg * 3, copies, reg, batch=batch) == want
+    model = make_emlp(reg * 3, reg, copies, 2, basis="auto", batch=batch) if n <= 1024 else None
+    if model is not None:
+        assert isinstance(model, IsotypicEMLP if want == "isotypic" else EMLP)
+
+
+@pytest.mark.parametrize("copies,batch,expected", [
+    (128, 256, "isotypic"),   # width 512, the paper's hc 512: the block path is the fast one (docs/isotypic.md)
+    (512, 256, "isotypic"),   # width 2048
+    (32, 1, "orbit"),         # width 128, batch 1: the orbit EMLP's train step is the cheapest
 ])
-def test_choose_basis_follows_width_batch_and_threads(copies, batch, threads, expected):
-    assert choose_basis(R, copies, trivial(K4), batch=batch, threads=threads) == expected
+def test_documented_cases(copies, batch, expected):
+    assert choose_basis(IN, copies, OUT, batch=batch) == expected
 
 
-def test_thresholds_are_the_documented_table():
-    """Width thresholds: one thread below two; the control-loop batch keeps the orbit basis."""
-    cpu1, cpu2 = ISOTYPIC_MIN_WIDTH["cpu"], ISOTYPIC_MIN_WIDTH["cpu-threads"]
-    assert cpu1 <= cpu2
-    for w, t in ((cpu1, 1), (cpu2, 2)):
-        assert choose_basis(R, w // 4, batch=256, threads=t) == "isotypic"
-        assert choose_basis(R, w // 4 - 1, batch=256, threads=t) == "orbit"
+def test_choice_ignores_threads_and_load(monkeypatch):
+    """Shapes decide, never the thread count or the machine's load (nothing in the planner reads them)."""
+    from morphsym import workers
+
+    monkeypatch.setattr(workers, "machine_load", lambda max_age=1.0: 50.0)
+    for copies in (8, 64, 128, 512):
+        for batch in (1, 64, 256, 4096):
+            picks = {choose_basis(IN, copies, OUT, batch=batch, threads=t) for t in (1, 2, 8)}
+            assert len(picks) == 1
 
 
-def test_default_threads_are_torchs(monkeypatch):
-    monkeypatch.setattr(torch, "get_num_threads", lambda: 1)
-    assert choose_basis(R, ISOTYPIC_MIN_WIDTH["cpu"] // 4) == "isotypic"
-    monkeypatch.setattr(torch, "get_num_threads", lambda: 2)
-    assert choose_basis(R, ISOTYPIC_MIN_WIDTH["cpu"] // 4) == "orbit"
-
-
-def test_other_groups_and_devices():
-    C3 = cyclic(3)
-    assert choose_basis(regular(C3), 64, threads=1) == "orbit"            # per-irrep products: x3 width
-    assert choose_basis(regular(cyclic(1)), 4096, threads=1) == "orbit"   # the trivial group: blocks save nothing
-    assert choose_basis(R, 512, device="cuda", batch=1) == "isotypic"     # the CPU batch rule is CPU-only
-    assert choose_basis(R, 256, device="cuda") == "orbit"
+def test_default_batch_is_the_documented_one():
+    assert choose_basis(IN, 128, OUT) == choose_basis(IN, 128, OUT, batch=DEFAULT_BATCH)
 
 
 def _rotation_rep():
@@ -74,9 +78,12 @@ def test_non_permutation_reps_always_go_isotypic():
     assert torch.allclose(model(x @ g.T), model(x) @ g.T, atol=1e-10)
 
 
-def test_make_emlp_passes_batch_and_threads():
-    assert isinstance(make_emlp(R, trivial(K4), 256, 1, basis="auto", batch=256, threads=2), IsotypicEMLP)
-    assert isinstance(make_emlp(R, trivial(K4), 256, 1, basis="auto", batch=1, threads=2), EMLP)
+def test_build_model_passes_basis_batch_and_threads():
+    assert isinstance(build_model("emlp", IN, OUT, 2048, 2, basis="auto", batch=256, threads=2), IsotypicEMLP)
+    assert isinstance(build_model("emlp", IN, OUT, 128, 2, basis="auto", batch=1), EMLP)
+    assert isinstance(build_model("emlp", IN, OUT, 512, 2), EMLP)  # the registry's default stays the orbit basis
+    model = make_emlp(IN, OUT, 128, 2, basis="auto", batch=256, threads=2)
+    assert isinstance(model, IsotypicEMLP) and model.threads == 2
 
 
 @pytest.mark.parametrize("kw", [{"batch": 0}, {"batch": 2.5}, {"threads": 0}, {"threads": True}])
@@ -85,6 +92,8 @@ def test_bad_batch_or_threads_are_refused(kw):
         choose_basis(R, 8, **kw)
 
 
-def test_bad_out_rep_is_refused():
+def test_bad_out_rep_and_layers_are_refused():
     with pytest.raises(ModelError, match="out_rep"):
         choose_basis(R, 8, out_rep="trivial")
+    with pytest.raises(ModelError, match="num_layers"):
+        make_emlp(R, R, 8, -1, basis="auto")

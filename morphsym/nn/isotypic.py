@@ -26,7 +26,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..irreps import real_irreps
 from ..reps import Rep, hom_dim, regular
 from . import init as _init
 from .basis import check_same_group
@@ -35,12 +34,12 @@ from .fingerprint import FingerprintMixin
 from .inputs import EquivariantShapeError, check_input
 from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
 from .memory import check_fits, format_bytes
-from .planner import EMLP_PATHS, emlp_path
 from .models import EMLP, ModelError, make_activation, register_model, regular_copies
+from .planner import EMLP_PATHS, emlp_basis, emlp_path
 from .schur import _Layout, block_maps, block_products
 
-__all__ = ["IsotypicLinear", "IsotypicEMLP", "NotEquivariantError", "choose_basis", "make_emlp",
-           "ISOTYPIC_MIN_WIDTH", "ISOTYPIC_MIN_BATCH"]
+__all__ = ["IsotypicLinear", "IsotypicEMLP", "NotEquivariantError", "choose_basis", "make_emlp", "DEFAULT_BATCH",
+           "EXPAND_MAX_ENTRIES"]
 
 
 class NotEquivariantError(ValueError):
@@ -445,10 +444,16 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     def chosen_path(self, rows: int) -> str:
         """The path a call on ``rows`` samples runs: ``path`` if set, else the planner's (shapes, group, dtype,
         device, mode, ``threads`` given at construction or torch's count: never the machine's load)."""
+        return self.chosen_path_for(rows)
+
+    def chosen_path_for(self, rows: int, training: bool | None = None) -> str:
+        """The path of a call on ``rows`` samples with (``training=True``: train mode, gradients) or without a
+        gradient step (``False``: inference); None: as the module is now."""
         if self._path != "auto":
             return self._path
         p = self.linears[0]._param_tensors_first()
-        key = (rows, self.training and self._needs_grad(), p.dtype, p.device)
+        training = (self.training and self._needs_grad()) if training is None else bool(training)
+        key = (int(rows), training, p.dtype, p.device)
         path = self._plans.get(key)
         if path is None:
             path = self._plans[key] = emlp_path(
@@ -567,40 +572,16 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         return out
 
 
-#: hidden widths (|G| * hidden_copies) from which the isotypic EMLP's train step beats the orbit-basis EMLP's,
-#: per device type and (CPU) torch thread count, at a training batch of at least ``ISOTYPIC_MIN_BATCH``, for groups
-#: whose regular rep splits into distinct real 1-d irreps (C2, K4, C2^3: one bmm per layer); other groups (per-irrep
-#: products, e.g. C_n, D_n) need ``_GENERAL_WIDTH_FACTOR`` times more. CPU: refitted from ``morphsym bench layers
-#: --cases emlp`` (the CoM EMLP on Solo, K4 and C2, widths 64-2048, batches 1-1024, 1 and 2 threads; docs/nn.md):
-#: one thread, the isotypic path wins from width 512 at batch >= 256; two threads (it issues ~1.6x as many parallel
-#: regions) from 1024. CUDA: not measured, conservative.
-ISOTYPIC_MIN_WIDTH: dict[str, int] = {"cpu": 512, "cpu-threads": 1024, "cuda": 2048}
-#: batches below this (the control loop's batch 1, small fine-tuning batches) keep the orbit basis: there the orbit
-#: EMLP was faster at every width measured (train and eval; its eval caches W, a dense matvec)
-ISOTYPIC_MIN_BATCH = 64
-#: the training batch assumed when ``choose_basis`` is not told one (the CoM experiment's)
+#: the training batch assumed when ``choose_basis`` / ``make_emlp`` are not told one (the CoM experiment's)
 DEFAULT_BATCH = 256
-_GENERAL_WIDTH_FACTOR = 3
-
-#: the block product must need at most this fraction of the dense multiply-adds
-_MAX_FLOP_RATIO = 0.6
-
-
-def _flop_ratio(group) -> float:
-    """Block multiply-adds / dense multiply-adds for regular(G) * k -> regular(G) * k: sum d^3 / T / |G|^2."""
-    return sum(ir.dim ** 3 / ir.type_index for ir in real_irreps(group)) / len(group) ** 2
 
 
 def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, device=None, batch: int | None = None,
-                 threads: int | None = None) -> str:
-    """"isotypic" where the block-diagonal EMLP is measured to be faster than the orbit one, else "orbit".
+                 threads: int | None = None, num_layers: int = 2, dtype=None) -> str:
+    """"isotypic" or "orbit": the model :func:`morphsym.nn.planner.emlp_basis` picks for training ``batch``
+    (default ``DEFAULT_BATCH``) samples per step; ``threads`` defaults to ``torch.get_num_threads()``.
 
     Reps that are not signed permutations always give "isotypic" (the orbit basis does not exist for them).
-    Otherwise "isotypic" needs: the block product at most 60% of the dense multiply-adds (sum_psi d^3 / T <=
-    0.6 |G|^2), a training ``batch`` (default ``DEFAULT_BATCH``) of at least ``ISOTYPIC_MIN_BATCH``, and the hidden
-    width |G| * hidden_copies at least ``ISOTYPIC_MIN_WIDTH`` for the device ("cpu" with one torch thread,
-    "cpu-threads" with more; ``threads`` defaults to ``torch.get_num_threads()``), times 3 unless every irrep of G
-    is real and 1-d.
     """
     if not isinstance(in_rep, Rep):
         raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")
@@ -611,43 +592,39 @@ def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, de
     hidden_copies = check_positive_int("hidden_copies", hidden_copies)
     batch = DEFAULT_BATCH if batch is None else check_positive_int("batch", batch)
     threads = torch.get_num_threads() if threads is None else check_positive_int("threads", threads)
-    if not in_rep.is_signed_perm or (out_rep is not None and not out_rep.is_signed_perm):
-        return "isotypic"
+    out = in_rep if out_rep is None else out_rep
+    signed = bool(in_rep.is_signed_perm and out.is_signed_perm)
     G = in_rep.group
-    kind = torch.device(device).type if device is not None else "cpu"
-    if kind == "cpu":
-        threshold = ISOTYPIC_MIN_WIDTH["cpu" if threads == 1 else "cpu-threads"]
-        if batch < ISOTYPIC_MIN_BATCH:
-            return "orbit"
-    else:
-        threshold = ISOTYPIC_MIN_WIDTH.get(kind, ISOTYPIC_MIN_WIDTH["cuda"])
-    if not all(ir.dim == 1 and ir.type_index == 1 for ir in real_irreps(G)):
-        threshold *= _GENERAL_WIDTH_FACTOR
-    if len(G) * hidden_copies >= threshold and _flop_ratio(G) <= _MAX_FLOP_RATIO:
-        return "isotypic"
-    return "orbit"
+    return emlp_basis(G, in_rep.dim, len(G) * hidden_copies, out.dim, num_layers, batch, signed, dtype=dtype,
+                      device=device, threads=threads)
 
 
 def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
               basis: str = "auto", device=None, batch: int | None = None, threads: int | None = None) -> nn.Module:
-    """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto"
-    (:func:`choose_basis`, given the training ``batch`` and torch ``threads``); both compute the same function
-    class with the same parameter count."""
+    """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto" (the model
+    :func:`choose_basis` picks for training batches of ``batch`` with ``threads`` torch threads; an IsotypicEMLP
+    then picks its path per call, :mod:`morphsym.nn.planner`); all compute the same function class with the same
+    parameter count."""
     if basis == "auto":
-        basis = choose_basis(in_rep, hidden_copies, out_rep, device=device, batch=batch, threads=threads)
+        if isinstance(num_layers, bool) or not isinstance(num_layers, int) or num_layers < 0:
+            raise ModelError(f"num_layers (number of hidden layers) must be an integer >= 0, got {num_layers!r}")
+        basis = choose_basis(in_rep, hidden_copies, out_rep, device=device, batch=batch, threads=threads,
+                             num_layers=num_layers)
     if basis == "isotypic":
-        return IsotypicEMLP(in_rep, out_rep, hidden_copies, num_layers, activation)
+        return IsotypicEMLP(in_rep, out_rep, hidden_copies, num_layers, activation, threads=threads)
     if basis == "orbit":
         return EMLP(in_rep, out_rep, hidden_copies, num_layers, activation)
     raise ModelError(f"unknown basis {basis!r}; use 'orbit', 'isotypic' or 'auto'")
 
 
-def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", **kwargs):
-    """The registry's "emlp": ``hidden // |G|`` regular copies, in the ``basis`` "orbit", "isotypic" or "auto"."""
+def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="orbit", batch=None, threads=None,
+                **kwargs):
+    """The registry's "emlp": ``hidden // |G|`` regular copies, in the ``basis`` "orbit", "isotypic" or "auto" (the
+    planner's model for training batches of ``batch`` with ``threads`` torch threads, :func:`make_emlp`)."""
     copies = regular_copies("emlp", in_rep, out_rep, hidden, kwargs)
     if basis == "orbit":
         return EMLP(in_rep, out_rep, copies, num_layers, activation)
-    return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis)
+    return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis, batch=batch, threads=threads)
 
 
 register_model("emlp", _build_emlp)

@@ -1,58 +1,54 @@
-"""The one place that decides how an equivariant MLP computes: block products or dense maps (a cost model).
+"""The one place that decides how an equivariant MLP computes: which model and which exact path (a cost model).
 
-An EMLP between copies of the regular rep of G has two exact ways to run (:class:`~morphsym.nn.isotypic.IsotypicEMLP`):
+An EMLP in_rep -> (regular(G) * k, sigma) x L -> out_rep can run three exact ways:
 
-* ``"blocks"``: per layer a change of basis into the isotypic basis, the Schur blocks (one bmm for C2, K4,
-  C2^3; per-irrep products otherwise), the change of basis back; about ``flop_ratio(G)`` of the dense multiply-adds
-  plus ``2 |G| (n + m)`` per sample for the changes of basis, in more (smaller) kernels.
-* ``"dense"``: per layer W = sum_r A_r (x) S_r expanded from the blocks (one GEMM of R m n multiply-adds, R = |G|
-  for regular copies; in eval mode folded once and cached) and one ``F.linear``, as the plain MLP.
+* ``"orbit"`` (:class:`~morphsym.nn.EMLP`): orbit coefficients, W gathered per call in training (folded once and
+  cached in eval), one ``F.linear`` per layer;
+* ``"blocks"`` (:class:`~morphsym.nn.isotypic.IsotypicEMLP`): Schur blocks, hidden layers as block products in
+  the isotypic basis (``flop_ratio(G)`` of the dense multiply-adds: 1/|G| for C2, K4, C2^3) with a change of
+  basis before and after; the first and last maps as dense products into and out of that layout;
+* ``"dense"`` (IsotypicEMLP): W = sum_r A_r (x) S_r expanded from the blocks (per call in training, folded once
+  and cached in eval), one ``F.linear`` per layer, like the plain MLP.
 
-:func:`emlp_path` picks the one with the lower modelled time
+Each path's time per call is modelled as a linear function of four counts (:func:`emlp_features`) with the
+constants of :data:`COSTS` (microseconds; fitted by least squares on relative error to interleaved medians of
+``morphsym bench planner`` on the 2-core CPU, docs/isotypic.md):
 
-    t_dense  = sum_layers [ MAC * B m n + EXPAND * R m n * grad ] + LAYER_OVERHEAD["dense"] * L
-    t_blocks = sum_layers [ MAC * B (m n rho + COB * 2 |G| (n + m)) ] + LAYER_OVERHEAD["blocks"] * L
+    t = kernels * c_kernel + weights * c_weight + macs * c_mac + values * c_value
 
-(B rows, m x n a layer, rho = the layer's block / dense multiply-adds, ``grad`` 1 when a gradient reaches the
-parameters (the expansion and its backward run every call) and 0 otherwise (the fold is cached); backward costs
-about twice the forward in both paths, so one factor ``TRAIN`` scales the per-row terms of both and drops out
-of the comparison for them). The constants are in MAC units (one multiply-add of a large GEMM) and were fitted on
-an idle 2-core CPU (docs/isotypic.md); CUDA uses the same form with its own overhead. The inputs are shapes,
-group, dtype, device and a thread count fixed when the model is built: never the machine's momentary load, so the
-same model computes the same bits whatever else runs (``morphsym.workers``' adaptive threading changes torch's
-thread count between epochs, never a model's path).
-
-:func:`emlp_basis` answers ``make_emlp(..., basis="auto")``: the parameterization to build ("isotypic" wherever the
-hidden rep is copies of the regular rep: its two paths cover the orbit EMLP's cases, "orbit" never being faster
-than the better of them by more than the timing noise, docs/isotypic.md).
+``kernels``: layers (block layers of groups with irreps other than real 1-d ones count one per irrep);
+``weights``: weight entries expanded per call (training; eval folds are cached) plus the optimizer's parameters;
+``macs``: multiply-adds of the products; ``values``: activation values touched outside the products (the changes
+of basis of the block path). :func:`emlp_path` (per call of an IsotypicEMLP) and :func:`emlp_basis`
+(``make_emlp(..., basis="auto")``, for the training batch) take the cheapest. Inputs: shapes, group, mode, dtype,
+device and a thread count fixed when the model is built -- never the machine's momentary load, so one model
+computes the same bits whatever else runs (``morphsym.workers``' adaptive threading changes torch's thread
+count between epochs, never a model's path).
 """
 
 from __future__ import annotations
 
-import torch
-
 from ..irreps import real_irreps
 
-__all__ = ["EMLP_PATHS", "MAC", "EXPAND", "COB", "LAYER_OVERHEAD", "flop_ratio", "emlp_costs", "emlp_path",
+__all__ = ["EMLP_PATHS", "COSTS", "ORBIT_MARGIN", "flop_ratio", "emlp_features", "emlp_costs", "emlp_path",
            "emlp_basis"]
 
 #: the paths of an IsotypicEMLP: "auto" asks :func:`emlp_path`
 EMLP_PATHS = ("auto", "blocks", "dense")
 
-#: modelled cost of one multiply-add of a large GEMM (the unit of the table)
-MAC = 1.0
-#: cost per multiply-add of the dense expansion W = S @ A and its transpose / backward, relative to MAC
-#: (a GEMM with a short inner dimension R and an (m, n) transpose: memory-bound)
-EXPAND = 6.0
-#: cost per multiply-add of a change of basis ((|G| x |G|) matmul on a (|G|, B k) view, memory-bound), relative
-#: to MAC
-COB = 4.0
-#: fixed cost per layer and call, in MACs (kernel launches and Python: the block path issues about 3x more
-#: kernels), per device type
-LAYER_OVERHEAD: dict[str, dict[str, float]] = {
-    "cpu": {"dense": 2.0e4, "blocks": 1.2e5},
-    "cuda": {"dense": 2.0e5, "blocks": 1.0e6},
+#: (c_kernel, c_weight, c_mac, c_value) in microseconds per mode and path, CPU (fitted, see the module docstring);
+#: "mlp" is the plain model's fit, kept for the benchmark's comparison
+COSTS: dict[str, dict[str, tuple[float, float, float, float]]] = {
+    "train": {"mlp": (146.0, 4.14e-3, 1.04e-4, 1.15e-3), "orbit": (259.0, 2.28e-3, 1.15e-4, 2.31e-4),
+              "blocks": (430.0, 1.03e-2, 9.41e-5, 6.54e-4), "dense": (358.0, 5.34e-3, 1.05e-4, 1.39e-3)},
+    "eval": {"mlp": (13.0, 0.0, 4.25e-5, 1.17e-4), "orbit": (12.8, 0.0, 4.19e-5, 5.71e-5),
+             "blocks": (47.5, 8.17e-3, 3.74e-5, 4.39e-4), "dense": (16.5, 0.0, 4.33e-5, 5.61e-4)},
 }
+
+
+#: make_emlp(basis="auto") builds the IsotypicEMLP unless the orbit EMLP's modelled train step is this many times
+#: cheaper: within the margin the IsotypicEMLP's two paths make it the better model for inference too
+ORBIT_MARGIN = 1.05
 
 
 def flop_ratio(group) -> float:
@@ -60,38 +56,65 @@ def flop_ratio(group) -> float:
     return sum(ir.dim ** 3 / ir.type_index for ir in real_irreps(group)) / len(group) ** 2
 
 
-def emlp_costs(group, in_dim: int, width: int, out_dim: int, num_layers: int, rows: int, training: bool,
-               device=None, expandable: bool = True) -> dict[str, float]:
-    """Modelled time (MAC units) of each path for one call on ``rows`` samples (module docstring)."""
-    order = len(group)
-    rho = flop_ratio(group)
-    kind = torch.device(device).type if device is not None else "cpu"
-    over = LAYER_OVERHEAD.get(kind, LAYER_OVERHEAD["cuda"])
+def _group_shape(group) -> tuple[int, float, int]:
+    """(|G|, flop ratio, block products per hidden layer: 1 for real 1-d irreps only, else one per irrep)."""
+    irreps = real_irreps(group)
+    uniform = all(ir.dim == 1 and ir.type_index == 1 for ir in irreps)
+    return len(group), flop_ratio(group), 1 if uniform else len(irreps)
+
+
+def emlp_features(path: str, group, in_dim: int, width: int, out_dim: int, num_layers: int, rows: int,
+                  training: bool) -> tuple[float, float, float, float]:
+    """(kernels, weights, macs, values) of one call of ``path`` ("mlp", "orbit", "blocks", "dense")."""
+    order, rho, products = _group_shape(group)
     dims = [int(in_dim)] + [int(width)] * int(num_layers) + [int(out_dim)]
     layers = list(zip(dims[:-1], dims[1:]))
+    hidden = layers[1:-1]
     B = max(int(rows), 1)
-    dense = blocks = 0.0
-    for n, m in layers:
-        dense += MAC * B * m * n + (EXPAND * order * m * n if training else 0.0)
-        blocks += MAC * B * (m * n * rho + COB * 2 * order * (n + m))
-    costs = {"blocks": blocks + over["blocks"] * len(layers)}
-    if expandable:
-        costs["dense"] = dense + over["dense"] * len(layers)
-    return costs
+    entries = sum(n * m for n, m in layers)
+    if path == "blocks" and hidden:
+        edges = entries - sum(n * m for n, m in hidden)
+        kernels = 2 + products * len(hidden)
+        weights = edges + (sum(n * m for n, m in hidden) / order if training else 0.0)
+        macs = B * (edges + rho * sum(n * m for n, m in hidden))
+        values = B * sum(4 * order * n for n, _ in hidden)
+        return float(kernels), float(weights), float(macs), float(values)
+    weights = entries if training else 0.0
+    return float(len(layers)), float(weights), float(B * entries), float(B * int(num_layers) * int(width))
+
+
+def emlp_costs(group, in_dim: int, width: int, out_dim: int, num_layers: int, rows: int, training: bool,
+               paths=("orbit", "blocks", "dense")) -> dict[str, float]:
+    """Modelled microseconds per call of each of ``paths`` (module docstring)."""
+    table = COSTS["train" if training else "eval"]
+    out = {}
+    for p in paths:
+        f = emlp_features(p, group, in_dim, width, out_dim, num_layers, rows, training)
+        out[p] = sum(a * b for a, b in zip(f, table[p]))
+    return out
 
 
 def emlp_path(group, in_dim: int, width: int, out_dim: int, num_layers: int, rows: int, training: bool,
               dtype=None, device=None, threads: int | None = None, expandable: bool = True) -> str:
-    """"blocks" or "dense": the path of lower modelled time (:func:`emlp_costs`; ties go to "dense").
+    """"blocks" or "dense" for one IsotypicEMLP call: the lower modelled time (ties: "dense").
 
-    ``dtype`` and ``threads`` are part of the interface (the choice may depend on them, never on the machine's
-    load); the fitted table does not: the same choice held for float32 and float64 and for 1 and 2 threads.
+    ``dtype``, ``device`` and ``threads`` are part of the interface, never the machine's load; the fitted table
+    is the CPU's for float32 and holds for 1 and 2 threads (docs/isotypic.md); other devices use it as is.
+    Without the expansion constants (``expandable`` False: huge non-copies reps) only "blocks" exists.
     """
-    costs = emlp_costs(group, in_dim, width, out_dim, num_layers, rows, training, device, expandable)
-    return min(costs, key=lambda k: (costs[k], k != "dense"))
+    if not expandable:
+        return "blocks"
+    c = emlp_costs(group, in_dim, width, out_dim, num_layers, rows, training, ("blocks", "dense"))
+    return "blocks" if c["blocks"] < c["dense"] else "dense"
 
 
-def emlp_basis(in_rep, out_rep=None) -> str:
-    """The parameterization ``make_emlp(..., basis="auto")`` builds: "isotypic" (:class:`IsotypicEMLP`, whose
-    paths :func:`emlp_path` picks per call) for every group and rep."""
-    return "isotypic"
+def emlp_basis(group, in_dim: int, width: int, out_dim: int, num_layers: int, batch: int, signed_perm: bool,
+               dtype=None, device=None, threads: int | None = None) -> str:
+    """The model ``make_emlp(..., basis="auto")`` builds for training batches of ``batch``: "isotypic" (an
+    IsotypicEMLP, whose path :func:`emlp_path` picks per call) unless the orbit EMLP's modelled train step is
+    cheaper than both of its paths by more than ``ORBIT_MARGIN``; always "isotypic" for reps that are not signed
+    permutations (no orbit basis)."""
+    if not signed_perm:
+        return "isotypic"
+    c = emlp_costs(group, in_dim, width, out_dim, num_layers, batch, True)
+    return "isotypic" if min(c["blocks"], c["dense"]) <= ORBIT_MARGIN * c["orbit"] else "orbit"

@@ -151,14 +151,18 @@ class PerBatchGroupAugment:
         return common.act(self.in_rep, g, x), common.act(self.out_rep, g, y)
 
 
-def build_com_model(name: str, in_rep, out_rep, hidden: int, num_layers: int = 2, activation: str = "elu"):
-    """``mlp`` / ``mlp-aug`` -> :class:`morphsym.nn.MLP` (hidden neurons), ``emlp`` -> :class:`morphsym.nn.EMLP`
-    (hidden // |G| regular copies), through :func:`morphsym.nn.build_model`."""
+def build_com_model(name: str, in_rep, out_rep, hidden: int, num_layers: int = 2, activation: str = "elu",
+                    batch_size: int = 256):
+    """``mlp`` / ``mlp-aug`` -> :class:`morphsym.nn.MLP` (hidden neurons), ``emlp`` -> the EMLP (hidden // |G|
+    regular copies) that :mod:`morphsym.nn.planner` finds fastest for training batches of ``batch_size`` (orbit
+    basis or isotypic blocks: the same function class, parameter count and initialization law), through
+    :func:`morphsym.nn.build_model`."""
     from ...nn import rpp  # noqa: F401  (registers "rpp")
     from ...nn.models import build_model
 
     base = "mlp" if name in ("mlp", "mlp-aug") else name
-    return build_model(base, in_rep, out_rep, int(hidden), int(num_layers), activation)
+    kw = {"basis": "auto", "batch": int(batch_size)} if base == "emlp" else {}
+    return build_model(base, in_rep, out_rep, int(hidden), int(num_layers), activation, **kw)
 
 
 def _cos_and_norm_error(pred: np.ndarray, true: np.ndarray) -> tuple[float, float]:
@@ -212,7 +216,8 @@ def prepare_run(cfg: RunConfig, ds: ComDataset, device: torch.device) -> Prepare
                 torch.as_tensor(sy.transform(ds.y[idx]), dtype=torch.float32, device=device))
 
     xtr, ytr = tensors(tr)
-    model = build_com_model(cfg.model, in_rep, out_rep, cfg.hidden, cfg.num_layers, cfg.activation).to(device)
+    model = build_com_model(cfg.model, in_rep, out_rep, cfg.hidden, cfg.num_layers, cfg.activation,
+                            cfg.batch_size).to(device)
     augment = None
     if cfg.model == "mlp-aug" and cfg.aug == "orbit":
         xtr = common.orbit(in_rep, xtr).reshape(-1, xtr.shape[1])
