@@ -196,8 +196,8 @@ def test_unexpandable_layers_keep_the_block_path(monkeypatch):
 
 
 def test_expanded_weight_equals_dense_weight_for_every_layout():
-    for in_rep, out_rep in ((regular(klein4()) * 4, regular(klein4()) * 3), (regular(dihedral(4)) * 2, regular(dihedral(4))),
-
+    for in_rep, out_rep in ((regular(klein4()) * 4, regular(klein4()) * 3),
+                            (regular(dihedral(4)) * 2, regular(dihedral(4))),
                             (V * 2, regular(cyclic(3)) * 4), (regular(cyclic(3)) * 4, V), (V, V)):
         lin = IsotypicLinear(in_rep, out_rep).double()
         if lin.bias is not None:
