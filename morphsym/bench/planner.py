@@ -135,6 +135,41 @@ def bench_cell(group: str, threads: int, mode: str, width: int, batch: int, num_
             "auto": picked, "auto_ratio": t[picked] / t["mlp"], "best": best, "auto_over_best": t[picked] / t[best]}
 
 
+def com_epochs(hidden: int = 512, epochs: int = 3, samples: int = 20000, threads: int = 2) -> dict:
+    """Seconds per epoch of the CoM experiment's EMLP (Solo, K4, ``hidden``, batch 256, the experiment's data and
+    training loop) built in the orbit basis (the default before the planner) and as the experiment builds it now
+    (``basis="auto"``); epochs alternate between the two (``epochs`` each, median reported)."""
+    import torch
+
+    from ..experiments import common
+    from ..experiments.com.dataset import load_dataset
+    from ..experiments.com.train import RunConfig, prepare_run
+    from ..nn.models import build_model
+
+    cfg = RunConfig(model="emlp", hidden=int(hidden), samples=int(samples), max_epochs=1, patience=100)
+    ds = load_dataset(cfg.dataset_spec, cfg.cache_dir, progress=False)
+    run = prepare_run(cfg, ds, torch.device("cpu"))
+    torch.manual_seed(0)
+    models = {"orbit": build_model("emlp", ds.in_rep, ds.out_rep, int(hidden), cfg.num_layers, cfg.activation,
+                                   basis="orbit"), "auto": run.model}
+    tcfg = run.train_config
+    tcfg.max_epochs, tcfg.threads = 1, int(threads)
+    seconds = {k: [] for k in models}
+    prev = torch.get_num_threads()
+    try:
+        for _ in range(int(epochs)):
+            for k, m in models.items():
+                res = common.train(m, run.train, run.val, run.loss_fn, tcfg, generator=torch.Generator().manual_seed(0))
+                seconds[k].append(res.seconds)
+    finally:
+        torch.set_num_threads(prev)
+    auto = run.model
+    path = auto.chosen_path_for(cfg.batch_size, training=True) if hasattr(auto, "chosen_path_for") else "orbit"
+    med = {k: statistics.median(v) for k, v in seconds.items()}
+    return {"hidden": int(hidden), "n_train": int(run.n_train), "batch": cfg.batch_size, "threads": int(threads),
+            "epoch_s": med, "auto_model": type(auto).__name__, "auto_path": path, "ratio": med["auto"] / med["orbit"]}
+
+
 def _header(out) -> None:
     print(f"{'G':>6} {'thr':>3} {'mode':>5} {'width':>5} {'L':>1} {'batch':>5} {'mlp ms':>9} {'orbit':>6} "
           f"{'blocks':>6} {'dense':>6} {'auto':>6} {'auto x':>6} {'best':>6} {'auto/best':>9}", file=out)
@@ -172,8 +207,9 @@ def _macs(width: int, layers: int, batch: int, mode: str) -> float:
     return batch * width * width * max(layers - 1, 1) * (3 if mode == "train" else 1)
 
 
-def run(args, out=sys.stdout) -> int:
+def run(args, out=None) -> int:
     """Targets first (with C2 and D4 alongside), then the grid; one JSON object per cell with ``--json``."""
+    out = sys.stdout if out is None else out
     info = _machine()
     print(f"# morphsym bench planner: {info['date']}, commit {info['commit']}, torch {info['torch']}, "
           f"{info['cpus']} CPUs, load average {info['load']}", file=out, flush=True)
@@ -213,6 +249,16 @@ def run(args, out=sys.stdout) -> int:
                             if _macs(w, 2, b, mode) > args.max_gmacs * 1e9:
                                 continue
                             emit(bench_cell(g, thr, mode, w, b, 2, reps=reps[g]))
+    if args.com_epochs:
+        for thr in args.threads:
+            c = com_epochs(args.com_hidden, args.com_epochs, threads=thr)
+            if args.json:
+                print(json.dumps({"case": "com", **c}), file=out, flush=True)
+            else:
+                print(f"# experiment com (Solo K4, hc {c['hidden']}, {c['n_train']} training samples, batch "
+                      f"{c['batch']}, {thr} threads): s/epoch orbit {c['epoch_s']['orbit']:.3f}, as built now "
+                      f"({c['auto_model']}, {c['auto_path']}) {c['epoch_s']['auto']:.3f}: {c['ratio']:.2f}x; "
+                      f"load average {_load()}", file=out, flush=True)
     worst = max((r["auto_over_best"] for r in rows), default=float("nan"))
     print(f"# worst auto/best {worst:.2f} over {len(rows)} cells; load average {_load()} at the end", file=out)
     return 0
@@ -237,6 +283,11 @@ def add_arguments(p) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--targets-only", action="store_true", help="only the target cells")
     g.add_argument("--no-targets", action="store_true", help="only the grid")
+    p.add_argument("--com-epochs", type=int, default=0, metavar="N",
+                   help="also time N epochs each (alternating) of the CoM experiment's EMLP, orbit basis vs as the "
+                        "experiment builds it (default 0: skip; needs the cached 20000-sample Solo data set or "
+                        "Pinocchio to build it)")
+    p.add_argument("--com-hidden", type=positive_int, default=512, help="hidden width of --com-epochs (default 512)")
     p.add_argument("--json", action="store_true", help="one JSON object per cell")
 
 

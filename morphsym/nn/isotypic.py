@@ -451,23 +451,24 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         gradient step (``False``: inference); None: as the module is now."""
         if self._path != "auto":
             return self._path
-        p = self.linears[0]._param_tensors_first()
         training = (self.training and self._needs_grad()) if training is None else bool(training)
-        key = (int(rows), training, p.dtype, p.device)
+        key = (rows, training)  # dtype and device: the plans are dropped on every move (_apply)
         path = self._plans.get(key)
         if path is None:
+            p = self.linears[0]._param_tensors_first()
             path = self._plans[key] = emlp_path(
-                self.group, self.in_rep.dim, self.hidden_rep.dim, self.out_rep.dim, self.num_layers, rows,
-                training=key[1], dtype=p.dtype, device=p.device, threads=self.threads,
+                self.group, self.in_rep.dim, self.hidden_rep.dim, self.out_rep.dim, self.num_layers, int(rows),
+                training=training, dtype=p.dtype, device=p.device, threads=self.threads,
                 expandable=all(lin.expandable for lin in self.linears))
         return path
 
     def _fold_key_now(self) -> tuple:
-        return tuple((id(p), p._version, p.data_ptr(), p.dtype, p.device) for p in self._param_tensors())
+        """Identity, version counter and storage of every parameter (dtype and device moves clear the fold)."""
+        return tuple((id(p), p._version, p.data_ptr()) for p in self._param_tensors())
 
     def folded(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
         """The layers' dense (W, b), expanded once (:meth:`IsotypicLinear.expanded_weight`) and cached until a
-        parameter changes (version counter, storage, dtype, device), ``train()`` or a device / dtype move."""
+        parameter changes (version counter, storage), ``train()`` or a device / dtype move."""
         key = self._fold_key_now()
         if self._fold is None or self._fold_key != key:
             with torch.no_grad():
@@ -486,6 +487,7 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def _apply(self, fn, *args, **kwargs):
         self.clear_cache()
+        self._plans = {}
         return super()._apply(fn, *args, **kwargs)
 
     def _dense_weights(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:

@@ -17,7 +17,8 @@ constants of :data:`COSTS` (microseconds; fitted by least squares on relative er
     t = kernels * c_kernel + weights * c_weight + macs * c_mac + values * c_value
 
 ``kernels``: layers (block layers of groups with irreps other than real 1-d ones count one per irrep);
-``weights``: weight entries expanded per call (training; eval folds are cached) plus the optimizer's parameters;
+``weights``: weight entries each call reads (the expanded or folded W; the block path's edge maps and blocks)
+and, in training, expands and updates;
 ``macs``: multiply-adds of the products; ``values``: activation values touched outside the products (the changes
 of basis of the block path). :func:`emlp_path` (per call of an IsotypicEMLP) and :func:`emlp_basis`
 (``make_emlp(..., basis="auto")``, for the training batch) take the cheapest. Inputs: shapes, group, mode, dtype,
@@ -75,11 +76,11 @@ def emlp_features(path: str, group, in_dim: int, width: int, out_dim: int, num_l
     if path == "blocks" and hidden:
         edges = entries - sum(n * m for n, m in hidden)
         kernels = 2 + products * len(hidden)
-        weights = edges + (sum(n * m for n, m in hidden) / order if training else 0.0)
+        weights = edges + sum(n * m for n, m in hidden) / order
         macs = B * (edges + rho * sum(n * m for n, m in hidden))
         values = B * sum(4 * order * n for n, _ in hidden)
         return float(kernels), float(weights), float(macs), float(values)
-    weights = entries if training else 0.0
+    weights = entries
     return float(len(layers)), float(weights), float(B * entries), float(B * int(num_layers) * int(width))
 
 
