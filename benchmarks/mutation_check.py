@@ -250,6 +250,23 @@ MUTANTS: list[Mutant] = [
            "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
+    # ---------------------------------------------------------------- nn.planner and the IsotypicEMLP paths
+    Mutant("planner_fold_ignores_versions", "morphsym/nn/isotypic.py",
+           "return tuple((id(p), p._version, p.data_ptr()) for p in self._param_tensors())",
+           "return tuple((id(p), p.data_ptr()) for p in self._param_tensors())",
+           ("tests/test_nn_planner.py",), "the eval-mode fold is kept after an in-place parameter update"),
+    Mutant("planner_fold_kept_by_train", "morphsym/nn/isotypic.py",
+           "    def train(self, mode: bool = True):\n        self.clear_cache()\n        return super().train(mode)",
+           "    def train(self, mode: bool = True):\n        return super().train(mode)",
+           ("tests/test_nn_planner.py",), "train() keeps the eval-mode fold"),
+    Mutant("planner_expansion_transposed", "morphsym/nn/isotypic.py",
+           "perm = (0 if rows_e else 2, 2 if rows_e else 0, 1 if cols_e else 3, 3 if cols_e else 1)",
+           "perm = (2 if rows_e else 0, 0 if rows_e else 2, 1 if cols_e else 3, 3 if cols_e else 1)",
+           ("tests/test_nn_planner.py",), "the dense expansion orders a side's coordinates wrongly"),
+    Mutant("planner_reads_threads", "morphsym/nn/planner.py",
+           "    if not expandable:\n        return \"blocks\"",
+           "    if not expandable or __import__(\"torch\").get_num_threads() > 1:\n        return \"blocks\"",
+           ("tests/test_nn_planner.py",), "the path follows torch's momentary thread count"),
 ]
 
 
