@@ -4,8 +4,9 @@ For each cell (group, torch threads, mode, hidden width, batch) it builds the ML
 orbit-basis :class:`~morphsym.nn.EMLP`, the :class:`~morphsym.nn.isotypic.IsotypicEMLP` forced to its "blocks"
 and to its "dense" path, and notes what ``make_emlp(..., basis="auto", batch=B, threads=t)`` builds and runs
 (model and path: the planner's choice, from shapes, group, dtype, device and threads only). Train = one step
-(forward, MSE, backward, Adam); eval = a forward in eval mode under ``no_grad``. The variants' calls are
-interleaved and medians compared; ratios are to the MLP, ``auto/best`` is the chosen path's time over the fastest
+(forward, MSE, backward, Adam); eval = a forward in eval mode under ``no_grad``. Models are built once per
+(group, width) and reused across threads, modes and batches; the variants' calls are interleaved and medians
+compared; ratios are to the MLP, ``auto/best`` is the chosen path's time over the fastest
 variant's. The load average (``/proc/loadavg``) is printed before and after; timings under load are upper bounds.
 
 Models: C2 and K4 are the CoM experiment's on Solo (``q_js, v_js`` (24) -> ``com_momentum`` (6)); D4 maps
@@ -80,31 +81,60 @@ def _medians(fns: dict, min_trials: int, min_seconds: float) -> dict[str, float]
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+def build_models(group: str, width: int, num_layers: int = 2, reps=None) -> dict:
+    """The cell's variants: "mlp", "orbit" (signed-permutation reps only), "blocks" and "dense" (IsotypicEMLP with
+    that path forced), seed 0; the "orbit" and "auto" entries' shapes are those ``make_emlp`` gets."""
+    import torch
+
+    from ..nn import MLP
+    from ..nn.isotypic import IsotypicEMLP
+    from ..nn.models import EMLP
+
+    in_rep, out_rep = reps if reps is not None else group_reps(group)
+    copies = max(1, int(width) // len(in_rep.group))
+    torch.manual_seed(0)
+    models = {"mlp": MLP(in_rep.dim, out_rep.dim, copies * len(in_rep.group), num_layers, "elu")}
+    if in_rep.is_signed_perm and out_rep.is_signed_perm:
+        models["orbit"] = EMLP(in_rep, out_rep, copies, num_layers, "elu")
+    for path in ("blocks", "dense"):
+        models[path] = IsotypicEMLP(in_rep, out_rep, copies, num_layers, "elu", path=path)
+    return models
+
+
+def auto_choice(models: dict, batch: int, threads: int, training: bool) -> str:
+    """What ``make_emlp(..., basis="auto", batch=batch, threads=threads)`` builds and runs for such a call:
+    "orbit", or the IsotypicEMLP's path ("blocks" / "dense")."""
+    from ..nn.isotypic import choose_basis
+
+    iso = models["blocks"]
+    basis = choose_basis(iso.in_rep, iso.hidden_copies, iso.out_rep, batch=batch, threads=threads,
+                         num_layers=iso.num_layers)
+    if basis == "orbit":
+        return "orbit"
+    forced = iso.path
+    try:
+        iso.path = "auto"
+        return iso.chosen_path_for(batch, training=training)
+    finally:
+        iso.path = forced
+
+
 def bench_cell(group: str, threads: int, mode: str, width: int, batch: int, num_layers: int = 2,
-               min_trials: int = 5, min_seconds: float = 0.4, reps=None) -> dict:
+               min_trials: int = 5, min_seconds: float = 0.4, reps=None, models: dict | None = None) -> dict:
     """One cell: seconds per call of every variant, ratios to the MLP, the auto choice and its cost."""
     import torch
     import torch.nn.functional as F
 
-    from ..nn import MLP
-    from ..nn.isotypic import IsotypicEMLP, make_emlp
-    from ..nn.models import EMLP
-
-    in_rep, out_rep = reps if reps is not None else group_reps(group)
-    G = in_rep.group
-    copies = max(1, width // len(G))
-    width = copies * len(G)
+    models = build_models(group, width, num_layers, reps) if models is None else models
+    iso = models["blocks"]
+    in_dim, out_dim, width = iso.in_rep.dim, iso.out_rep.dim, iso.hidden_rep.dim
     prev = torch.get_num_threads()
     torch.set_num_threads(int(threads))
     try:
         torch.manual_seed(0)
-        models = {"mlp": MLP(in_rep.dim, out_rep.dim, width, num_layers, "elu")}
-        if in_rep.is_signed_perm and out_rep.is_signed_perm:
-            models["orbit"] = EMLP(in_rep, out_rep, copies, num_layers, "elu")
-        for path in ("blocks", "dense"):
-            models[path] = IsotypicEMLP(in_rep, out_rep, copies, num_layers, "elu", path=path)
-        auto = make_emlp(in_rep, out_rep, copies, num_layers, "elu", basis="auto", batch=batch, threads=threads)
-        x, y = torch.randn(batch, in_rep.dim), torch.randn(batch, out_rep.dim)
+        x, y = torch.randn(batch, in_dim), torch.randn(batch, out_dim)
+        for m in models.values():
+            m.train(mode == "train")
         if mode == "train":
             opts = {k: torch.optim.Adam(m.parameters(), 1e-3) for k, m in models.items()}
 
@@ -115,18 +145,13 @@ def bench_cell(group: str, threads: int, mode: str, width: int, batch: int, num_
                     opts[k].step()
                 return f
         else:
-            for m in models.values():
-                m.eval()
-            auto.eval()
-
             def call(k):
                 def f():
                     with torch.no_grad():
                         models[k](x)
                 return f
         t = _medians({k: call(k) for k in models}, min_trials, min_seconds)
-        picked = auto.chosen_path_for(batch, training=mode == "train") if isinstance(auto, IsotypicEMLP) \
-            else "orbit"
+        picked = auto_choice(models, batch, threads, mode == "train")
     finally:
         torch.set_num_threads(prev)
     best = min((k for k in t if k != "mlp"), key=t.get)
@@ -242,13 +267,12 @@ def run(args, out=None) -> int:
         if not args.json:
             _header(out)
         for g in args.groups:
-            for thr in args.threads:
-                for mode in args.modes:
-                    for w in args.widths:
-                        for b in args.batches:
-                            if _macs(w, 2, b, mode) > args.max_gmacs * 1e9:
-                                continue
-                            emit(bench_cell(g, thr, mode, w, b, 2, reps=reps[g]))
+            for w in args.widths:
+                cells = [(thr, mode, b) for thr in args.threads for mode in args.modes for b in args.batches
+                         if _macs(w, 2, b, mode) <= args.max_gmacs * 1e9]
+                models = build_models(g, w, 2, reps[g]) if cells else None
+                for thr, mode, b in cells:
+                    emit(bench_cell(g, thr, mode, w, b, 2, reps=reps[g], models=models))
     if args.com_epochs:
         for thr in args.threads:
             c = com_epochs(args.com_hidden, args.com_epochs, threads=thr)
