@@ -5,7 +5,8 @@ last dimension. Its weight is W = sum_k c_k B_k with B the +-1 orbit basis of :m
 expanded by one gather from ``ext = [c, -c, 0]`` through a single int32 index buffer (4 bytes per weight
 entry; unused parts of ext are left out); the backward is one index_add, split over threads on CPU. Wide
 layers between copies of small blocks train without forming W: the lift (:class:`~morphsym.nn.basis.LiftPlan`)
-or the block lift (:mod:`morphsym.nn.blocklift`), picked by a cost model (:meth:`EquivariantLinear._train_path`).
+or the block lift (:mod:`morphsym.nn.blocklift`), picked by the cost model of :mod:`morphsym.nn.planner`
+(:func:`~morphsym.nn.planner.linear_path`).
 The bias lies in the invariant subspace of out_rep (b = rho_out(g) b). Any other orthogonal rep goes through the
 isotypic (Schur) basis (:class:`~morphsym.nn.schur.SchurMap`): the coefficients are the Schur blocks in an
 orthonormal parameterization, O(r + p^2) memory, no dense nullspace. The state dict carries a fingerprint of
@@ -31,26 +32,13 @@ from .blocklift import transpose_add as _transpose_add
 from .fingerprint import FingerprintMixin
 from .inputs import EquivariantInputError, EquivariantShapeError, check_input
 from .memory import check_fits, format_bytes
+from .planner import BLOCK_GATHER_FACTOR, LIFT_ROWS_FACTOR, MACS_PER_VALUE, OUT_LIFT_FACTOR, linear_path  # noqa: F401
 from .schur import SchurMap
 
 __all__ = ["EquivariantLinear", "EquivariantShapeError", "EquivariantInputError", "signed_gather"]
 
 
-#: train mode takes the cheapest path by a cost model fitted on CPU timings (2 cores): gather
-#: LIFT_ROWS_FACTOR * m n, input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) values
-#: touched; ties go to the input-side lift. Refitted on an idle machine (fwd+bwd, median of interleaved trials):
-#: the gather's and the lift's overheads over nn.Linear per value are about equal (K4 1024 x 1024 at N = 256:
-#: 3.2 vs 3.0 ms; K4 512 x 512: gather 4.2 ms, lift 5.5 ms, so a factor of 2 picked the slower path). The
-#: output-side lift scaled poorly over threads when first measured under load, hence its large factor.
-LIFT_ROWS_FACTOR = 1.0
-OUT_LIFT_FACTOR = 4.0
-#: block lift (:mod:`morphsym.nn.blocklift`): values it gathers count BLOCK_GATHER_FACTOR times (forward gather,
-#: backward index_add); a multiply-add counts 1 / MACS_PER_VALUE of a value touched. Set from forced-path timings
-#: on the loaded 2-core machine (load 8-9, fwd+bwd, batch 1-4096): the block path was 2-10x faster for D4 vectors
-#: (300 and 700 copies) and K4 regular -> trivial, and 4-10x slower for a 16384 -> 6 EMLP output layer, whose
-#: gathers read the input 6 times; the model picks accordingly. Closer cases are within the machine's noise.
-BLOCK_GATHER_FACTOR = 2.0
-MACS_PER_VALUE = 64.0
+#: the train-path cost model (gather, lift, output-side lift, block lift) lives in :mod:`morphsym.nn.planner`
 #: layers with fewer weight entries always gather (the lift's index buffers would not pay for themselves)
 LIFT_MIN_ENTRIES = 1 << 16
 
@@ -448,24 +436,12 @@ class EquivariantLinear(_EquivariantMap):
             register_block_lift(self, self._block)
 
     def _train_path(self, rows: int) -> str:
-        """"gather", "lift", "out_lift" or "block": the cheapest by values touched (see LIFT_ROWS_FACTOR).
-
-        The block lift (:mod:`morphsym.nn.blocklift`, only where the lift does not apply) also does fewer
-        multiply-adds than the dense product; each is counted as 1 / MACS_PER_VALUE of a value touched.
-        """
-        if self._block is not None and rows > 0:
-            m, n = self.out_features, self.in_features
-            plan = self._block
-            block = rows * (BLOCK_GATHER_FACTOR * plan.gathered_per_row + plan.macs_per_row / MACS_PER_VALUE)
-            gather = LIFT_ROWS_FACTOR * m * n + rows * m * n / MACS_PER_VALUE
-            return "block" if block <= gather else "gather"
-        if self._lift is None or rows <= 0:
-            return "gather"
-        m, n = self.out_features, self.in_features
-        costs = {"lift": rows * n * self._lift[0], "gather": LIFT_ROWS_FACTOR * m * n}
-        if self._out_lift is not None:
-            costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * self._out_lift[0])
-        return min(costs, key=costs.get)
+        """"gather", "lift", "out_lift" or "block" for a training call on ``rows`` samples:
+        :func:`morphsym.nn.planner.linear_path` (values touched; shapes only)."""
+        block = None if self._block is None else (self._block.gathered_per_row, self._block.macs_per_row)
+        return linear_path(self.out_features, self.in_features, rows,
+                           None if self._lift is None else self._lift[0],
+                           None if self._out_lift is None else self._out_lift[0], block)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("EquivariantLinear", x, self.in_features, self.coefficients.dtype)

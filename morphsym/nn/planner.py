@@ -1,4 +1,7 @@
-"""The one place that decides how an equivariant MLP computes: which model and which exact path (a cost model).
+"""The one place that decides how equivariant layers and MLPs compute: which model and which exact path.
+
+Two cost models live here: :func:`linear_path`, the training path of one orbit-basis ``EquivariantLinear``
+(gather, lift, output-side lift, block lift; values touched, bottom of this module), and the EMLP model below.
 
 An EMLP in_rep -> (regular(G) * k, sigma) x L -> out_rep can run three exact ways:
 
@@ -31,7 +34,8 @@ from __future__ import annotations
 
 from ..irreps import real_irreps
 
-__all__ = ["EMLP_PATHS", "COSTS", "ORBIT_MARGIN", "flop_ratio", "emlp_features", "emlp_costs", "emlp_path",
+__all__ = ["LIFT_ROWS_FACTOR", "OUT_LIFT_FACTOR", "BLOCK_GATHER_FACTOR", "MACS_PER_VALUE", "linear_path",
+           "EMLP_PATHS", "COSTS", "ORBIT_MARGIN", "flop_ratio", "emlp_features", "emlp_costs", "emlp_path",
            "emlp_basis"]
 
 #: the paths of an IsotypicEMLP: "auto" asks :func:`emlp_path`
@@ -119,3 +123,40 @@ def emlp_basis(group, in_dim: int, width: int, out_dim: int, num_layers: int, ba
         return "isotypic"
     c = emlp_costs(group, in_dim, width, out_dim, num_layers, batch, True)
     return "isotypic" if min(c["blocks"], c["dense"]) <= ORBIT_MARGIN * c["orbit"] else "orbit"
+
+
+# ------------------------------------------------------------------ one orbit-basis layer (EquivariantLinear)
+#: train mode takes the cheapest path by a cost model fitted on CPU timings (2 cores): gather
+#: LIFT_ROWS_FACTOR * m n, input-side lift N n d_out, output-side lift OUT_LIFT_FACTOR * N (n + m d_in) values
+#: touched; ties go to the input-side lift. Refitted on an idle machine (fwd+bwd, median of interleaved trials):
+#: the gather's and the lift's overheads over nn.Linear per value are about equal (K4 1024 x 1024 at N = 256:
+#: 3.2 vs 3.0 ms; K4 512 x 512: gather 4.2 ms, lift 5.5 ms, so a factor of 2 picked the slower path). The
+#: output-side lift scaled poorly over threads when first measured under load, hence its large factor.
+LIFT_ROWS_FACTOR = 1.0
+OUT_LIFT_FACTOR = 4.0
+#: block lift (:mod:`morphsym.nn.blocklift`): values it gathers count BLOCK_GATHER_FACTOR times (forward gather,
+#: backward index_add); a multiply-add counts 1 / MACS_PER_VALUE of a value touched. Set from forced-path timings
+#: on the loaded 2-core machine (load 8-9, fwd+bwd, batch 1-4096): the block path was 2-10x faster for D4 vectors
+#: (300 and 700 copies) and K4 regular -> trivial, and 4-10x slower for a 16384 -> 6 EMLP output layer, whose
+#: gathers read the input 6 times; the model picks accordingly. Closer cases are within the machine's noise.
+BLOCK_GATHER_FACTOR = 2.0
+MACS_PER_VALUE = 64.0
+
+
+def linear_path(m: int, n: int, rows: int, lift_d_out: int | None, out_lift_d_in: int | None,
+                block: tuple[float, float] | None) -> str:
+    """The training path of an m x n orbit-basis EquivariantLinear on ``rows`` samples, by values touched:
+    "gather" (W formed: LIFT_ROWS_FACTOR m n), "lift" (rows n d_out), "out_lift" (OUT_LIFT_FACTOR rows (n + m d_in))
+    or, where no lift applies, "block" (rows (BLOCK_GATHER_FACTOR gathered + macs / MACS_PER_VALUE) per row, against
+    the gather plus its product's rows m n / MACS_PER_VALUE); ties go to the lift / block."""
+    if block is not None and rows > 0:
+        gathered, macs = block
+        cost_block = rows * (BLOCK_GATHER_FACTOR * gathered + macs / MACS_PER_VALUE)
+        gather = LIFT_ROWS_FACTOR * m * n + rows * m * n / MACS_PER_VALUE
+        return "block" if cost_block <= gather else "gather"
+    if lift_d_out is None or rows <= 0:
+        return "gather"
+    costs = {"lift": rows * n * lift_d_out, "gather": LIFT_ROWS_FACTOR * m * n}
+    if out_lift_d_in is not None:
+        costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * out_lift_d_in)
+    return min(costs, key=costs.get)
