@@ -15,7 +15,7 @@ with hidden regular(C3) copies (widths rounded down to a multiple of 3). ELU; 2 
 model: 3 hidden layers of 256).
 
     morphsym bench planner [--groups C2,K4,D4,C3-vec] [--threads 1,2] [--modes train,eval] [--widths 128,512,2048]
-                           [--batches 1,256,4096] [--max-gmacs 40] [--targets-only | --no-targets] [--json]
+                           [--batches 1,16,256,4096] [--max-gmacs 40] [--targets-only | --no-targets] [--json]
 """
 
 from __future__ import annotations
@@ -299,8 +299,8 @@ def add_arguments(p) -> None:
                       metavar="MODE", help="train (step: forward, backward, Adam) and/or eval (no_grad forward)")
     add_list_argument(p, "--widths", item=positive_int, default=[128, 512, 2048], metavar="W",
                       help="hidden widths, comma-separated (default 128,512,2048)")
-    add_list_argument(p, "--batches", item=positive_int, default=[1, 256, 4096], metavar="B",
-                      help="batch sizes, comma-separated (default 1,256,4096)")
+    add_list_argument(p, "--batches", item=positive_int, default=[1, 16, 256, 4096], metavar="B",
+                      help="batch sizes, comma-separated (default 1,16,256,4096)")
     p.add_argument("--max-gmacs", type=positive_float, default=8.0,
                    help="skip grid cells whose MLP call needs more than this many billion multiply-adds "
                         "(default 8: keeps the default grid to a few minutes on 2 cores)")
