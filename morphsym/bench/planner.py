@@ -15,7 +15,7 @@ with hidden regular(C3) copies (widths rounded down to a multiple of 3). ELU; 2 
 model: 3 hidden layers of 256).
 
     morphsym bench planner [--groups C2,K4,D4,C3-vec] [--threads 1,2] [--modes train,eval] [--widths 128,512,2048]
-                           [--batches 1,16,256,4096] [--max-gmacs 40] [--targets-only | --no-targets] [--json]
+                           [--batches 1,16,256,4096] [--max-gmacs 8] [--targets-only | --no-targets] [--json]
 """
 
 from __future__ import annotations
