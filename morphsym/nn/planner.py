@@ -14,8 +14,8 @@ An EMLP in_rep -> (regular(G) * k, sigma) x L -> out_rep can run three exact way
   and cached in eval), one ``F.linear`` per layer, like the plain MLP.
 
 Each path's time per call is modelled as a linear function of four counts (:func:`emlp_features`) with the
-constants of :data:`COSTS` (microseconds; fitted by least squares on relative error to interleaved medians of
-``morphsym bench planner`` on the 2-core CPU, docs/isotypic.md):
+constants of :data:`COSTS` (microseconds; fitted to interleaved medians of ``morphsym bench planner`` on the
+2-core CPU, docs/isotypic.md):
 
     t = kernels * c_kernel + weights * c_weight + macs * c_mac + values * c_value
 
@@ -41,13 +41,13 @@ __all__ = ["LIFT_ROWS_FACTOR", "OUT_LIFT_FACTOR", "BLOCK_GATHER_FACTOR", "MACS_P
 #: the paths of an IsotypicEMLP: "auto" asks :func:`emlp_path`
 EMLP_PATHS = ("auto", "blocks", "dense")
 
-#: (c_kernel, c_weight, c_mac, c_value) in microseconds per mode and path, CPU (fitted, see the module docstring);
-#: "mlp" is the plain model's fit, kept for the benchmark's comparison
+#: (c_kernel, c_weight, c_mac, c_value) in microseconds per mode and path, CPU: least squares on relative error to
+#: ``morphsym bench planner`` medians, then tuned to minimize sum over cells of log(chosen / fastest) (docs/isotypic.md)
 COSTS: dict[str, dict[str, tuple[float, float, float, float]]] = {
-    "train": {"mlp": (146.0, 4.14e-3, 1.04e-4, 1.15e-3), "orbit": (259.0, 2.28e-3, 1.15e-4, 2.31e-4),
-              "blocks": (430.0, 1.03e-2, 9.41e-5, 6.54e-4), "dense": (358.0, 5.34e-3, 1.05e-4, 1.39e-3)},
-    "eval": {"mlp": (13.0, 0.0, 4.25e-5, 1.17e-4), "orbit": (12.8, 0.0, 4.19e-5, 5.71e-5),
-             "blocks": (47.5, 8.17e-3, 3.74e-5, 4.39e-4), "dense": (16.5, 0.0, 4.33e-5, 5.61e-4)},
+    "train": {"orbit": (175, 0.00163, 0.000115, 0.00471), "blocks": (287, 0.0109, 0.000148, 0.00112),
+             "dense": (185, 0.00487, 0.000127, 0.00479)},
+    "eval": {"orbit": (6.84, 0.000119, 3.12e-05, 0.000947), "blocks": (48.5, 0.000607, 5.2e-05, 0.000355),
+            "dense": (17.4, 0.000135, 3.43e-05, 0.00082)},
 }
 
 
