@@ -495,12 +495,12 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         last = len(self.linears) - 1
         return [lin.expanded_weight((k < last, k > 0)) for k, lin in enumerate(self.linears)]
 
-    def _forward_dense(self, x: torch.Tensor) -> torch.Tensor:
+    def _forward_dense(self, x: torch.Tensor, grad: bool) -> torch.Tensor:
         """The network as dense F.linear maps: W expanded from the blocks per call (differentiable) or, when no
-        gradient reaches the parameters, folded once and cached."""
+        gradient reaches the parameters (``grad`` False), folded once and cached."""
         if torch.jit.is_tracing():  # native ops only, nothing frozen as a constant (as EquivariantLinear)
             weights = self._dense_weights()
-        elif not self._needs_grad():
+        elif not grad:
             try:
                 weights = self.folded()
             except RuntimeError:  # parameters without storage (batched by torch.func.vmap): expand afresh
@@ -522,12 +522,13 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
+        grad = self._needs_grad()
         if torch.jit.is_tracing():  # one shape-generic graph: the block path unless a path is set
             path = "blocks" if self._path == "auto" else self._path
         else:
-            path = self.chosen_path(x.numel() // max(self.in_rep.dim, 1))
+            path = self.chosen_path_for(x.numel() // max(self.in_rep.dim, 1), self.training and grad)
         if path == "dense":
-            return self._forward_dense(x)
+            return self._forward_dense(x, grad)
         lead = x.shape[:-1]
         first, last = self.linears[0], self.linears[-1]
         x2 = x.reshape(-1, self.in_rep.dim)
