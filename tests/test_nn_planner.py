@@ -114,6 +114,21 @@ def test_fold_is_cached_and_follows_parameter_changes():
     assert model._fold is None  # train() drops the fold
 
 
+@pytest.mark.parametrize("orbit", [False, True])
+def test_a_fold_built_in_inference_mode_is_not_used_by_autograd(orbit):
+    in_rep, out_rep, k = CASES["K4"]
+    model = (EMLP(in_rep, out_rep, k, 2, "elu") if orbit else IsotypicEMLP(in_rep, out_rep, k, 2, "elu", path="dense"))
+    model.eval().requires_grad_(False)  # frozen weights: the fold serves calls with gradients to the input too
+    x = torch.randn(3, in_rep.dim)
+    with torch.inference_mode():
+        want = model(x).clone()
+    xg = x.clone().requires_grad_(True)
+    y = model(xg)  # eval mode with gradients to the input: the inference-mode fold would fail in backward
+    y.sum().backward()
+    torch.testing.assert_close(y.detach(), want)
+    assert xg.grad is not None
+
+
 def test_orbit_emlp_eval_fold_matches_its_layers():
     torch.manual_seed(3)
     in_rep, out_rep, k = CASES["K4"]

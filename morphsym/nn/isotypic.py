@@ -463,8 +463,10 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         return path
 
     def _fold_key_now(self) -> tuple:
-        """Identity, version counter and storage of every parameter (dtype and device moves clear the fold)."""
-        return tuple((id(p), p._version, p.data_ptr()) for p in self._param_tensors())
+        """Identity, version counter and storage of every parameter (dtype and device moves clear the fold), and
+        whether inference mode is on (its tensors cannot be used by autograd outside it)."""
+        return (torch.is_inference_mode_enabled(),) + tuple((id(p), p._version, p.data_ptr())
+                                                            for p in self._param_tensors())
 
     def folded(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
         """The layers' dense (W, b), expanded once (:meth:`IsotypicLinear.expanded_weight`) and cached until a

@@ -145,7 +145,8 @@ class EMLP(FingerprintMixin, _Perceptron):
     def folded(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
         """Every layer's expanded (W, b), cached until a coefficient changes (version counter, storage),
         ``train()`` or a dtype / device move: the eval forward is then the MLP's chain of ``F.linear``."""
-        key = tuple((id(p), p._version, p.data_ptr()) for p in self._coefficient_tensors())  # moves: _apply clears
+        key = (torch.is_inference_mode_enabled(),) + tuple(  # moves: _apply clears; inference tensors stay inside
+            (id(p), p._version, p.data_ptr()) for p in self._coefficient_tensors())
         if self.__dict__.get("_fold_key") != key:
             with torch.no_grad():
                 self._fold = [lin._expand_weight_and_bias() for lin in self.linears]
