@@ -455,6 +455,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         key = (rows, training)  # dtype and device: the plans are dropped on every move (_apply)
         path = self._plans.get(key)
         if path is None:
+            if len(self._plans) >= 4096:  # many distinct batch sizes: start over rather than grow without bound
+                self._plans.clear()
             p = self.linears[0]._param_tensors_first()
             path = self._plans[key] = emlp_path(
                 self.group, self.in_rep.dim, self.hidden_rep.dim, self.out_rep.dim, self.num_layers, int(rows),
