@@ -82,8 +82,10 @@ def _reopen_closed_std_streams() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     _reopen_closed_std_streams()
+    from .args import join_signed_values
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_signed_values(sys.argv[1:] if argv is None else argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -10,11 +10,11 @@ from .identify import add_require_symmetry, require_symmetry_status
 
 
 def register(cli) -> None:
-    from .args import add_base_arguments, add_seed_argument, positive_int
+    from .args import add_identify_arguments, add_seed_argument, positive_int
 
     p = cli.command("show", help="render the robot's symmetric configurations g.q side by side (headless PNG)")
     p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF")
-    add_base_arguments(p)
+    add_identify_arguments(p)
     p.add_argument("--config", default="random",
                    help="'random' (default: the mid-range pose plus a small seeded offset), 'neutral' (zero "
                         "angles), or a JSON/NPZ file with q (and optionally v)")
@@ -28,13 +28,15 @@ def register(cli) -> None:
 
 
 def run(args) -> int:
-    from morphsym.robots import identify, load_robot
     from morphsym.robots.spec import rejected_candidates
     from morphsym.viz.show import show
 
-    robot = load_robot(args.robot, floating_base=args.floating_base)
-    if "symmetry" not in robot.__dict__:  # no symmetry is drawn as C1 (Robot.symmetry would raise)
-        robot.__dict__["symmetry"] = identify(robot, allow_trivial=True)
+    from .identify import identify_from_args, print_load_notes
+
+    found = identify_from_args(args)  # the identification flags, as `identify` reads them (C1 drawn alone)
+    robot = found.robot
+    robot.__dict__["symmetry"] = found.sym
+    print_load_notes(robot)
     res = show(robot, config=args.config, out=args.out, cayley=args.cayley, seed=args.seed, dpi=args.dpi)
     sym = res.robot.symmetry
     base = "floating base" if res.robot.floating_base else "fixed base"

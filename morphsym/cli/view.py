@@ -4,11 +4,11 @@ from __future__ import annotations
 
 
 def register(cli) -> None:
-    from .args import add_base_arguments, add_seed_argument
+    from .args import add_identify_arguments, add_seed_argument
 
     p = cli.command("view", help="serve a local web page where joint sliders move all |G| symmetric copies")
     p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF")
-    add_base_arguments(p)
+    add_identify_arguments(p)
     p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080)")
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to bind (default 127.0.0.1, loopback only; another address prints a warning)")
@@ -21,8 +21,9 @@ def run(args) -> int:
     import time
     import warnings
 
-    from morphsym.robots import load_robot
     from morphsym.viz.viewer import OrbitViewer
+
+    from .identify import check_identify_args, identify_from_args, print_load_notes
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
@@ -30,8 +31,12 @@ def run(args) -> int:
 
     from .args import base_text
 
+    check_identify_args(args)
     _check_bindable(args.host, args.port)  # an unresolvable or foreign --host made the server retry forever
-    robot = load_robot(args.robot, floating_base=args.floating_base)
+    found = identify_from_args(args)  # the identification flags, as `identify` reads them
+    robot = found.robot
+    robot.__dict__["symmetry"] = found.sym
+    print_load_notes(robot)
     if not is_loopback_host(args.host):
         print(f"morphsym: warning: --host {args.host} is not a loopback address: the viewer is served to every "
               f"machine that can reach this one (requests whose Host/Origin is not this server are refused)",

@@ -45,6 +45,7 @@ from . import model as _model
 from .matching import LIMITS_REASON, MATCH_TOL, Geometry, match_joints, name_joints, q0_angles, reference_geometry
 from .matching import MAX_CANDIDATE_PAIRS as MAX_CANDIDATE_PAIRS  # re-exported: defined in .matching
 from .matching import CandidateLimitError as CandidateLimitError  # re-exported: defined in .matching
+from .mimic import restrict_to_mimic
 from .symmetry import RobotSymmetry, limb_rep, subgroup_selection
 from .verification import (
     DEFAULT_THRESHOLD,
@@ -630,6 +631,7 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
+    sym = restrict_to_mimic(robot, sym)  # <mimic> joints: only the elements that map mimic pairs onto mimic pairs
     if subgroup is not None:
         sym = sym.subgroup(subgroup)
     return sym

@@ -51,6 +51,13 @@ class Robot:
         self.base_nv = _FREE_FLYER_NV if self.floating_base else 0
         self.nq_j = model.nq - self.base_nq
         self.nv_j = model.nv - self.base_nv
+        #: what loading changed or detected (a dropped world floating joint, meshes left out, the up axis)
+        self.load_notes: list[str] = []
+        #: URDF ``<mimic>`` joints: (joint, mimicked joint, multiplier, offset), q_joint = multiplier q_other + offset
+        self.mimics: list[tuple[str, str, float, float]] = []
+        #: the file's axis that points up, and the rotation R of the world applied at load (R up = z)
+        self.up_axis = "z"
+        self.world_rotation = np.eye(3)
 
     def __repr__(self) -> str:
         kind = "floating" if self.floating_base else "fixed"
@@ -239,5 +246,18 @@ class Robot:
     @cached_property
     def limb_joint_ids(self) -> list[int]:
         """Pinocchio joint id of each limb frame's parent joint (aligned with :attr:`limb_names`)."""
-        return [self.model.frames[self.model.getFrameId(n)].parentJoint if self.model.existFrame(n)
-                else self.model.getJointId(n) for n in self.limb_names]
+        ids = []
+        for n in self.limb_names:
+            fid = self.limb_frame_id(n)
+            ids.append(self.model.frames[fid].parentJoint if fid is not None else self.model.getJointId(n))
+        return ids
+
+    def limb_frame_id(self, name: str) -> int | None:
+        """The id of the body (else fixed-joint, else operational) frame named ``name``, or None. Frames are looked
+        up by type: a URDF may give a link and a joint the same name (Pinocchio refuses an untyped lookup then)."""
+        import pinocchio as pin
+
+        for t in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT, pin.FrameType.OP_FRAME):
+            if self.model.existFrame(name, t):
+                return self.model.getFrameId(name, t)
+        return None

@@ -58,6 +58,12 @@ class UrdfInfo:
     joints: list[str]
     total_mass: float
     masses: dict[str, float] = field(default_factory=dict)
+    #: per link with an <inertial>: (mass, CoM xyz, CoM rpy, {ixx: .., ixy: .., ...}) as the checks read them
+    inertials: dict[str, tuple] = field(default_factory=dict)
+    #: per <mimic> joint: (joint, mimicked joint, multiplier, offset), ``q_joint = multiplier q_mimicked + offset``
+    mimics: list[tuple[str, str, float, float]] = field(default_factory=list)
+    #: joint name -> (type, parent link, child link)
+    joint_info: dict[str, tuple[str, str, str]] = field(default_factory=dict)
 
 
 def _numbers(el, attr: str, count: int, where: str, default: str | None = None) -> np.ndarray | None:
@@ -83,13 +89,19 @@ def _origin(parent, where: str) -> None:
         _numbers(o, "rpy", 3, f"{where} <origin>")
 
 
-def _read_inertial(link, lname: str) -> tuple[float, np.ndarray]:
-    """The link's mass and the principal moments of its rotational inertia (zeros without <inertial>)."""
+def _read_inertial(link, lname: str, values: dict | None = None) -> tuple[float, np.ndarray]:
+    """The link's mass and the principal moments of its rotational inertia (zeros without <inertial>); ``values``
+    receives ``lname -> (mass, xyz, rpy, {ixx: ...})`` as read."""
     inertial = link.find("inertial")
     if inertial is None:
         return 0.0, np.zeros(3)
     where = f"link {lname!r}"
     _origin(inertial, f"{where} <inertial>")
+    o = inertial.find("origin")
+    xyz = rpy = np.zeros(3)
+    if o is not None:
+        xyz = _numbers(o, "xyz", 3, f"{where} <inertial> <origin>", default="0 0 0")
+        rpy = _numbers(o, "rpy", 3, f"{where} <inertial> <origin>", default="0 0 0")
     m_el = inertial.find("mass")
     mass = 0.0
     if m_el is not None:
@@ -97,10 +109,13 @@ def _read_inertial(link, lname: str) -> tuple[float, np.ndarray]:
         if mass < 0:
             raise _Refused(f"{where}: negative mass {mass:g}")
     i_el = inertial.find("inertia")
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    v = {k: 0.0 for k in keys} if i_el is None else \
+        {k: float(_numbers(i_el, k, 1, f"{where} <inertia>", default="0")[0]) for k in keys}
+    if values is not None:
+        values[lname] = (mass, xyz, rpy, v)
     if i_el is None:
         return mass, np.zeros(3)
-    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-    v = {k: float(_numbers(i_el, k, 1, f"{where} <inertia>", default="0")[0]) for k in keys}
     inertia = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]],
                         [v["ixz"], v["iyz"], v["izz"]]])
     return mass, np.linalg.eigvalsh(inertia)
@@ -181,21 +196,21 @@ def _check(text: str) -> UrdfInfo:
         raise _Unparsable(f"not well-formed XML ({exc})") from None
     if root.tag != "robot":
         raise _Refused(f"the root element is <{root.tag}>, not <robot>")
-    links, masses, inertials = [], {}, {}
+    links, masses, inertials, values = [], {}, {}, {}
     for link in root.findall("link"):
         lname = link.get("name")
         if not lname:
             raise _Refused("a <link> without a name")
         if lname in masses:
             raise _Refused(f"link {lname!r} is defined twice")
-        inertials[lname] = _read_inertial(link, lname)
+        inertials[lname] = _read_inertial(link, lname, values)
         masses[lname] = inertials[lname][0]
         links.append(lname)
     if not links:
         raise _Refused("no <link> elements")
     _check_inertias(inertials)
     joints, parent_of, children = [], {}, {name: [] for name in links}
-    seen = set()
+    seen, mimics, joint_info = set(), [], {}
     for joint in root.findall("joint"):
         jname = joint.get("name")
         if not jname:
@@ -212,6 +227,14 @@ def _check(text: str) -> UrdfInfo:
         parent_of[child] = (jname, parent)
         children[parent].append((jname, child))
         joints.append(jname)
+        joint_info[jname] = (joint.get("type"), parent, child)
+        mim = joint.find("mimic")
+        if mim is not None:
+            if not mim.get("joint"):
+                raise _Refused(f"joint {jname!r}: <mimic> without a joint=...")
+            mult, off = (_numbers(mim, a, 1, f"joint {jname!r} <mimic>", default=d) for a, d in
+                         (("multiplier", "1"), ("offset", "0")))
+            mimics.append((jname, mim.get("joint"), float(mult[0]), float(off[0])))
     roots = [name for name in links if name not in parent_of]
     if not roots:
         raise _Refused("no root link: every link has a parent joint (the joints form a cycle)")
@@ -232,8 +255,12 @@ def _check(text: str) -> UrdfInfo:
         lost_joints = [j for child, (j, _) in parent_of.items() if child not in reached]
         raise _Refused(f"links {_names(lost)} and joints {_names(lost_joints)} are not connected to the root link "
                        f"{roots[0]!r} (a cycle of joints detached from the tree)")
+    for jname, target, _, _ in mimics:
+        if target not in joint_info:
+            raise _Refused(f"joint {jname!r}: <mimic joint={target!r}> names no joint of the file")
     name = root.get("name")
-    return UrdfInfo(name, roots[0], links, joints, float(math.fsum(masses.values())), masses)
+    return UrdfInfo(name, roots[0], links, joints, float(math.fsum(masses.values())), masses, values, mimics,
+                    joint_info)
 
 
 def _names(items: list[str], limit: int = 8) -> str:

@@ -423,8 +423,8 @@ def _symmetrize_limb_frames(robot, symmetry, m, d0, q, new_oMi, Rs) -> None:
     if symmetry.rep_limbs is None or not symmetry.limb_names:
         return
     pin.updateFramePlacements(robot.model, d0)
-    fids = [robot.model.getFrameId(n) for n in symmetry.limb_names]
-    if any(f >= len(robot.model.frames) for f in fids):
+    fids = [robot.limb_frame_id(n) for n in symmetry.limb_names]  # by frame type: a joint may share the name
+    if any(f is None for f in fids):
         return
     P = np.array([d0.oMf[f].translation for f in fids])
     avg = sum(P[symmetry.rep_limbs.perms[a]] @ R.T for a, R in enumerate(Rs)) / len(Rs)
