@@ -25,8 +25,11 @@ URDFS = sorted(ERD.rglob("*.urdf"))
 #: moved romeo_laas_small to "unreadable" (base inertia not positive semi-definite); the reference-configuration
 #: search (issue 16) turned 11 "no symmetry" arms into 10 C2 and 1 K4; the tree-commuting joint matcher
 #: (coincident joints told apart by their subtrees) turned tiago_dual into C2 (checked by hand: all 101 joints on
-#: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3).
-SWEEP_COUNTS = {"C2": 43, "K4": 7, "no symmetry": 15, "unreadable": 4}
+#: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3); <mimic> relations restrict
+#: the group to the elements that preserve them, which turned pr2 into "no symmetry" (its grippers' parallel-root
+#: joints mimic the finger with multiplier -1 on the right and +1 on the left, and the mirror maps one gripper's right
+#: joints onto the other's left ones, so it breaks the relation).
+SWEEP_COUNTS = {"C2": 42, "K4": 7, "no symmetry": 16, "unreadable": 4}
 
 #: groups expected of well-known models (relative path -> group name)
 EXPECTED = {

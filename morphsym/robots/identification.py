@@ -632,6 +632,9 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
     sym = restrict_to_mimic(robot, sym)  # <mimic> joints: only the elements that map mimic pairs onto mimic pairs
+    if len(sym.group) == 1 and len(G) > 1 and not allow_trivial:
+        why = next((c["reason"] for c in sym.candidates if "mimic relation" in c.get("reason", "")), "")
+        raise NoSymmetryError(f"{robot.name}: no morphological symmetry found (every element of {G.name} {why})")
     if subgroup is not None:
         sym = sym.subgroup(subgroup)
     return sym

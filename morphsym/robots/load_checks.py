@@ -73,31 +73,38 @@ def _file_inertia(values):
     return float(mass), np.asarray(xyz, float), R @ I @ R.T
 
 
+def _about_origin(m: float, c: np.ndarray, I_c: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass, first moment m c, rotational inertia about the origin) of a body with CoM c and inertia I_c."""
+    return m, m * c, I_c + m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+
+
 def check_built_inertias(model, info, source: str, urdfdom_errors: str = "") -> None:
     """Refuse a model whose joint inertias differ from the sum of its links' inertias in the file (see the module
     docstring); the message names the link and the attribute (``mass``, ``origin xyz``, ``ixx`` ...)."""
     import pinocchio as pin
 
-    expected = {}
+    expected: dict[int, list] = {}
     links_of: dict[int, list] = {}
     for f in model.frames:
         if f.type != pin.FrameType.BODY or f.name not in info.inertials:
             continue
         m, c, I = _file_inertia(info.inertials[f.name])
+        R, p = f.placement.rotation, f.placement.translation
+        parts = _about_origin(m, R @ c + p, R @ I @ R.T)
         j = int(f.parentJoint)
-        Y = f.placement.act(pin.Inertia(m, c, I))
-        expected[j] = expected[j] + Y if j in expected else Y
+        acc = expected.setdefault(j, [0.0, np.zeros(3), np.zeros((3, 3))])
+        for k in range(3):
+            acc[k] = acc[k] + parts[k]
         links_of.setdefault(j, []).append(f)
-    for j, Y in expected.items():
+    for j, (m_e, h_e, I_e) in expected.items():
         B = model.inertias[j]
-        scale = max(abs(Y.mass), abs(B.mass), 1e-300)
-        d_mass = abs(Y.mass - B.mass) / scale
-        d_lever = np.linalg.norm(Y.mass * Y.lever - B.mass * B.lever) / scale
-        I_e, I_b = Y.inertia, B.inertia
+        m_b, h_b, I_b = _about_origin(float(B.mass), np.asarray(B.lever), np.asarray(B.inertia))
+        mass_scale = max(abs(m_e), abs(m_b), 1e-300)
         big = max(np.abs(I_e).max(), np.abs(I_b).max(), 1e-300)
-        d_inertia = np.abs(I_e - I_b).max() / big
-        size = max(np.linalg.norm(Y.lever), np.linalg.norm(B.lever), 1.0)
-        if max(d_mass, d_lever / size, d_inertia) <= INERTIA_MATCH_RTOL:
+        size = max(np.linalg.norm(h_e) / mass_scale, np.linalg.norm(h_b) / mass_scale, 1.0)
+        d = max(abs(m_e - m_b) / mass_scale, np.linalg.norm(h_e - h_b) / (mass_scale * size),
+                np.abs(I_e - I_b).max() / big)
+        if d <= INERTIA_MATCH_RTOL:
             continue
         said = f"urdfdom: {urdfdom_errors}" if urdfdom_errors else "urdfdom could not read the file's value"
         raise URDFError(f"{source}: {_mismatch(links_of[j], info, B)} in the model Pinocchio built ({said}; e.g. "
@@ -109,14 +116,16 @@ def _mismatch(frames, info, built) -> str:
     if len(frames) == 1:
         f = frames[0]
         m, c, I = _file_inertia(info.inertials[f.name])
-        Y = f.placement.actInv(built)
+        Rf, pf = f.placement.rotation, f.placement.translation
+        b_mass, b_c = float(built.mass), Rf.T @ (np.asarray(built.lever) - pf)  # in the link frame
+        b_I = Rf.T @ np.asarray(built.inertia) @ Rf
         mass, xyz, rpy, v = info.inertials[f.name]
-        if abs(Y.mass - m) > INERTIA_MATCH_RTOL * max(abs(m), 1e-300):
-            return f"link {f.name!r}: <mass value> is {m:g} in the file but {Y.mass:g}"
-        if np.linalg.norm(Y.lever - c) > INERTIA_MATCH_RTOL * max(np.linalg.norm(c), 1.0):
-            return f"link {f.name!r}: <inertial> <origin xyz> is {_vec(c)} in the file but {_vec(Y.lever)}"
+        if abs(b_mass - m) > INERTIA_MATCH_RTOL * max(abs(m), 1e-300):
+            return f"link {f.name!r}: <mass value> is {m:g} in the file but {b_mass:g}"
+        if np.linalg.norm(b_c - c) > INERTIA_MATCH_RTOL * max(np.linalg.norm(c), 1.0):
+            return f"link {f.name!r}: <inertial> <origin xyz> is {_vec(c)} in the file but {_vec(b_c)}"
         R = _rpy(rpy)
-        I_b = R.T @ Y.inertia @ R  # the built inertia in the file's inertial frame
+        I_b = R.T @ b_I @ R  # the built inertia in the file's inertial frame
         big = max(np.abs(I).max(), np.abs(I_b).max(), 1e-300)
         bad = [k for k, (a, b) in _IDX.items() if abs(I_b[a, b] - v[k]) > INERTIA_MATCH_RTOL * big]
         shown = ", ".join(f"{k}={v[k]:g} in the file but {I_b[_IDX[k]]:g}" for k in bad)

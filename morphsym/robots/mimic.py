@@ -1,12 +1,13 @@
-"""URDF ``<mimic>`` joints: ``q_a = m q_b + c`` ties joint a to joint b, so the robot's configurations are only those
-on that plane. A joint action ``(g.q)[i] = s_i (q - q0)[pi(i)] + q0[i]`` is a symmetry of the constrained robot
-only when it maps the set of mimic relations onto itself: for every relation ``(a', b', m', c')`` the joints
-``(pi(a'), pi(b'))`` carry a relation ``(a, b, m, c)`` (or its inverse ``q_b = q_a / m - c / m``) with
+"""URDF ``<mimic>`` joints: ``q_a = m q_b + c`` ties joint a to joint b, so the robot's configurations are those of
+the affine subspace ``S = {q : C q = e}`` (one row ``q_a - m q_b = c`` per mimic relation; chains such as PR2's
+gripper fingers, each mimicking the same joint, are rows of one system). A joint action
+``g.q = P q + d`` (``P[i, pi(i)] = s_i``, ``d = q0 - P q0``) is a symmetry of the constrained robot only when it
+maps S onto itself: with ``S = {A t + b}`` (A a basis of C's null space, b a particular solution),
 
-    ``s_a' m = m' s_b'``  and  ``s_a' (c - q0_a) + q0_a' = m' (q0_b' - s_b' q0_b) + c'``,
+    ``C P A = 0``  and  ``C (P b + d) = e``,
 
-which for zero offsets and equal signs is equal multiplier and offset. Those elements form a subgroup (a relation
-preserved by g and h is preserved by gh); :func:`restrict_to_mimic` keeps it and names what each dropped element
+which for a single pair means equal multiplier and offset up to the signs of the pair. Those elements form a
+subgroup (maps preserving S compose); :func:`restrict_to_mimic` keeps it and names what each dropped element
 breaks.
 """
 
@@ -28,29 +29,39 @@ def _relations(robot) -> list[tuple[int, int, float, float]]:
     return out
 
 
+def _system(robot, rels):
+    """(C, e, A, b): the mimic constraints C q = e on the nv_j joint angles and S = {A t + b}."""
+    n = robot.nv_j
+    C, e = np.zeros((len(rels), n)), np.zeros(len(rels))
+    for r, (a, b, m, c) in enumerate(rels):
+        C[r, a] += 1.0
+        C[r, b] -= m
+        e[r] = c
+    _, sv, vt = np.linalg.svd(C)
+    rank = int(np.sum(sv > _TOL * max(sv.max(initial=0.0), 1.0)))
+    return C, e, vt[rank:].T, np.linalg.lstsq(C, e, rcond=None)[0]
+
+
 def mimic_violation(robot, perm, signs, q0_ang) -> str | None:
-    """None when the joint action preserves every mimic relation of ``robot``, else the first relation it breaks."""
+    """None when the joint action preserves the robot's mimic-constrained configurations, else the first relation
+    that the image of those configurations breaks."""
     rels = _relations(robot)
-    have = {}
-    for a, b, m, c in rels:
-        have[(a, b)] = (m, c)
-        if m != 0:
-            have.setdefault((b, a), (1.0 / m, -c / m))
+    if not rels:
+        return None
+    C, e, A, b = _system(robot, rels)
+    n = robot.nv_j
+    P = np.zeros((n, n))
+    P[np.arange(n), np.asarray(perm, dtype=np.int64)] = np.asarray(signs, dtype=np.float64)
+    d = q0_ang - P @ q0_ang
+    scale = max(1.0, float(np.abs(C).max()), float(np.abs(e).max(initial=0.0)))
+    bad = (np.abs(C @ P @ A).max(axis=1, initial=0.0) > _TOL * scale) | \
+          (np.abs(C @ (P @ b + d) - e) > _TOL * scale * max(1.0, float(np.abs(b).max(initial=0.0))))
+    if not bad.any():
+        return None
+    a, k, m, c = rels[int(np.flatnonzero(bad)[0])]
     names = robot.joint_names
-    for a2, b2, m2, c2 in rels:
-        pa, pb = int(perm[a2]), int(perm[b2])
-        sa, sb = float(signs[a2]), float(signs[b2])
-        rel = have.get((pa, pb))
-        ok = False
-        if rel is not None:
-            m, c = rel
-            coef = abs(sa * m - m2 * sb) <= _TOL * max(1.0, abs(m), abs(m2))
-            const = sa * (c - q0_ang[pa]) + q0_ang[a2] - (m2 * (q0_ang[b2] - sb * q0_ang[pb]) + c2)
-            ok = coef and abs(const) <= _TOL * max(1.0, abs(c), abs(c2))
-        if not ok:
-            return (f"breaks the mimic relation {names[a2]} = {m2:g} {names[b2]} + {c2:g}: it maps it from joints "
-                    f"{names[pa]}, {names[pb]}" + ("" if rel is not None else ", which no <mimic> relates"))
-    return None
+    return (f"breaks the mimic relation {names[a]} = {m:g} {names[k]} + {c:g}: the image of the mimic-constrained "
+            "configurations does not satisfy it")
 
 
 def restrict_to_mimic(robot, sym):

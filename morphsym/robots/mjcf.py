@@ -70,6 +70,12 @@ def load_mjcf(path, *, floating_base: bool | None = None, name: str | None = Non
         raise MJCFError(f"{path} is not an MJCF file (root element {root_element(text)!r}, expected <mujoco>)")
     assets = {path.name: text.encode()}
     assets.update(_included_files(path.parent, text, source=path))
+    load_notes = []
+    stripped = _without_missing_assets(path, assets)
+    if stripped is not None:
+        assets, note = stripped
+        load_notes.append(note)
+        warnings.warn(f"{path.name}: {note}", stacklevel=2)
     notes: list[str] = []
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(notes.append)  # MuJoCo's default writes MUJOCO_LOG.TXT into the working folder
@@ -82,16 +88,31 @@ def load_mjcf(path, *, floating_base: bool | None = None, name: str | None = Non
         mujoco.set_mju_user_warning(previous)
     for note in notes:
         warnings.warn(f"MuJoCo, compiling {path.name}: {note.strip()}", stacklevel=2)
-    model_name = _model_name(text)
+    model_name = _model_name(text, path)
     robot = robot_from_mjmodel(mj, floating_base=floating_base, name=name or model_name or path.stem)
     robot.urdf_path = path.resolve()  # the model's source file (spec files refer to the robot by it)
     robot.mjcf_path = robot.urdf_path
+    robot.load_notes = load_notes + robot.load_notes
     return robot
 
 
-def _model_name(text: str) -> str | None:
-    m = re.search(r"<mujoco[^>]*\smodel\s*=\s*[\"']([^\"']+)[\"']", text)
-    return m.group(1).strip() or None if m else None
+def _without_missing_assets(path: Path, assets: dict[str, bytes]):
+    """(assets rewritten without missing asset files, note) or None (:mod:`.mjcf_assets`)."""
+    from .mjcf_assets import strip_missing_assets
+
+    try:
+        return strip_missing_assets(path.parent, assets, path)
+    except ValueError as exc:
+        raise MJCFError(str(exc)) from None
+
+
+def _model_name(text: str, source) -> str | None:
+    """The ``model`` attribute of the parsed root element (entities decoded, comments ignored), or None."""
+    try:
+        name = (ET.fromstring(text).get("model") or "").strip()
+    except ET.ParseError as exc:
+        raise MJCFError(f"{source}: not well-formed XML ({exc})") from None
+    return name or None
 
 
 def _included_files(model_dir: Path, text: str, _depth: int = 0, source: Path | None = None) -> dict[str, bytes]:
@@ -203,6 +224,12 @@ def robot_from_mjmodel(mj, *, floating_base: bool | None = None, name: str = "mj
             fname = jnames[mj.body_jntadr[b]] if root_free else f"{bnames[b]}_freeflyer"
             pj = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), fname)
             M = pin.SE3.Identity()
+            if root_free:  # the free joint's armature, damping, friction loss (one value per dof, often a default
+                # class's): equal on the three linear dofs, so the world/body frame change of T leaves them alone
+                d0 = int(mj.jnt_dofadr[mj.body_jntadr[b]])
+                model.armature[:6] = mj.dof_armature[d0:d0 + 6]
+                model.damping[:6] = mj.dof_damping[d0:d0 + 6]
+                model.friction[:6] = mj.dof_frictionloss[d0:d0 + 6]
         for j in range(mj.body_jntadr[b], mj.body_jntadr[b] + mj.body_jntnum[b]):
             if mj.jnt_type[j] == _FREE:  # the free-flyer above, or welded (floating_base=False)
                 continue
@@ -251,9 +278,55 @@ def robot_from_mjmodel(mj, *, floating_base: bool | None = None, name: str = "mj
         res = mass_matrix_residual(robot, n=check_samples)
         robot.mjcf_residual = res
         if not res <= MASS_MATRIX_TOL:
-            raise MJCFError(f"{name}: the Pinocchio mass matrix differs from MuJoCo's (relative residual {res:.2e}); "
-                            "the model uses a feature morphsym does not convert")
+            raise MJCFError(f"{name}: the Pinocchio mass matrix differs from MuJoCo's (relative residual {res:.2e}) "
+                            f"{_mismatch_source(robot)}")
     return robot
+
+
+def _mismatch_source(robot) -> str:
+    """Where and why the mass matrices differ: the MJCF feature (from the compiled model) and the body of the
+    degree of freedom whose row differs most."""
+    import mujoco
+
+    mj = robot.mjmodel
+    dof = _worst_dof(robot)
+    body = _names(mj, mujoco.mjtObj.mjOBJ_BODY, [int(mj.dof_bodyid[dof])])[0] if dof is not None else "?"
+    joint = _names(mj, mujoco.mjtObj.mjOBJ_JOINT, [int(mj.dof_jntid[dof])])[0] if dof is not None else "?"
+    jtype = {_FREE: "free", _BALL: "ball", _SLIDE: "slide", _HINGE: "hinge"}.get(
+        int(mj.jnt_type[mj.dof_jntid[dof]]) if dof is not None else -1, "?")
+    features = []
+    if getattr(mj, "ntendon", 0) and np.any(np.asarray(getattr(mj, "tendon_armature", np.zeros(0))) != 0):
+        features.append("<tendon armature=...> (tendon inertia adds to the mass matrix)")
+    if dof is not None and mj.dof_armature[dof] != 0:
+        features.append(f"<joint type={jtype!r} armature={mj.dof_armature[dof]:g}> (possibly from a <default> class)")
+    if not features:
+        features.append(f"an MJCF feature of <joint name={joint!r} type={jtype!r}> that morphsym does not convert")
+    return (f"most in the row of joint {joint!r} of body {body!r}: the model uses {'; '.join(features)}, which "
+            "morphsym does not convert")
+
+
+def _worst_dof(robot) -> int | None:
+    """The MuJoCo dof whose mass-matrix row differs most between Pinocchio and MuJoCo at one random state."""
+    import mujoco
+
+    mj = robot.mjmodel
+    data = mujoco.MjData(mj)
+    rng = np.random.default_rng(0)
+    q = robot.full_q(robot.random_q_js(1, rng)[0])
+    data.qpos[:] = to_mujoco_qpos(robot, q)
+    mujoco.mj_forward(mj, data)
+    full = np.zeros((mj.nv, mj.nv))
+    mujoco.mj_fullM(mj, data, full)
+    dofs = list(robot.mjcf_dof_adr)
+    M_pin = robot.mass_matrix(q)[robot.base_nv:, robot.base_nv:]
+    if robot.mjcf_root_free:
+        d0 = int(mj.jnt_dofadr[mj.body_jntadr[robot.mjcf_root_body]])
+        dofs = list(range(d0, d0 + 6)) + dofs
+        M_pin = robot.mass_matrix(q)  # identity base pose: Pinocchio's and MuJoCo's base velocities coincide
+    if not dofs:
+        return None
+    err = np.abs(M_pin - full[np.ix_(dofs, dofs)]).sum(axis=1)
+    return int(dofs[int(np.argmax(err))])
 
 
 def to_mujoco_qpos(robot, q: np.ndarray) -> np.ndarray:

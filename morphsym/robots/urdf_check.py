@@ -255,9 +255,6 @@ def _check(text: str) -> UrdfInfo:
         lost_joints = [j for child, (j, _) in parent_of.items() if child not in reached]
         raise _Refused(f"links {_names(lost)} and joints {_names(lost_joints)} are not connected to the root link "
                        f"{roots[0]!r} (a cycle of joints detached from the tree)")
-    for jname, target, _, _ in mimics:
-        if target not in joint_info:
-            raise _Refused(f"joint {jname!r}: <mimic joint={target!r}> names no joint of the file")
     name = root.get("name")
     return UrdfInfo(name, roots[0], links, joints, float(math.fsum(masses.values())), masses, values, mimics,
                     joint_info)
