@@ -265,3 +265,38 @@ def test_show_and_identify_with_the_same_flags_find_the_same_group(tmp_path, cap
     assert main(["show", str(path), "--out", str(tmp_path / "o.png"), "--no-progress", *flags]) == 0
     shown = re.search(r"G = (\S+) ", capsys.readouterr().out).group(1)
     assert shown == group
+
+
+def test_a_spec_saved_with_an_up_axis_loads_the_robot_with_it(tmp_path):
+    from morphsym.robots.spec import SpecError, load_spec, save_spec
+
+    path = _y_up(tmp_path)
+    sym = identify(load_robot(path, up_axis="y"))
+    spec = save_spec(sym, tmp_path / "yup.json", robot_ref=str(path))
+    again = load_spec(spec)
+    assert again.up_axis == "y" and again.group.name == "K4"
+    with pytest.raises(SpecError, match="up_axis='y'"):
+        load_spec(spec, load_robot(path))
+
+
+@pytest.mark.parametrize("up_axis", ["y", "-x"])
+def test_mujoco_qpos_of_a_rotated_world_puts_the_bodies_where_pinocchio_does(tmp_path, up_axis):
+    import mujoco
+    import pinocchio as pin
+
+    from morphsym.robots.mjcf import to_mujoco_qpos
+
+    robot = load_robot(_write(tmp_path, "quad.xml", _mjcf()), up_axis=up_axis)
+    quat = np.random.default_rng(1).normal(size=4)
+    q = robot.full_q(robot.random_q_js(1, 0)[0], np.concatenate([[0.1, 0.2, 0.3], quat / np.linalg.norm(quat)]))
+    d = pin.Data(robot.model)
+    pin.forwardKinematics(robot.model, d, q)
+    pin.updateFramePlacements(robot.model, d)
+    mj = robot.mjmodel
+    md = mujoco.MjData(mj)
+    md.qpos[:] = to_mujoco_qpos(robot, q)
+    mujoco.mj_kinematics(mj, md)
+    R = robot.world_rotation
+    for b in range(1, mj.nbody):
+        fid = robot.model.getFrameId(mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, b), pin.FrameType.BODY)
+        assert np.allclose(R.T @ d.oMf[fid].translation, md.xpos[b], atol=1e-12)

@@ -631,6 +631,7 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
+    sym.up_axis = robot.up_axis
     sym = restrict_to_mimic(robot, sym)  # <mimic> joints: only the elements that map mimic pairs onto mimic pairs
     if len(sym.group) == 1 and len(G) > 1 and not allow_trivial:
         why = next((c["reason"] for c in sym.candidates if "mimic relation" in c.get("reason", "")), "")

@@ -336,8 +336,17 @@ def to_mujoco_qpos(robot, q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     if robot.mjcf_root_free:
         adr = int(mj.jnt_qposadr[mj.body_jntadr[robot.mjcf_root_body]])
-        qpos[adr:adr + 3] = q[:3]
-        qpos[adr + 3:adr + 7] = [q[6], q[3], q[4], q[5]]
+        R = np.asarray(robot.world_rotation, dtype=np.float64)
+        if np.allclose(R, np.eye(3)):
+            qpos[adr:adr + 3] = q[:3]
+            qpos[adr + 3:adr + 7] = [q[6], q[3], q[4], q[5]]
+        else:  # a rotated world (--up-axis): the body sits at F R in the new world, R^T F R in MuJoCo's
+            import pinocchio as pin
+
+            Q = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+            qm = pin.Quaternion(R.T @ Q @ R)
+            qpos[adr:adr + 3] = R.T @ q[:3]
+            qpos[adr + 3:adr + 7] = [qm.w, qm.x, qm.y, qm.z]
     qpos[robot.mjcf_qpos_adr] = q[robot.base_nq:] + robot.mjcf_qpos0
     return qpos
 

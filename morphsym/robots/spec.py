@@ -87,6 +87,8 @@ def spec_dict(sym: RobotSymmetry, robot_ref: str | None = None, spec_path=None,
     d["robot"] = robot_reference(ref, spec_path, sym.floating_base) if spec_path is not None else ref
     d["generators"] = [g.name for g in sym.group.generators]
     d["q0"] = [float(x) for x in sym.q0]
+    if sym.up_axis != "z":  # the robot is loaded again with this up axis
+        d["up_axis"] = sym.up_axis
     if all(x == x for v in sym.residuals.values() for x in v):  # not for a large group verified on a subset
         d["element_residuals"] = {k: [float(x) for x in v] for k, v in sym.residuals.items()}
     d["spec_version"] = SPEC_VERSION
@@ -139,18 +141,29 @@ def _looks_like_path(ref: str) -> bool:
     return Path(ref).suffix.lower() in (".urdf", ".xml") or "/" in ref or "\\" in ref
 
 
-def _spec_robot(path: Path, ref: str):
-    """The robot a spec names: a bundled name, or a URDF path (relative paths are relative to the spec's folder)."""
+def _spec_robot(path: Path, ref: str, up_axis: str = "z"):
+    """The robot a spec names: a bundled name, or a URDF path (relative paths are relative to the spec's folder),
+    loaded with the spec's up axis."""
     from .robot import load_robot
 
     if not _looks_like_path(ref):
-        return load_robot(ref)
+        return load_robot(ref, up_axis=up_axis)
     urdf = Path(ref).expanduser()
     if not urdf.is_absolute():
         urdf = path.parent / urdf
     if not urdf.exists():
         raise FileNotFoundError(f"{path}: robot: URDF file not found: {urdf}")
-    return load_robot(urdf)
+    return load_robot(urdf, up_axis=up_axis)
+
+
+def _spec_up_axis(path: Path, data: dict) -> str:
+    """The spec's ``up_axis`` (z when absent), one of the fixed axes."""
+    from .up_axis import UP_AXES
+
+    up = data.get("up_axis", "z")
+    if up not in UP_AXES:
+        raise SpecError(f"{path}: up_axis must be one of {', '.join(UP_AXES)}, got {up!r}")
+    return up
 
 
 def robot_reference(ref: str, spec_path, floating_base: bool | None = None) -> str:
@@ -195,16 +208,21 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
     data = _read(path)
     if is_reference_config(data):  # the reference implementation's (MorphoSymm's) robot-config format
         return load_reference_config(path, robot, verify=verify, threshold=threshold, n=n)
+    up_axis = _spec_up_axis(path, data)
     if robot is None:
         if "robot" not in data:
             raise SpecError(f"{path}: no 'robot' key and no robot given")
         from .spec_input import FieldReader
 
-        robot = _spec_robot(path, FieldReader(str(path), SpecError).string(data["robot"], "robot"))
-    else:
-        robot = load_robot(robot)
+        robot = _spec_robot(path, FieldReader(str(path), SpecError).string(data["robot"], "robot"), up_axis)
+    elif isinstance(robot, (str, Path)):
+        robot = load_robot(robot, up_axis=up_axis)
+    elif getattr(robot, "up_axis", "z") != up_axis:
+        raise SpecError(f"{path}: the spec is for the robot loaded with up_axis={up_axis!r}, the robot given was "
+                        f"loaded with up_axis={robot.up_axis!r}")
     sym = symmetry_from_dict(data, robot, source=str(path), check_geometry=verify)
     sym.robot_source = getattr(robot, "source", None) or robot.name
+    sym.up_axis = getattr(robot, "up_axis", "z")
     if verify:
         v = _verify(robot, sym, n=n, threshold=threshold)
         v.raise_if_failed(context=f"spec {path}")

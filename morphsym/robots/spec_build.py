@@ -25,7 +25,7 @@ class SpecError(ValueError):
 
 #: the keys a spec may hold (``tolerances`` and ``rejected_candidates`` are informative, from ``identify --json``)
 SPEC_KEYS = ("robot", "joints", "group", "order", "elements", "generators", "q0", "residuals", "element_residuals",
-             "spec_version", "tolerances", "rejected_candidates")
+             "spec_version", "tolerances", "rejected_candidates", "up_axis")
 ELEMENT_KEYS = ("name", "joint_perm", "joint_signs", "base_matrix")
 
 

@@ -88,6 +88,8 @@ class RobotSymmetry:
     reference: str | None = None
     #: the elements whose residuals were computed, when not all (large groups: the others are NaN in residuals)
     verified_elements: list[str] | None = None
+    #: the file's axis that points up, which loading rotated to z (``load_robot(..., up_axis=...)``)
+    up_axis: str = "z"
 
     def __post_init__(self):
         for r in (self.rep_Q, self.rep_TqQ, self.rep_E3) + ((self.rep_limbs,) if self.rep_limbs else ()):
