@@ -49,6 +49,7 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
+WILD_TESTS = ("tests/test_robots_wild_files.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -237,6 +238,26 @@ MUTANTS: list[Mutant] = [
            "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
+    Mutant("built_inertias_unchecked", "morphsym/robots/load_checks.py", "        if d <= INERTIA_MATCH_RTOL:",
+           "        if True:", WILD_TESTS, "a link urdfdom built with zero inertia loads silently"),
+    Mutant("mimic_ignored", "morphsym/robots/identification.py",
+           "    sym = restrict_to_mimic(robot, sym)", "    sym = sym", WILD_TESTS,
+           "<mimic> joints treated as independent (Solo with a mimicked knee reported as K4)"),
+    Mutant("mimic_offset_ignored", "morphsym/robots/mimic.py", "    if not bad.any():\n        return None",
+           "    if not bad[:0].any():\n        return None", WILD_TESTS,
+           "every joint action accepted as preserving the mimic relations"),
+    Mutant("free_joint_armature_dropped", "morphsym/robots/mjcf.py",
+           "                model.armature[:6] = mj.dof_armature[d0:d0 + 6]", "                pass", WILD_TESTS,
+           "an MJCF free joint's inherited armature is not converted (the load is refused)"),
+    Mutant("untyped_limb_frames", "morphsym/robots/model.py",
+           "            if self.model.existFrame(name, t):\n                return self.model.getFrameId(name, t)",
+           "            if self.model.existFrame(name):\n                return self.model.getFrameId(name)",
+           WILD_TESTS, "a limb named like a joint: Pinocchio's 'Several frames match' leaks out"),
+    Mutant("up_axis_not_applied", "morphsym/robots/robot.py",
+           "        rotate_world(robot.model, R, robot.floating_base)", "        pass", WILD_TESTS,
+           "--up-axis y leaves the y-up world as it is"),
+    Mutant("world_floating_kept", "morphsym/robots/load_checks.py", '    if not floating:\n        return None',
+           '    if True:\n        return None', WILD_TESTS, "a world link's floating joint to the base is refused"),
 ]
 
 
