@@ -25,6 +25,10 @@ __all__ = ["drop_world_floating_joint", "check_built_inertias", "check_mass_rang
 #: the largest total mass (kg) and inertia entry (kg m^2) accepted: the dynamics residuals square mass-matrix
 #: entries and sum them, which overflows float64 (1.8e308) near 1e154
 MAX_MASS = 1e100
+#: Pinocchio sums the inertias of a joint's links with ``lever = (m_a c_a + m_b c_b) / max(m_a + m_b, eps)``
+#: (float64 epsilon): for a joint lighter than that its CoM (and so its inertia about the joint) is not the file's,
+#: and only the masses compare
+PINOCCHIO_MASS_EPS = float(np.finfo(np.float64).eps)
 #: relative tolerance of the built-versus-file inertia comparison (of the joint's largest inertia figure)
 INERTIA_MATCH_RTOL = 1e-6
 _KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
@@ -102,8 +106,9 @@ def check_built_inertias(model, info, source: str, urdfdom_errors: str = "") -> 
         mass_scale = max(abs(m_e), abs(m_b), 1e-300)
         big = max(np.abs(I_e).max(), np.abs(I_b).max(), 1e-300)
         size = max(np.linalg.norm(h_e) / mass_scale, np.linalg.norm(h_b) / mass_scale, 1.0)
-        d = max(abs(m_e - m_b) / mass_scale, np.linalg.norm(h_e - h_b) / (mass_scale * size),
-                np.abs(I_e - I_b).max() / big)
+        d = abs(m_e - m_b) / mass_scale
+        if m_e >= PINOCCHIO_MASS_EPS:  # below it Pinocchio divides the summed first moments by eps, not the mass
+            d = max(d, np.linalg.norm(h_e - h_b) / (mass_scale * size), np.abs(I_e - I_b).max() / big)
         if d <= INERTIA_MATCH_RTOL:
             continue
         said = f"urdfdom: {urdfdom_errors}" if urdfdom_errors else "urdfdom could not read the file's value"

@@ -163,14 +163,14 @@ def load_robot(name_or_path, *, floating_base: bool | None = None, name: str | N
     from .load_checks import check_built_inertias, check_mass_range
 
     _check_model_complete(robot.model, info, str(robot.urdf_path))
-    check_mass_range(robot.model, robot.name, str(robot.urdf_path))
-    check_built_inertias(robot.model, info, str(robot.urdf_path), _c_errors(c_err))
-    if c_err.strip():  # urdfdom's lines about a model that passed every check (warnings)
-        sys.stderr.write(c_err)
     robot._check_joint_model()
     if not robot.joint_ids:
         raise URDFError(f"{robot.name}: the URDF has no movable joints")
     _check_masses(robot.model, robot.name, str(robot.urdf_path))
+    check_mass_range(robot.model, robot.name, str(robot.urdf_path))
+    check_built_inertias(robot.model, info, str(robot.urdf_path), _c_errors(c_err))
+    if c_err.strip():  # urdfdom's lines about a model that passed every check (warnings)
+        sys.stderr.write(c_err)
     robot.mimics = [m for m in info.mimics if m[1] in info.joint_info]
     notes += [f"joint {j!r}: <mimic joint={t!r}> names no joint of the file; the relation is ignored"
               for j, t, _, _ in info.mimics if t not in info.joint_info]
