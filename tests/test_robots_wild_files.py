@@ -300,3 +300,20 @@ def test_mujoco_qpos_of_a_rotated_world_puts_the_bodies_where_pinocchio_does(tmp
     for b in range(1, mj.nbody):
         fid = robot.model.getFrameId(mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_BODY, b), pin.FrameType.BODY)
         assert np.allclose(R.T @ d.oMf[fid].translation, md.xpos[b], atol=1e-12)
+
+
+def test_mjcf_gravity_states_the_up_axis(tmp_path):
+    # the MJCF quadruped written y-up, (x, y, z) -> (x, z, -y): lateral along z, legs hanging along -y
+    leg = ('<body name="{n}" pos="{x} 0 {z}"><joint name="{n}_j" type="hinge" axis="0 0 -1"/>'
+           '<geom type="capsule" fromto="0 0 0 0 -0.2 0" size="0.02" mass="0.5"/></body>')
+    legs = "".join(leg.format(n=n, x=x, z=z) for n, x, z in
+                   (("lf", .2, -.1), ("rf", .2, .1), ("lh", -.2, -.1), ("rh", -.2, .1)))
+    text = ('<mujoco model="quad_y"><option gravity="0 -9.81 0"/><worldbody><body name="torso" pos="0 0.3 0">'
+            f'<freejoint name="root"/><geom type="box" size="0.2 0.05 0.1" mass="5"/>{legs}</body></worldbody>'
+            '</mujoco>')
+    path = _write(tmp_path, "yup.xml", text)
+    with pytest.warns(UserWarning, match="gravity points along -y"):
+        robot = load_robot(path)
+    assert _group(robot) != "K4"
+    auto = load_robot(path, up_axis="auto")
+    assert auto.up_axis == "y" and any("gravity" in n for n in auto.load_notes) and _group(auto) == "K4"

@@ -201,9 +201,19 @@ def _check_up_axis(up_axis) -> None:
 
 def _apply_up_axis(robot: Robot, up_axis: str) -> Robot:
     """Rotate the robot's world so that ``up_axis`` is z (``auto``: detected, with a note either way)."""
-    from .up_axis import detect_up_axis, rotate_world, up_rotation
+    from .up_axis import detect_up_axis, gravity_up_axis, rotate_world, up_rotation
 
     notes = robot.load_notes
+    g_axis = gravity_up_axis(robot)  # an MJCF's <option gravity>: the model's own statement of "down"
+    down = None if g_axis is None else ("+" if g_axis.startswith("-") else "-") + g_axis[-1]
+    detected = up_axis == "auto"
+    if detected and g_axis is not None:
+        notes.append(f"--up-axis auto: detected {g_axis} up (the MJCF's gravity points along {down})")
+        up_axis = g_axis
+    elif g_axis is not None and g_axis != up_axis:
+        notes.append(f"the MJCF's gravity points along {down}, but the up axis is {up_axis}: pass --up-axis "
+                     f"{g_axis} (or auto) to identify under its gravity")
+        warnings.warn(f"{robot.name}: {notes[-1]}", stacklevel=3)
     if up_axis == "auto":
         found, why = detect_up_axis(robot)
         if found is None:
@@ -216,7 +226,7 @@ def _apply_up_axis(robot: Robot, up_axis: str) -> Robot:
     robot.world_rotation = R
     if up_axis != "z":
         rotate_world(robot.model, R, robot.floating_base)
-        if up_axis != "z" and "auto" not in (notes[-1] if notes else ""):
+        if not detected:
             notes.append(f"the world is rotated so that the file's {up_axis} axis points up (z)")
     return robot
 

@@ -7,14 +7,15 @@ joints, its body inertia and its frames, ``X -> R X``. A fixed base's world plac
 floating base's free-flyer frame is unchanged and the base body sits at ``R`` in it, so at the identity base pose
 the robot stands z-up. ``auto`` (:func:`detect_up_axis`) takes the axis opposite the mean direction from the centre
 of mass to the feet of a floating-base robot at its zero configuration, when that direction is clearly along one
-axis (the feet hang below the CoM); otherwise it keeps z and says why.
+axis (the feet hang below the CoM); otherwise it keeps z and says why. An MJCF model states its own down
+(``<option gravity>``): ``auto`` takes the axis opposite it, and an up axis that disagrees with it is warned about.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UP_AXES", "up_rotation", "rotate_world", "detect_up_axis", "AUTO_DOMINANCE"]
+__all__ = ["UP_AXES", "up_rotation", "rotate_world", "detect_up_axis", "gravity_up_axis", "AUTO_DOMINANCE"]
 
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 #: ``auto`` accepts an axis when the feet's mean offset from the CoM along it is at least this many times its
@@ -60,6 +61,22 @@ def rotate_world(model, R: np.ndarray, floating_base: bool) -> None:
             continue
         f.placement = X * f.placement
         model.frames[i] = f
+
+
+def gravity_up_axis(robot) -> str | None:
+    """The axis opposite an MJCF model's gravity (``<option gravity>``, default ``0 0 -9.81``) when it is along
+    one axis; None for a URDF (no gravity in the file) or zero / oblique gravity."""
+    mj = getattr(robot, "mjmodel", None)
+    if mj is None:
+        return None
+    g = np.asarray(mj.opt.gravity, dtype=np.float64)
+    n = float(np.linalg.norm(g))
+    if not n > 0:
+        return None
+    k = int(np.argmax(np.abs(g)))
+    if abs(g[k]) < (1 - 1e-9) * n:
+        return None
+    return ("" if g[k] < 0 else "-") + "xyz"[k]
 
 
 def detect_up_axis(robot) -> tuple[str | None, str]:
