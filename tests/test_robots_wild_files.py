@@ -124,6 +124,12 @@ def test_mjcf_conversion_mismatch_names_the_feature_and_the_body(tmp_path):
     assert "tendon armature" in msg and re.search(r"body '(lf|rf)'", msg), msg
 
 
+def test_mjcf_ball_joint_refusal_names_the_feature_and_the_body(tmp_path):
+    text = _mjcf().replace('<joint name="lf_j" type="hinge" axis="0 1 0"/>', '<joint name="lf_j" type="ball"/>')
+    with pytest.raises(MJCFError, match="<joint type=\"ball\"> 'lf_j' of body 'lf'"):
+        load_robot(_write(tmp_path, "ball.xml", text))
+
+
 _MESH_ASSET = '<asset><mesh name="shell" file="meshes/shell.stl"/></asset>'
 
 

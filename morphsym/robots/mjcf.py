@@ -195,13 +195,20 @@ def robot_from_mjmodel(mj, *, floating_base: bool | None = None, name: str = "mj
     bodies = [b for b in range(1, mj.nbody) if mj.body_rootid[b] == root]
     jnames = _names(mj, mujoco.mjtObj.mjOBJ_JOINT, range(mj.njnt))
     tree_joints = [j for b in bodies for j in range(mj.body_jntadr[b], mj.body_jntadr[b] + mj.body_jntnum[b])]
-    ball = [jnames[j] for j in tree_joints if mj.jnt_type[j] == _BALL]
+    bnames = _names(mj, mujoco.mjtObj.mjOBJ_BODY, range(mj.nbody))
+
+    def where(js):
+        return ", ".join(f"{jnames[j]!r} of body {bnames[mj.jnt_bodyid[j]]!r}" for j in js[:6]) + \
+            (f" and {len(js) - 6} more" if len(js) > 6 else "")
+
+    ball = [j for j in tree_joints if mj.jnt_type[j] == _BALL]
     if ball:
-        raise MJCFError(f"{name}: ball joints are not supported (only hinge, slide and a root free joint): {ball}")
+        raise MJCFError(f"{name}: ball joints are not supported (only hinge, slide and a root free joint): "
+                        f"<joint type=\"ball\"> {where(ball)}")
     free = [j for j in tree_joints if mj.jnt_type[j] == _FREE]
     if any(mj.jnt_bodyid[j] != root for j in free):
-        raise MJCFError(f"{name}: free joints below the root body are not supported: "
-                        f"{[jnames[j] for j in free if mj.jnt_bodyid[j] != root]}")
+        raise MJCFError(f"{name}: free joints below the root body are not supported: <joint type=\"free\"> "
+                        f"{where([j for j in free if mj.jnt_bodyid[j] != root])}")
     root_free = bool(free)
     if floating_base is None:
         floating_base = root_free
@@ -214,7 +221,6 @@ def robot_from_mjmodel(mj, *, floating_base: bool | None = None, name: str = "mj
 
     model = pin.Model()
     model.name = name
-    bnames = _names(mj, mujoco.mjtObj.mjOBJ_BODY, range(mj.nbody))
     frame_of = {0: (0, pin.SE3.Identity(), 0)}  # body -> (Pinocchio joint, body frame in its frame, frame id)
     qpos_adr, dof_adr = [], []  # MuJoCo addresses of the movable joints, in Pinocchio order
     for b in bodies:
