@@ -115,6 +115,7 @@ def test_mjcf_free_joint_inheriting_armature_from_a_default_class(tmp_path, defa
     assert _group(robot) == "K4"
 
 
+@pytest.mark.filterwarnings("ignore:MuJoCo, compiling tendon.xml")  # MuJoCo's note on the tendon's armature
 def test_mjcf_conversion_mismatch_names_the_feature_and_the_body(tmp_path):
     tendon = ('<tendon><fixed name="t" armature="0.1"><joint joint="lf_j" coef="1"/><joint joint="rf_j" coef="1"/>'
               '</fixed></tendon>')
@@ -285,6 +286,7 @@ def test_a_spec_saved_with_an_up_axis_loads_the_robot_with_it(tmp_path):
         load_spec(spec, load_robot(path))
 
 
+@pytest.mark.filterwarnings("ignore:.*gravity points along -z, but the up axis")  # the world turned on purpose
 @pytest.mark.parametrize("up_axis", ["y", "-x"])
 def test_mujoco_qpos_of_a_rotated_world_puts_the_bodies_where_pinocchio_does(tmp_path, up_axis):
     import mujoco
