@@ -267,7 +267,7 @@ def robot_from_mjmodel(mj, *, floating_base: bool | None = None, name: str = "mj
         if b in frame_of and b != 0:
             pj, M, pf = frame_of[b]
             sname = _names(mj, mujoco.mjtObj.mjOBJ_SITE, [s])[0]
-            if not model.existFrame(sname):  # a site named like a body is left out
+            if not model.existFrame(sname):  # any frame type: a site named like a body or joint is left out
                 model.addFrame(pin.Frame(sname, pj, pf, M * _se3(mj.site_quat[s], mj.site_pos[s]),
                                          pin.FrameType.OP_FRAME))
     robot = Robot(name, model, None, floating_base)
