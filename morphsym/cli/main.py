@@ -81,6 +81,10 @@ def _reopen_closed_std_streams() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from morphsym.workers import configure_openmp, set_adaptive
+
+    configure_openmp()  # the CLI owns its process: OpenMP threads sleep, not spin (before torch loads; docs/nn.md)
+    set_adaptive(True)  # and may size its thread use by the machine's load (results do not depend on it)
     _reopen_closed_std_streams()
     from .args import join_signed_values
 
@@ -91,6 +95,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = args.func(args)
+    except ModuleNotFoundError as exc:  # an optional dependency: one line naming the extra that installs it
+        from morphsym.extras import missing_extra
+
+        err = missing_extra(exc)
+        if err is None:
+            raise
+        print(f"morphsym: error: `morphsym {args.command}` {str(err).replace('this needs', 'needs')}",
+              file=sys.stderr)
+        return 2
     except (ValueError, FileNotFoundError, KeyError, NotADirectoryError, IsADirectoryError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"morphsym: error: {msg}", file=sys.stderr)
