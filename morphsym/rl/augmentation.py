@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..observables import augment
-from .layout import Layout, LayoutError, symmetry_of
+from .layout import Layout, LayoutError, action_layout, check_order, in_order, obs_layout
 
 __all__ = ["SymmetryAugmentation", "symmetry_augmentation", "mirror_loss", "EquivarianceReport", "is_equivariant",
            "stack_orbit"]
@@ -100,19 +100,36 @@ class SymmetryAugmentation:
                 None if actions is None else self.actions(actions))
 
 
-def symmetry_augmentation(robot_or_symmetry, obs_layout, act_layout: Layout, *, elements=None,
-                          group_name: str = "policy") -> SymmetryAugmentation:
+def symmetry_augmentation(robot_or_symmetry, obs_layout, act_layout, *, elements=None,
+                          group_name: str = "policy", joint_order=None, feet_order=None) -> SymmetryAugmentation:
     """rsl_rl's ``data_augmentation_func`` for a robot's layouts.
 
-    ``obs_layout`` is one Layout (the observation group ``group_name``) or a mapping group name -> Layout.
+    ``obs_layout`` is one Layout (the observation group ``group_name``) or a mapping group name -> Layout, or
+    term lists in their place (built with :func:`~morphsym.rl.layout.obs_layout`); ``act_layout`` a Layout or
+    an action kind (``"joint_targets"``). ``joint_order`` / ``feet_order``: the simulator's joint and foot names;
+    term lists are built in these orders, Layouts given must have been built in them (else LayoutError).
     """
-    sym = symmetry_of(robot_or_symmetry)
-    layouts = obs_layout if isinstance(obs_layout, Mapping) else {group_name: obs_layout}
+    sym = in_order(robot_or_symmetry, joint_order, feet_order)
+    if isinstance(act_layout, str):
+        act_layout = action_layout(sym, act_layout)
     if not isinstance(act_layout, Layout):
-        raise LayoutError(f"act_layout must be a Layout, got {type(act_layout).__name__}")
+        raise LayoutError(f"act_layout must be a Layout or an action kind, got {type(act_layout).__name__}")
     if act_layout.group is not sym.group:
         raise LayoutError(f"the layouts are for another group object than robot {sym.robot_name!r}'s symmetry")
+    check_order(act_layout, joint_order, None, "the action layout")
+    layouts = dict(obs_layout) if isinstance(obs_layout, Mapping) else {group_name: obs_layout}
+    for name, lay in layouts.items():
+        if not isinstance(lay, Layout):
+            layouts[name] = lay = _build_obs(sym, lay, act_layout, name)
+        check_order(lay, joint_order, feet_order, f"observation group {name!r}")
     return SymmetryAugmentation(layouts, act_layout, elements)
+
+
+def _build_obs(sym, terms, act_layout: Layout, name: str) -> Layout:
+    try:
+        return obs_layout(sym, terms, action=act_layout)
+    except LayoutError as exc:
+        raise LayoutError(f"observation group {name!r}: {exc}") from None
 
 
 def _check_pair(obs_layout: Layout, out_layout: Layout, what: str) -> None:

@@ -24,11 +24,20 @@ term                      size  action of g (R = rho_E3(g), rho_Q / rho_TqQ the 
 Actions: ``joint_targets`` (position targets relative to the default pose, times ``1/scale``: transform like
 ``joint_pos``) or ``joint_torques`` (rho_TqQ). Layouts are built from names (sizes from the robot) or from
 ``(term, size)`` pairs, whose sizes are checked.
+
+Simulator orders. Joint terms are in the model's joint order (``RobotSymmetry.joint_names``, Pinocchio's
+depth-first order) unless ``joint_order=[names]`` gives the simulator's order (Isaac Lab's type-major
+``LF_HAA, LH_HAA, RF_HAA, RH_HAA, LF_HFE, ...``); foot terms follow ``feet_order=[names]`` likewise. With P the
+permutation matrix from the model order to the simulator's (x_sim = P x_model), every joint rep becomes
+P rho(g) P^T and the offsets, q0 and the default pose are read in the simulator's order (:func:`in_order`, once
+for all terms). Height scans are ordered ``"yx"`` (x outer, y inner: cell (i, j) at i ny + j, the default) or
+``"xy"`` (x inner: j nx + i, Isaac Lab's ``GridPatternCfg`` default), ``height_scan={"ordering": ...}``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -36,12 +45,17 @@ from ..observables import Field, ObservableError, ObservationSpec, augment
 from ..observables import fields as F
 from ..reps import Rep, tensor, trivial
 
-__all__ = ["LayoutError", "Layout", "OBS_TERMS", "ACTION_TERMS", "obs_layout", "action_layout",
-           "value_layout", "concat_layouts", "command_rep", "symmetry_of"]
+__all__ = ["LayoutError", "Layout", "OBS_TERMS", "ACTION_TERMS", "HEIGHT_SCAN_ORDERINGS", "obs_layout",
+           "action_layout", "value_layout", "concat_layouts", "command_rep", "symmetry_of", "in_order",
+           "name_order", "reindex_rep", "height_scan_rep", "check_order"]
 
 OBS_TERMS = ("base_lin_vel", "base_ang_vel", "projected_gravity", "velocity_command", "joint_pos", "joint_vel",
              "last_actions", "height_scan", "foot_contacts", "gait_phase", "clock")
 ACTION_TERMS = ("joint_targets", "joint_torques")
+#: height-scan cell orders: "yx" (x outer, y inner; i * ny + j) and "xy" (x inner; j * nx + i)
+HEIGHT_SCAN_ORDERINGS = ("yx", "xy")
+JOINT_TERMS = ("joint_pos", "joint_vel", "last_actions", "joint_targets", "joint_torques")
+FOOT_TERMS = ("foot_contacts", "gait_phase")
 
 
 class LayoutError(ObservableError):
@@ -58,6 +72,98 @@ def symmetry_of(robot_or_symmetry):
     if isinstance(sym, RobotSymmetry):
         return sym
     raise LayoutError(f"expected a Robot or a RobotSymmetry, got {type(robot_or_symmetry).__name__}")
+
+
+def name_order(order, model_names: Sequence[str], what: str) -> np.ndarray:
+    """``idx`` with ``order[k] == model_names[idx[k]]``: the simulator's k-th coordinate is the model's idx[k]-th.
+
+    ``order`` must name every model name exactly once; names not in the model, missing or repeated are refused.
+    """
+    if isinstance(order, (str, bytes)) or not hasattr(order, "__iter__"):
+        raise LayoutError(f"{what} must be a list of names, got {type(order).__name__} {order!r}")
+    names = list(order)
+    bad = [n for n in names if not isinstance(n, str)]
+    if bad:
+        raise LayoutError(f"{what} must list names (strings), got {bad}")
+    model = list(model_names)
+    seen: dict[str, int] = {}
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+    problems = []
+    unknown = [n for n in names if n not in model]
+    repeated = [n for n, c in seen.items() if c > 1]
+    missing = [n for n in model if n not in seen]
+    if unknown:
+        problems.append(f"not in the model: {unknown}")
+    if repeated:
+        problems.append(f"repeated: {repeated}")
+    if missing:
+        problems.append(f"missing: {missing}")
+    if problems:
+        raise LayoutError(f"{what} is not an order of the model's {len(model)} names ({'; '.join(problems)}); the "
+                          f"model's order is {model}")
+    return np.array([model.index(n) for n in names], dtype=np.int64)
+
+
+def reindex_rep(rep: Rep, idx) -> Rep:
+    """The rep on ``y = x[idx]``: P rho(g) P^T with P the permutation matrix of idx (y = P x).
+
+    Signed permutations stay signed permutations: ``(rho'(g) y)[k] = s[idx[k]] y[inv[perm[idx[k]]]]``.
+    """
+    idx = np.asarray(idx, dtype=np.int64)
+    if np.array_equal(idx, np.arange(rep.dim)):
+        return rep
+    inv = np.empty_like(idx)
+    inv[idx] = np.arange(idx.size)
+    if rep.is_signed_perm:
+        return Rep(rep.group, perms=inv[rep.perms[:, idx]], signs=rep.signs[:, idx], name=rep.name, check=False)
+    return Rep(rep.group, matrices=rep.matrices()[:, idx][:, :, idx], name=rep.name, check=False)
+
+
+def in_order(robot_or_symmetry, joint_order=None, feet_order=None):
+    """The robot's symmetry with its joints in ``joint_order`` and its feet in ``feet_order`` (names).
+
+    rep_Q, rep_TqQ (and rep_limbs) are conjugated by the permutation from the model order to the given one,
+    q0 is permuted with them; ``None`` keeps the model's order. The group object stays the same.
+    """
+    sym = symmetry_of(robot_or_symmetry)
+    changes = {}
+    if joint_order is not None:
+        idx = name_order(joint_order, sym.joint_names, "joint_order")
+        if sym.rep_Q.dim != sym.rep_TqQ.dim:
+            raise LayoutError(f"joint_order: robot {sym.robot_name!r} has continuous joints stored as (cos, sin) "
+                              "pairs, which have no one-coordinate-per-joint order")
+        changes.update(joint_names=[sym.joint_names[i] for i in idx], rep_Q=reindex_rep(sym.rep_Q, idx),
+                       rep_TqQ=reindex_rep(sym.rep_TqQ, idx), q0=sym.q0[idx])
+    if feet_order is not None:
+        if sym.rep_limbs is None:
+            raise LayoutError(f"feet_order: robot {sym.robot_name!r} has no limb representation")
+        idx = name_order(feet_order, sym.limb_names, "feet_order")
+        changes.update(limb_names=[sym.limb_names[i] for i in idx], rep_limbs=reindex_rep(sym.rep_limbs, idx))
+    return replace(sym, **changes) if changes else sym
+
+
+def height_scan_rep(rep_E3: Rep, height_scan) -> Rep:
+    """The signed cell permutation of a height scan ``{"shape": (nx, ny), "spacing": d, "ordering": "yx"}``.
+
+    ``"yx"``: x outer, y inner (cell (i, j) at i ny + j); ``"xy"``: x inner (at j nx + i), Isaac Lab's
+    ``GridPatternCfg(ordering="xy")``; the "xy" rep is the "yx" one reindexed.
+    """
+    if not isinstance(height_scan, dict) or "shape" not in height_scan:
+        raise LayoutError("term 'height_scan' needs height_scan={'shape': (nx, ny), 'spacing': d, "
+                          "'ordering': 'yx' or 'xy'}")
+    unknown = sorted(set(height_scan) - {"shape", "spacing", "ordering"})
+    if unknown:
+        raise LayoutError(f"height_scan has unknown keys {unknown}; known: shape, spacing, ordering")
+    ordering = height_scan.get("ordering", "yx")
+    if ordering not in HEIGHT_SCAN_ORDERINGS:
+        raise LayoutError(f"height_scan ordering must be 'yx' or 'xy', got {ordering!r}")
+    rep = F.height_map_rep(rep_E3, height_scan["shape"], height_scan.get("spacing", 0.1))
+    if ordering == "yx":
+        return rep
+    nx, ny = (int(v) for v in height_scan["shape"])
+    idx = (np.arange(nx)[None, :] * ny + np.arange(ny)[:, None]).ravel()  # k = j nx + i holds cell i ny + j
+    return reindex_rep(rep, idx)
 
 
 def command_rep(rep_E3: Rep) -> Rep:
@@ -119,14 +225,19 @@ def _limb_rep(sym, feet) -> Rep:
 
 
 class Layout:
-    """An ordered list of terms: ``terms``, ``sizes``, ``slices``, ``dim``, ``rep``, ``offset``, ``spec``.
+    """An ordered list of terms: ``terms``, ``sizes``, ``slices``, ``dim``, ``rep``, ``offset``, ``spec``,
+    ``joint_order`` / ``feet_order`` (the names the joint / foot terms are ordered by, None without such terms).
 
     ``spec`` is the :class:`~morphsym.observables.ObservationSpec` of the terms (so ``augment`` applies);
     ``apply(g, x)`` is ``rho(g) (x - x0) + x0``.
     """
 
-    def __init__(self, fields: Sequence[Field], group, robot_name: str | None, kind: str):
+    def __init__(self, fields: Sequence[Field], group, robot_name: str | None, kind: str, *,
+                 joint_order: Sequence[str] | None = None, feet_order: Sequence[str] | None = None):
         self.spec = ObservationSpec(list(fields), group, robot_name=robot_name)
+        #: joint names in the order of the joint terms (None: no joint term), likewise the foot terms' feet
+        self.joint_order = tuple(joint_order) if joint_order is not None else None
+        self.feet_order = tuple(feet_order) if feet_order is not None else None
         self.kind = kind
         self.group = group
         self.robot_name = robot_name
@@ -170,16 +281,21 @@ def _requested(items) -> list[tuple[str, int | None]]:
 
 
 def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | None = None,
-               height_scan: dict | None = None, feet=None, joint_pos_scale: float = 1.0) -> Layout:
+               height_scan: dict | None = None, feet=None, joint_pos_scale: float = 1.0, joint_order=None,
+               feet_order=None) -> Layout:
     """The observation layout of ``terms`` (names from :data:`OBS_TERMS` or ``(name, size)`` pairs).
 
-    ``default_pose`` (nq,): the pose joint_pos is relative to (default q0); ``action``: the action layout
-    (needed for ``last_actions``); ``height_scan``: ``{"shape": (nx, ny), "spacing": d}``; ``feet``: limb
-    names of the foot terms (default all of the robot's limbs, in its order).
+    ``joint_order``: the simulator's joint names in its order (default the model's, ``joint_names``);
+    ``feet_order``: its foot names in its order (default the model's ``limb_names``); ``default_pose`` (nq,):
+    the pose joint_pos is relative to, in ``joint_order`` (default q0); ``action``: the action layout (needed
+    for ``last_actions``); ``height_scan``: ``{"shape": (nx, ny), "spacing": d, "ordering": "yx" | "xy"}``;
+    ``feet``: a subset of the limbs for the foot terms, in its own order (instead of ``feet_order``).
     """
-    sym = symmetry_of(robot_or_symmetry)
+    if feet is not None and feet_order is not None:
+        raise LayoutError("give feet (a subset of limbs) or feet_order (all limbs in the simulator's order), not both")
+    sym = in_order(robot_or_symmetry, joint_order, feet_order)
     G = sym.group
-    fields = []
+    fields, joints, feet_names = [], None, None
     for name, size in _requested(terms):
         if name in ("base_lin_vel", "base_ang_vel", "projected_gravity", "velocity_command") and not sym.floating_base:
             raise LayoutError(f"term {name!r} needs a floating base, robot {sym.robot_name!r} is fixed-base")
@@ -202,9 +318,7 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
                 raise LayoutError("the action layout is of another group object than this robot's symmetry")
             fld = Field(name, action.rep, action.offset.copy())
         elif name == "height_scan":
-            if not height_scan or "shape" not in height_scan:
-                raise LayoutError("term 'height_scan' needs height_scan={'shape': (nx, ny), 'spacing': d}")
-            fld = Field(name, F.height_map_rep(sym.rep_E3, height_scan["shape"], height_scan.get("spacing", 0.1)))
+            fld = Field(name, height_scan_rep(sym.rep_E3, height_scan))
         elif name == "foot_contacts":
             fld = Field(name, _limb_rep(sym, feet))
         elif name == "gait_phase":
@@ -215,17 +329,27 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
             raise LayoutError(f"unknown observation term {name!r}; known terms: {', '.join(OBS_TERMS)}")
         if size is not None and size != fld.dim:
             raise LayoutError(f"term {name!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size}")
+        if name in ("joint_pos", "joint_vel"):
+            joints = sym.joint_names
+        elif name == "last_actions" and joints is None:
+            joints = action.joint_order
+        elif name in FOOT_TERMS:
+            feet_names = list(feet) if feet is not None else sym.limb_names
         fields.append(fld)
     try:
-        return Layout(fields, G, sym.robot_name, "observation")
+        return Layout(fields, G, sym.robot_name, "observation", joint_order=joints, feet_order=feet_names)
     except ObservableError as exc:
         raise LayoutError(str(exc)) from None
 
 
 def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pose=None, scale: float = 1.0,
-                  size: int | None = None) -> Layout:
-    """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``."""
-    sym = symmetry_of(robot_or_symmetry)
+                  size: int | None = None, joint_order=None) -> Layout:
+    """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``.
+
+    ``joint_order``: the simulator's joint names in the action's order (default the model's); ``default_pose``
+    is read in that order.
+    """
+    sym = in_order(robot_or_symmetry, joint_order)
     if kind == "joint_targets":
         qd = _default_pose(sym, default_pose)
         fld = Field(kind, sym.rep_Q, (sym.q0 - qd) / _scale(scale, "action scale"))
@@ -236,11 +360,23 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
     if size is not None and (isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size != fld.dim):
         raise LayoutError(f"action {kind!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size!r}")
     off = fld.offset if fld.offset is not None and np.any(fld.offset != 0) else None
-    return Layout([Field(kind, fld.rep, off)], sym.group, sym.robot_name, "action")
+    return Layout([Field(kind, fld.rep, off)], sym.group, sym.robot_name, "action", joint_order=sym.joint_names)
 
 
-def value_layout(group) -> Layout:
-    """The invariant one-dimensional layout of a critic's value (trivial rep)."""
+def value_layout(group_or_robot, *, joint_order=None, feet_order=None) -> Layout:
+    """The invariant one-dimensional layout of a critic's value (trivial rep).
+
+    Takes the group, or a robot / RobotSymmetry whose ``joint_order`` / ``feet_order`` are checked (a value
+    has no joint coordinates, so they change nothing else).
+    """
+    from ..groups import FiniteGroup
+
+    if isinstance(group_or_robot, FiniteGroup):
+        if joint_order is not None or feet_order is not None:
+            raise LayoutError("value_layout: joint_order / feet_order need the robot, not only its group")
+        group = group_or_robot
+    else:
+        group = in_order(group_or_robot, joint_order, feet_order).group
     return Layout([Field("value", trivial(group, 1))], group, None, "value")
 
 
@@ -261,4 +397,22 @@ def concat_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None
         for t in lay.terms:
             off = lay.offset[lay.slices[t]]
             fields.append(Field(f"{nm}.{t}", lay.spec.field_reps[t], off if np.any(off != 0) else None))
-    return Layout(fields, G, layouts[0].robot_name, layouts[0].kind)
+    return Layout(fields, G, layouts[0].robot_name, layouts[0].kind,
+                  joint_order=_common(lay.joint_order for lay in layouts),
+                  feet_order=_common(lay.feet_order for lay in layouts))
+
+
+def _common(orders):
+    """The one joint or feet order of the layouts that have one; None when they differ (then not checked)."""
+    have = {o for o in orders if o is not None}
+    return next(iter(have)) if len(have) == 1 else None
+
+
+def check_order(layout: Layout, joint_order=None, feet_order=None, what: str = "layout") -> None:
+    """Refuse a layout whose joint / foot terms are in another order than the names given (None: not checked)."""
+    for given, have, name in ((joint_order, layout.joint_order, "joint_order"),
+                              (feet_order, layout.feet_order, "feet_order")):
+        if given is None or have is None:
+            continue
+        if isinstance(given, (str, bytes)) or list(given) != list(have):
+            raise LayoutError(f"{what} was built with {name} {list(have)}, not the given {name} {given!r}")

@@ -18,7 +18,7 @@ from torch import nn
 
 from ..nn import EMLP
 from ..reps import coordinate_orbits, trivial
-from .layout import Layout, LayoutError
+from .layout import Layout, LayoutError, check_order
 
 __all__ = ["EquivariantActor", "InvariantCritic", "action_orbits", "anchor", "emlp_for", "parameter_count"]
 
@@ -71,8 +71,11 @@ def anchor(layout: Layout) -> np.ndarray:
 
 
 class _Centered(nn.Module):
-    def __init__(self, obs_layout: Layout):
+    def __init__(self, obs_layout: Layout, joint_order=None, feet_order=None):
         super().__init__()
+        if not isinstance(obs_layout, Layout):
+            raise LayoutError(f"obs_layout must be a Layout, got {type(obs_layout).__name__}")
+        check_order(obs_layout, joint_order, feet_order, "the observation layout")
         self.obs_layout = obs_layout
         self.register_buffer("obs_offset", torch.as_tensor(anchor(obs_layout), dtype=torch.get_default_dtype()),
                              persistent=False)
@@ -84,11 +87,18 @@ class _Centered(nn.Module):
 
 
 class EquivariantActor(_Centered):
-    """o (..., obs dim) -> action mean (..., action dim), G-equivariant (see module docstring)."""
+    """o (..., obs dim) -> action mean (..., action dim), G-equivariant (see module docstring).
+
+    The joint and foot orders are the layouts' (built with ``joint_order=`` / ``feet_order=``); given here,
+    ``joint_order`` / ``feet_order`` are checked against both layouts.
+    """
 
     def __init__(self, obs_layout: Layout, act_layout: Layout, hidden_dims: Sequence[int] = (128, 128),
-                 activation: str = "elu", init: str = "torch"):
-        super().__init__(obs_layout)
+                 activation: str = "elu", init: str = "torch", *, joint_order=None, feet_order=None):
+        super().__init__(obs_layout, joint_order, feet_order)
+        if not isinstance(act_layout, Layout):
+            raise LayoutError(f"act_layout must be a Layout, got {type(act_layout).__name__}")
+        check_order(act_layout, joint_order, None, "the action layout")
         if act_layout.group is not obs_layout.group:
             raise LayoutError("observation and action layouts are of different group objects")
         self.act_layout = act_layout
@@ -105,8 +115,8 @@ class InvariantCritic(_Centered):
     """o (..., obs dim) -> value (..., 1), invariant: V(g.o) = V(o)."""
 
     def __init__(self, obs_layout: Layout, hidden_dims: Sequence[int] = (128, 128), activation: str = "elu",
-                 init: str = "torch"):
-        super().__init__(obs_layout)
+                 init: str = "torch", *, joint_order=None, feet_order=None):
+        super().__init__(obs_layout, joint_order, feet_order)
         self.net = emlp_for(obs_layout, trivial(obs_layout.group, 1), hidden_dims, activation, init)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
