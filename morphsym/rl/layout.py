@@ -199,6 +199,32 @@ def _scale(value, what: str) -> float:
     return s
 
 
+def _joint_scales(value, sym) -> np.ndarray | float:
+    """A positive scale, or one per joint constant on the joint orbits (so diag(scale) commutes with rho_Q)."""
+    if np.ndim(value) == 0:
+        return _scale(value, "action scale")
+    s = np.asarray(value, dtype=np.float64).reshape(-1)
+    if s.shape != (sym.rep_Q.dim,):
+        raise LayoutError(f"action scale has {s.size} entries, robot {sym.robot_name!r} has {sym.rep_Q.dim} joints")
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise LayoutError(f"action scales must be positive and finite, got {s.tolist()}")
+    if not sym.rep_Q.is_signed_perm:
+        M = sym.rep_Q.matrices()
+        if not np.allclose(M * s[None, None, :], s[None, :, None] * M):
+            raise LayoutError("per-joint action scales do not commute with the joint rep: the scaled action would "
+                              "not be symmetric")
+        return s
+    for a in range(len(sym.group)):
+        bad = np.flatnonzero(~np.isclose(s[sym.rep_Q.perms[a]], s, rtol=1e-9, atol=0))
+        if bad.size:
+            k = int(bad[0])
+            j = int(sym.rep_Q.perms[a, k])
+            raise LayoutError(f"action scale {s[k]} of {sym.joint_names[k]!r} differs from {s[j]} of "
+                              f"{sym.joint_names[j]!r}, which {sym.group.names[a]!r} maps onto it: the scaled "
+                              "action would not be symmetric")
+    return s
+
+
 def _limb_rep(sym, feet) -> Rep:
     if sym.rep_limbs is None:
         raise LayoutError(f"robot {sym.robot_name!r} has no limb representation; foot terms need one")
@@ -347,12 +373,13 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
     """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``.
 
     ``joint_order``: the simulator's joint names in the action's order (default the model's); ``default_pose``
-    is read in that order.
+    and a per-joint ``scale`` (one number per joint, equal on joints the group maps onto each other) are read
+    in that order.
     """
     sym = in_order(robot_or_symmetry, joint_order)
     if kind == "joint_targets":
         qd = _default_pose(sym, default_pose)
-        fld = Field(kind, sym.rep_Q, (sym.q0 - qd) / _scale(scale, "action scale"))
+        fld = Field(kind, sym.rep_Q, (sym.q0 - qd) / _joint_scales(scale, sym))
     elif kind == "joint_torques":
         fld = Field(kind, sym.rep_TqQ)
     else:
