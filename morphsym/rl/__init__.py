@@ -4,6 +4,8 @@ actor-critic, and a MuJoCo quadruped velocity task.
 >>> env = QuadrupedVelocityEnv(EnvConfig(num_envs=8))
 >>> aug = symmetry_augmentation(env.symmetry, env.obs_layouts, env.act_layout)   # rsl_rl data_augmentation_func
 
+Isaac Lab-style tasks (layouts from observation groups and action joints in the simulator's order, rsl_rl's
+``symmetry_cfg``): :mod:`morphsym.rl.isaaclab` (no Isaac Lab or rsl_rl import).
 rsl_rl adapters (``EquivariantMLPModel``, ``OrbitGaussianDistribution``) live in :mod:`morphsym.rl.rsl`
 (imports ``rsl_rl``; install with ``pip install morphsym[rl]``).
 """
@@ -17,6 +19,7 @@ from .augmentation import (
     symmetry_augmentation,
 )
 from .env import CRITIC_TERMS, POLICY_TERMS, EnvConfig, QuadrupedVelocityEnv, quadruped_symmetry
+from .isaaclab import TaskLayouts, describe_env, isaaclab_layouts, rsl_symmetry_cfg
 from .layout import (
     ACTION_TERMS,
     OBS_TERMS,
@@ -25,6 +28,7 @@ from .layout import (
     action_layout,
     command_rep,
     concat_layouts,
+    in_order,
     obs_layout,
     value_layout,
 )
@@ -33,6 +37,7 @@ from .models import EquivariantActor, InvariantCritic, action_orbits, parameter_
 __all__ = [
     "ACTION_TERMS", "CRITIC_TERMS", "OBS_TERMS", "POLICY_TERMS", "EnvConfig", "EquivarianceReport",
     "EquivariantActor", "InvariantCritic", "Layout", "LayoutError", "QuadrupedVelocityEnv", "SymmetryAugmentation",
-    "action_layout", "action_orbits", "command_rep", "concat_layouts", "is_equivariant", "mirror_loss",
-    "obs_layout", "parameter_count", "quadruped_symmetry", "stack_orbit", "symmetry_augmentation", "value_layout",
+    "TaskLayouts", "action_layout", "action_orbits", "command_rep", "concat_layouts", "describe_env", "in_order",
+    "is_equivariant", "isaaclab_layouts", "mirror_loss", "obs_layout", "parameter_count", "quadruped_symmetry",
+    "rsl_symmetry_cfg", "stack_orbit", "symmetry_augmentation", "value_layout",
 ]
