@@ -219,6 +219,19 @@ def test_height_scan_refuses_unknown_ordering_and_keys():
         obs_layout(sym, ["height_scan"], height_scan={"shape": (3, 3), "resolution": 0.1})
 
 
+@pytest.mark.light
+def test_saved_anymal_c_symmetry_in_isaac_lab_order():
+    """ANYmal-C's identified symmetry as saved (tests/data/anymal_c.json, no Pinocchio) in Isaac Lab's order."""
+    from pathlib import Path
+
+    from morphsym.robots.spec import load_symmetry
+
+    sym = load_symmetry(Path(__file__).parent / "data" / "anymal_c.json")
+    act = np.random.default_rng(6).normal(size=(64, 12))
+    assert _mirror_error(sym, ISAAC_ANYMAL, act) == 0.0
+    assert _mirror_error(sym, sym.joint_names, act) == 0.0
+
+
 # ----------------------------------------------------------------- bundled robots (identified with Pinocchio)
 def test_anymal_c_in_isaac_lab_order_is_exactly_the_hand_mirror():
     from morphsym.robots import load_robot
