@@ -49,6 +49,7 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
+RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -214,6 +215,26 @@ MUTANTS: list[Mutant] = [
     Mutant("rl_mirror_no_output_check", "morphsym/rl/augmentation.py",
            "    _check_output(a, len(G) * B, act_layout.dim)\n", "", RT3_TESTS,
            "mirror_loss of a policy that pools over the batch is NaN instead of an error"),
+    # ---------------------------------------------------------------- the simulator's orders, the adapter
+    Mutant("rl_order_signs_unpermuted", "morphsym/rl/layout.py", "signs=rep.signs[:, idx], name=rep.name",
+           "signs=rep.signs, name=rep.name", RL_ORDER_TESTS,
+           "a joint_order reorders the joint permutation but leaves the signs in the model's order"),
+    Mutant("rl_order_not_conjugated", "morphsym/rl/layout.py", "perms=inv[rep.perms[:, idx]]",
+           "perms=rep.perms[:, idx]", RL_ORDER_TESTS,
+           "a joint_order permutes the rows of the rep but not its sources (P rho instead of P rho P^T)"),
+    Mutant("rl_order_missing_accepted", "morphsym/rl/layout.py",
+           '    if missing:\n        problems.append(f"missing: {missing}")\n', "", RL_ORDER_TESTS,
+           "a joint_order that leaves joints out is accepted"),
+    Mutant("rl_height_scan_xy_as_yx", "morphsym/rl/layout.py", '    if ordering == "yx":\n        return rep',
+           "    if True:\n        return rep", RL_ORDER_TESTS, "an 'xy' height scan is mirrored as if it were 'yx'"),
+    Mutant("rl_scale_orbits_unchecked", "morphsym/rl/layout.py", "        if bad.size:", "        if False:",
+           RL_ORDER_TESTS, "per-joint action scales that differ on mirrored joints are accepted"),
+    Mutant("rl_isaaclab_unknown_term_invariant", "morphsym/rl/isaaclab.py", "    if term not in OBS_TERMS:\n",
+           "    if term not in OBS_TERMS:\n        return Field(name, trivial(sym.group, size))\n", RL_ORDER_TESTS,
+           "an unknown observation term passes through unchanged instead of being refused"),
+    Mutant("rl_isaaclab_env_joints_unchecked", "morphsym/rl/isaaclab.py",
+           "    if joints is not None and built is not None and list(joints) != list(built):", "    if False:",
+           RL_ORDER_TESTS, "the env's action joint order is not compared with the layouts' at binding"),
     Mutant("standardizer_no_equivariance_check", "morphsym/observables/standardize.py",
            "        self._check_equivariant()\n", "", RT3_TESTS,
            "a standardizer state with a non-invariant mean or a per-coordinate scale is accepted"),
