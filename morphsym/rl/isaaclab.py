@@ -288,9 +288,10 @@ def describe_env(env, asset_name: str = "robot") -> dict:
     if om is None:
         raise LayoutError(f"{type(env).__name__} has no observation_manager; describe the task by hand "
                           "(obs_groups=..., action_joints=...)")
-    dims = om.group_obs_term_dim
-    out: dict = {"obs_groups": {g: [(t, int(np.prod(d))) for t, d in zip(ts, dims[g])]
-                                for g, ts in om.active_terms.items()}}
+    active, dims = getattr(om, "active_terms", None), getattr(om, "group_obs_term_dim", None)
+    if not isinstance(active, Mapping) or not isinstance(dims, Mapping):
+        raise LayoutError("the env's observation_manager has no active_terms / group_obs_term_dim mappings")
+    out: dict = {"obs_groups": {g: [(t, int(np.prod(d))) for t, d in zip(ts, dims[g])] for g, ts in active.items()}}
     out.update(_action_description(base))
     robot = _robot_entity(base, asset_name)
     names = getattr(robot, "joint_names", None)
