@@ -83,7 +83,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", default="mjlab_check.json")
     args = ap.parse_args(argv)
 
-    import mjlab
+    from importlib.metadata import version
+
     from mjlab.envs import ManagerBasedRlEnv
     from mjlab.rl import RslRlVecEnvWrapper
     from mjlab.tasks.velocity.config.go1.env_cfgs import unitree_go1_rough_env_cfg
@@ -92,7 +93,8 @@ def main(argv=None) -> dict:
     from morphsym.rl import LayoutError, describe_env, isaaclab_layouts, rsl_symmetry_cfg
     from morphsym.robots.spec import load_symmetry
 
-    out: dict = {"mjlab": getattr(mjlab, "__version__", "?"), "torch": torch.__version__}
+    out: dict = {"mjlab": version("mjlab"), "morphsym": version("morphsym"), "torch": torch.__version__,
+                 "rsl-rl-lib": version("rsl-rl-lib"), "mujoco": version("mujoco")}
     sym = load_symmetry(args.symmetry).subgroup(["g_s"])  # go1: C2 (the sagittal reflection)
     cfg = unitree_go1_rough_env_cfg()
     cfg.scene.num_envs = args.num_envs
@@ -142,6 +144,9 @@ def main(argv=None) -> dict:
     got = obs_aug["actor"][B:].double().cpu().numpy()
     out["actor_mirror_max_abs_diff_vs_hand"] = float(np.abs(got - hand).max())
     out["actor_batch_abs_max"] = float(np.abs(x).max())
+    out["actor_mirror_moves_by"] = float(np.abs(got - x).max())  # the mirror is not the identity on this batch
+    hs = x[:, 48:235]
+    out["height_scan_spread"] = float(hs.max() - hs.min())  # rough terrain: the scan is not flat
     twice = func(env=env, obs=obs_aug[B:], actions=act_aug[B:])
     out["involution_max_abs_diff"] = {g: float((twice[0][g][B:] - obs[g]).abs().max()) for g in ("actor", "critic")}
     out["identity_slice_unchanged"] = bool(all(torch.equal(obs_aug[g][:B], obs[g]) for g in ("actor", "critic")))
