@@ -348,3 +348,18 @@ def test_export_refuses_a_copy_that_differs(monkeypatch):
     monkeypatch.setattr(rsl._DenseHead, "forward", lambda self, x: self.net(x))  # drops the offset
     with pytest.raises(ExportError, match="differs from the model"):
         actor.as_jit()
+
+
+def test_the_rsl_model_checks_the_simulators_joint_order():
+    """EquivariantMLPModel(joint_order=...) accepts layouts built in that order and refuses others, naming it."""
+    from morphsym.rl import LayoutError
+    from morphsym.rl.rsl import equivariant_model_cfgs
+
+    env = QuadrupedVelocityEnv(EnvConfig(num_envs=2), seed=0)
+    sym = env.symmetry
+    order = list(reversed(sym.joint_names))
+    with pytest.raises(LayoutError, match="built with joint_order"):
+        _model(env, joint_order=order)  # the env's layouts are in the model's order
+    assert isinstance(_model(env, joint_order=list(sym.joint_names)), EquivariantMLPModel)
+    actor_cfg, critic_cfg = equivariant_model_cfgs(env.obs_layouts, env.act_layout, joint_order=order)
+    assert actor_cfg["joint_order"] == order and critic_cfg["joint_order"] == order
