@@ -29,6 +29,11 @@ bound is weakest), ``SAMPLED_ELEMENTS`` in all, and the others are reported as N
 Candidates that flip the vertical axis preserve the kinetic energy but not the potential energy in gravity;
 they are reported in ``RobotSymmetry.kinetic_only`` and put into G only with ``include_kinetic=True`` (for data
 without gravity). Reference configurations: see :func:`reference_configurations`.
+
+Approximate elements: of the accepted group, the elements whose residual is far worse than the best element's
+(:func:`.verification.approximate_mask`) are kept out of G, which is then the largest subgroup found greedily (best
+elements first) without them; they are listed in ``RobotSymmetry.approximate`` with their residuals, and
+``RobotSymmetry.approximate_symmetry`` is the group with them. ``approximate=True`` returns that group instead.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ from .verification import (
     DEFAULT_THRESHOLD,
     MAX_VERIFIED_ELEMENTS,
     SAMPLED_ELEMENTS,
+    approximate_mask,
     check_sample_count,
     check_threshold,
     dynamics_residuals,
@@ -519,7 +525,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
 
 def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=None, n_samples: int = 16,
              seed=0, check_limits: bool = True, allow_trivial: bool = False, search_q0: bool = True,
-             include_kinetic: bool = False, progress=None) -> RobotSymmetry:
+             include_kinetic: bool = False, approximate: bool = False, progress=None) -> RobotSymmetry:
     """The DMS group of ``robot`` (a Robot, bundled name or URDF path) with its representations.
 
     A candidate is accepted when its kinematic tree matches and its relative dynamics residual (max of the
@@ -531,6 +537,9 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     ``include_kinetic``: put the accepted actions that flip gravity (kinetic-energy symmetries) into G, for data
     without gravity; they are always listed in ``RobotSymmetry.kinetic_only``, with the reference configuration
     where they hold when that is not q0.
+    ``approximate``: put the approximately symmetric elements (accepted under ``threshold`` but far worse than the
+    best element, see :func:`.verification.approximate_mask`) into G; by default G is the largest subgroup
+    without them, and they are listed in ``RobotSymmetry.approximate`` either way.
     ``subgroup``: element names generating the subgroup to return (e.g. ``["g_s"]``).
     ``progress``: None, or a callable taking a one-line message at the start of each phase (reference screening,
     each candidate, each closure): the CLI prints them on stderr for robots that take more than a moment.
@@ -551,13 +560,13 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     try:
         return _identify(robot, threshold=threshold, subgroup=subgroup, q0=q0, n_samples=n_samples, seed=seed,
                          check_limits=check_limits, allow_trivial=allow_trivial, search_q0=search_q0,
-                         include_kinetic=include_kinetic)
+                         include_kinetic=include_kinetic, approximate=bool(approximate))
     finally:
         _PROGRESS.reset(token)
 
 
 def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, allow_trivial, search_q0,
-              include_kinetic) -> RobotSymmetry:
+              include_kinetic, approximate) -> RobotSymmetry:
     from .robot import load_robot
 
     n_samples = check_sample_count(n_samples, "n_samples")
@@ -630,9 +639,57 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
+    sym = _set_approximate(sym, approximate)
     if subgroup is not None:
+        missing = [g for g in subgroup if isinstance(g, str) and g not in sym.group.names
+                   and g in [a["name"] for a in sym.approximate]]
+        if missing:
+            what = "is an approximate symmetry" if len(missing) == 1 else "are approximate symmetries"
+            raise ValueError(f"{robot.name}: {', '.join(missing)} {what} (not in G): identify(..., approximate=True) "
+                             "(`--approximate`) puts them into G")
         sym = sym.subgroup(subgroup)
     return sym
+
+
+def _set_approximate(sym: RobotSymmetry, include: bool) -> RobotSymmetry:
+    """``sym`` with its approximate elements (:func:`.verification.approximate_mask`) listed; unless ``include``,
+    restricted to the largest subgroup found without them (greedily, best residual first), with
+    ``approximate_symmetry`` the unrestricted one and the candidates' reasons saying why they are not in G."""
+    G = sym.group
+    r = np.fmax(np.asarray(sym.residuals["centroidal_momentum"]), np.asarray(sym.residuals["mass_matrix"]))
+    bad = approximate_mask(r)
+    if not bad.any():
+        return sym
+    best = 1 + int(np.nanargmin(r[1:]))
+    members, gens = {0}, []
+    for a in sorted((a for a in range(1, len(G)) if not bad[a] and r[a] == r[a]), key=lambda a: (r[a], a)):
+        if a in members:
+            continue
+        _, emb = G.subgroup(gens + [a])
+        if not bad[emb].any():
+            members, gens = set(int(x) for x in emb), gens + [a]
+    listed = []
+    for a in np.flatnonzero(bad):
+        g = G.elements[int(a)]
+        listed.append({"name": g.name, "base_matrix": np.round(sym.base_matrix(g), 12).tolist(),
+                       "joint_perm": [int(x) for x in sym.rep_TqQ.perms[g.index]],
+                       "joint_signs": [int(x) for x in sym.rep_TqQ.signs[g.index]],
+                       "residuals": {k: float(v[int(a)]) for k, v in sym.residuals.items()},
+                       "ratio": float(r[a] / max(r[best], np.finfo(float).tiny)), "best": G.names[best],
+                       "in_group": True})
+    sym.approximate = listed
+    if include:
+        return sym
+    out = sym.subgroup([G.names[a] for a in gens] or ["e"])
+    out.approximate_symmetry = sym
+    out.candidates = [dict(c) for c in sym.candidates]
+    for c in out.candidates:
+        R = np.asarray(c["base_matrix"], dtype=np.float64)
+        hit = next((x for x in listed if c.get("matched") and np.allclose(R, x["base_matrix"], atol=1e-6)), None)
+        if hit is not None:
+            c["reason"] = (f"approximate: residual {max(hit['residuals'].values()):.2e}, {hit['ratio']:.3g} x that "
+                           f"of {hit['best']} (--approximate / approximate=True puts it into G)")
+    return out
 
 
 def _identify_at(robot, q0_vec, samples, threshold, include_kinetic, check_limits):

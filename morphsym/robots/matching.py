@@ -6,6 +6,14 @@
 map commuting and joint limits mapping onto joint limits; ``s_i = det(R) (R a_pi(i)) . a_i`` for revolute joints,
 ``(R a_pi(i)) . a_i`` for prismatic ones. Identification, verification and the spec loaders all build on this
 module, which imports none of them.
+
+Where a joint's origin is a convention and not physics, the position test allows for it (*free origins*): a
+revolute or continuous joint is its axis **line** (sliding its origin along the axis, with the child's frame
+shifted back by as much, leaves the model unchanged), so joint i may be the image of joint k when
+``R p_k`` lies on i's axis line and ``p_i`` on the mapped line; a prismatic joint is its direction only, so when
+its child body has mass the child's CoM (matched anyway) stands in for the origin; a massless prismatic child
+keeps the point test (nothing else places it). Matching at the same points comes first: only when that finds no
+assignment are the free origins admitted, so every robot that matched point-for-point matches as before.
 """
 
 from __future__ import annotations
@@ -63,6 +71,28 @@ class Geometry:
 
         return cKDTree(self.pos)
 
+    @cached_property
+    def massive(self) -> np.ndarray:
+        """(nj,) bool: the joint's body has mass (relative to the heaviest body), so its CoM places it."""
+        return self.mass > 1e-9 * self.mass_scale
+
+    @cached_property
+    def anchor(self) -> np.ndarray:
+        """(nj, 3) the point of each joint that an action must map as a point under *free origins* (module
+        docstring): for a revolute joint the foot of the perpendicular from the base origin onto its axis line,
+        ``p - (p . a) a`` (every action fixes the base origin, so it maps feet to feet); for a prismatic joint
+        with a massive child its CoM; else the origin."""
+        a = self.axis / np.maximum(np.linalg.norm(self.axis, axis=1, keepdims=True), 1e-300)
+        foot = self.pos - np.einsum("ji,ji->j", self.pos, a)[:, None] * a
+        return np.where((~self.prismatic)[:, None], foot, np.where(self.massive[:, None], self.com, self.pos))
+
+    @cached_property
+    def anchor_tree(self):
+        """A k-d tree of :attr:`anchor` (the candidate pairs of the free-origin matching)."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.anchor)
+
 
 def reference_geometry(robot, q0: np.ndarray | None = None) -> Geometry:
     """World-frame joint and body data at the reference configuration (base at the identity), from the NumPy
@@ -113,12 +143,44 @@ def q0_angles(robot, q0) -> np.ndarray:
 _CRITERIA = ["position", "axis", "CoM", "mass", "inertia"]
 
 
-def _pair_ratios(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+def _line_distance(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(npairs,) how far apart the axis lines of joint rows[p] and of R times joint cols[p] are, where they meet
+    the origins: ``max(dist(p_i, R line_k), dist(R p_k, line_i))`` (0 when one line holds both origins)."""
+    pi, pk = geo.pos[rows], geo.pos[cols] @ R.T
+    ai, ak = geo.axis[rows], geo.axis[cols] @ R.T
+    d = pi - pk
+
+    def off_line(v, a):  # the part of v normal to the unit axis a
+        return np.linalg.norm(v - np.einsum("pi,pi->p", v, a)[:, None] * a, axis=1)
+
+    return np.maximum(off_line(d, ak), off_line(d, ai))
+
+
+def _position_ratio(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                    free_origins: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(feasibility ratio, cost) of the position test per pair: the origins' distance over ``position * L``; with
+    ``free_origins``, for revolute pairs the smaller of that and the axis lines' distance, for prismatic pairs
+    with massive children 0 (the CoM test places them). The cost keeps a point match's ratio (<= 1) and puts
+    every pair admitted only by its free origin above it (1 + ratio), so that coincident candidates prefer the
+    joint at the same point."""
+    tol, L = MATCH_TOL["position"], geo.scale
+    d_pt = np.linalg.norm(geo.pos[rows] - geo.pos[cols] @ R.T, axis=1) / (tol * L)
+    if not free_origins:
+        return d_pt, d_pt
+    revolute = ~geo.prismatic[rows] & ~geo.prismatic[cols]
+    free = np.where(revolute, _line_distance(geo, R, rows, cols) / (tol * L), np.inf)
+    free = np.where(geo.prismatic[rows] & geo.prismatic[cols] & geo.massive[rows] & geo.massive[cols], 0.0, free)
+    ratio = np.minimum(d_pt, free)
+    return ratio, np.where(d_pt <= 1, d_pt, 1 + ratio)
+
+
+def _pair_ratios(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                 free_origins: bool = False) -> np.ndarray:
     """(5, npairs) tolerance ratios of joint rows[p] being the image of joint cols[p] under R (position, axis,
-    CoM, mass, inertia; feasible when the first four are <= 1)."""
+    CoM, mass, inertia; feasible when the first four are <= 1); ``free_origins``: see :func:`_position_ratio`."""
     tol, L = MATCH_TOL, geo.scale
     m_floor = 1e-9 * geo.mass_scale  # "massless" relative to the robot: tiny-mass robots match as at 1 kg
-    d_pos = np.linalg.norm(geo.pos[rows] - geo.pos[cols] @ R.T, axis=1) / L
+    d_pos = _position_ratio(geo, R, rows, cols, free_origins)[0]
     d_com = np.linalg.norm(geo.com[rows] - geo.com[cols] @ R.T, axis=1) / L
     d_axis = 1 - np.abs(np.einsum("pi,pi->p", geo.axis[rows], geo.axis[cols] @ R.T))
     mm = np.maximum(np.maximum(geo.mass[rows], geo.mass[cols]), m_floor)
@@ -128,15 +190,14 @@ def _pair_ratios(geo: Geometry, R: np.ndarray, rows: np.ndarray, cols: np.ndarra
     d_I = np.linalg.norm(geo.inertia[rows] - RI, axis=(1, 2)) / np.maximum(np.maximum(nI[rows], nI[cols]),
                                                                              1e-3 * m_floor * L ** 2)
     d_I[mm <= m_floor] = 0.0
-    return np.stack([d_pos / tol["position"], d_axis / tol["axis"], d_com / tol["com"], d_mass / tol["mass"],
-                     d_I / tol["inertia"]])
+    return np.stack([d_pos, d_axis / tol["axis"], d_com / tol["com"], d_mass / tol["mass"], d_I / tol["inertia"]])
 
 
-def _no_match_reason(geo: Geometry, R: np.ndarray, i: int) -> str:
+def _no_match_reason(geo: Geometry, R: np.ndarray, i: int, free_origins: bool = False) -> str:
     """Why joint i is nobody's image: the criterion the closest joint of its type fails most."""
     n = len(geo.mass)
     cols = np.arange(n)
-    ratios = _pair_ratios(geo, R, np.full(n, i), cols)
+    ratios = _pair_ratios(geo, R, np.full(n, i), cols, free_origins)
     same = (geo.prismatic == geo.prismatic[i]) & (geo.continuous == geo.continuous[i])
     k = int(np.argmin(ratios.sum(axis=0) + np.where(same, 0.0, 1e6)))
     return f"no joint matches joint {i} ({_CRITERIA[int(np.argmax(ratios[:, k]))]} differs)"
@@ -152,36 +213,69 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
     assignment must commute with the parent map: :func:`.tree_match.tree_matching` prunes the pairs whose subtrees
     cannot be matched and assigns sibling groups from the base outwards, so joints that coincide (two chains
     leaving one point on the mirror plane, with the same axis line and mass) are told apart by what hangs below
-    them. O(E log E) for E candidate pairs.
+    them. When no assignment exists, the match is tried again with *free origins* (module docstring: a revolute
+    joint's origin anywhere on its axis line, a massive prismatic joint's placed by its child's CoM), the reason
+    then being that second try's. O(E log E) for E candidate pairs.
     """
-    from .tree_match import tree_matching
+    reason = _base_reason(geo, R)
+    if reason:
+        return None, None, reason
+    perm, signs, reason = _match(geo, R, q0_angles, check_limits, free_origins=False)
+    if perm is None:
+        perm, signs, reason = _match(geo, R, q0_angles, check_limits, free_origins=True)
+    return perm, signs, reason
 
-    tol = MATCH_TOL
-    L = geo.scale
-    n = len(geo.mass)
-    # base body invariance
+
+def _base_reason(geo: Geometry, R: np.ndarray) -> str:
+    """Why the base body is not invariant under R ("" when it is, or has no mass)."""
+    tol, L = MATCH_TOL, geo.scale
     if geo.base_mass > 0:
         dc = np.linalg.norm(R @ geo.base_com - geo.base_com) / L
         nI = max(np.linalg.norm(geo.base_inertia), 1e-12 * geo.mass_scale * L ** 2)
         dI = np.linalg.norm(R @ geo.base_inertia @ R.T - geo.base_inertia) / nI
         if dc > tol["base_com"] or dI > tol["inertia"]:
-            return None, None, f"base body not invariant (CoM {dc * L * 1e3:.1f} mm, inertia {dI:.2f} relative)"
-    moved = geo.pos @ R.T
-    pairs = int(np.sum(geo.tree.query_ball_point(moved, r=tol["position"] * L, return_length=True)))
+            return f"base body not invariant (CoM {dc * L * 1e3:.1f} mm, inertia {dI:.2f} relative)"
+    return ""
+
+
+def _candidate_pairs(geo: Geometry, R: np.ndarray, free_origins: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols): the pairs (joint rows[p] the image of joint cols[p]) whose origins lie within the position
+    tolerance, from the k-d tree; with ``free_origins`` also those whose :attr:`Geometry.anchor` points do,
+    within ``max(2 position, com)``."""
+    tol, L, n = MATCH_TOL, geo.scale, len(geo.mass)
+    lookups = [(geo.tree, geo.pos @ R.T, tol["position"] * L)]
+    if free_origins:
+        lookups.append((geo.anchor_tree, geo.anchor @ R.T, max(2 * tol["position"], tol["com"]) * L))
+    pairs = sum(int(np.sum(tree.query_ball_point(x, r=r, return_length=True))) for tree, x, r in lookups)
     if pairs > MAX_CANDIDATE_PAIRS:
         raise CandidateLimitError(f"{pairs:,} candidate joint pairs for {n} joints (over the {MAX_CANDIDATE_PAIRS:,} "
                                   "limit): the joints nearly all sit at one point, which no real robot does")
-    hits = geo.tree.query_ball_point(moved, r=tol["position"] * L)  # per source k: targets i
-    cols = np.repeat(np.arange(n), [len(h) for h in hits])
-    rows = np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols))
-    ratios = _pair_ratios(geo, R, rows, cols)
+    rows, cols = [], []
+    for tree, x, r in lookups:
+        hits = tree.query_ball_point(x, r=r)  # per source k: targets i
+        cols.append(np.repeat(np.arange(n), [len(h) for h in hits]))
+        rows.append(np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols[-1])))
+    if len(lookups) == 1:
+        return rows[0], cols[0]
+    key = np.unique(np.concatenate(rows) * n + np.concatenate(cols))
+    return key // n, key % n
+
+
+def _match(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limits: bool, free_origins: bool):
+    """:func:`match_joints` without the base test, with origins at points or free (see there)."""
+    from .tree_match import tree_matching
+
+    n = len(geo.mass)
+    rows, cols = _candidate_pairs(geo, R, free_origins)
+    ratios = _pair_ratios(geo, R, rows, cols, free_origins)
     same_type = (geo.prismatic[rows] == geo.prismatic[cols]) & (geo.continuous[rows] == geo.continuous[cols])
     ok = same_type & np.all(ratios[:4] <= 1, axis=0)
+    ratios[0] = _position_ratio(geo, R, rows, cols, free_origins)[1]  # rank by the position cost
     rows, cols, cost = rows[ok], cols[ok], ratios[:, ok].sum(axis=0)
     covered = np.zeros(n, bool)
     covered[rows] = True
     if not covered.all():
-        return None, None, _no_match_reason(geo, R, int(np.flatnonzero(~covered)[0]))
+        return None, None, _no_match_reason(geo, R, int(np.flatnonzero(~covered)[0]), free_origins)
     # exact ties (identical coincident joints with identical subtrees, e.g. a hand's motor joints) go to the
     # order-preserving assignment (the squared index distance is convex), so that mirror pairs stay involutive
     cost = cost + 1.0 + 1e-6 * ((rows - cols) / max(n, 1)) ** 2

@@ -8,7 +8,11 @@ frames aligned with the world at the zero configuration.
 function       true group     notes
 =============  ============  ======================================================
 ``biped``      C2 (g_s)       ``knee_offset`` makes the action affine (needs q0);
-                              ``continuous=True`` gives continuous hip-yaw joints
+                              ``continuous=True`` gives continuous hip-yaw joints;
+                              ``head_offset`` adds a head whose pitch joint's
+                              origin sits that far off the mid-plane on its axis
+``wheeled_``   C2 (g_s)       two planar legs on wheels; the base CoM off the hip
+``biped``      + approx. g_t  line makes the front/back mirror approximate
 ``quadruped``  K4 / C2        ``front_back=False`` breaks the front/back mirror
 ``hand``       C3 / D3        three fingers at 120 deg; ``mirror=True`` gives D3
 ``hexapod``    D6             six horizontal legs at 60 deg; the vertical flip is
@@ -26,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["biped", "quadruped", "hand", "hexapod", "radial", "write"]
+__all__ = ["biped", "wheeled_biped", "quadruped", "hand", "hexapod", "radial", "write"]
 
 
 @dataclass
@@ -113,12 +117,15 @@ def _leg(hip: np.ndarray, foot_dx: float = 0.0, knee_limits=(-2.5, 0.0), continu
     ]
 
 
-def biped(knee_offset: float = 0.0, continuous: bool = False) -> str:
+def biped(knee_offset: float = 0.0, continuous: bool = False, head_offset: float | None = None) -> str:
     """A biped (C2 = {e, g_s}): legs mirrored through the sagittal plane y = 0, feet pointing forward.
 
     ``knee_offset`` rotates the right shank's zero by that angle, so the mirror action is affine:
     ``q0`` with the right knee at ``knee_offset`` is the symmetric reference configuration.
     ``continuous`` makes the hip-roll joints continuous (nq_j = nv_j + 2).
+    ``head_offset`` (m): add a neck yaw (axis z), a head pitch joint ``head_pitch_joint`` (axis y) whose origin sits
+    ``head_offset`` off the mid-plane along its axis, and a head roll (axis x) back on the plane, the head's CoM
+    on the plane, as humanoid URDFs often place them: the same physics for any offset (a hinge is its axis line).
     """
     root = _Body("pelvis", None, None, mass=4.0, com=np.array([0.02, 0, 0.05]),
                  inertia=_inertia(0.05, 0.03, 0.04, 0, 0.002, 0))
@@ -131,7 +138,44 @@ def biped(knee_offset: float = 0.0, continuous: bool = False) -> str:
         shank.com = shank.pos + rot @ (shank.com - shank.pos)
         shank.inertia = rot @ shank.inertia @ rot.T
         shank.limits = (shank.limits[0] + knee_offset, shank.limits[1] + knee_offset)
-    return _to_urdf("synthetic_biped", root, left + right)
+    head = [] if head_offset is None else _head(float(head_offset))
+    return _to_urdf("synthetic_biped", root, left + right + head)
+
+
+def _head(offset: float) -> list[_Body]:
+    """Neck yaw, head pitch (origin ``offset`` along its y axis) and head roll over the pelvis; CoMs on y = 0."""
+    return [
+        _Body("neck", "pelvis", "neck_yaw_joint", "revolute", np.array([0.0, 0, 0.2]), np.array([0, 0, 1.0]), 0.5,
+              np.array([0.01, 0, 0.25]), _inertia(4e-4, 5e-4, 3e-4, 0, 5e-5, 0), (-1.0, 1.0)),
+        _Body("head", "neck", "head_pitch_joint", "revolute", np.array([0.02, offset, 0.3]), np.array([0, 1.0, 0]),
+              1.2, np.array([0.05, 0, 0.38]), _inertia(5e-3, 4e-3, 3e-3, 0, 4e-4, 0), (-0.6, 0.8)),
+        _Body("camera", "head", "head_roll_joint", "revolute", np.array([0.09, 0, 0.4]), np.array([1.0, 0, 0]), 0.2,
+              np.array([0.1, 0, 0.42]), _inertia(1e-4, 2e-4, 2e-4), (-0.5, 0.5)),
+    ]
+
+
+def wheeled_biped(base_com_x: float = -0.0115, asymmetry: float = 0.0) -> str:
+    """A two-wheeled biped: per side a hip, a knee (both about y, legs straight down in the plane x = 0) and a
+    continuous wheel joint; every link is symmetric about x = 0, so g_s (left/right) and g_t (front/back) both
+    map the tree onto itself, but the base CoM sits ``base_com_x`` (m) in front of the hip line (behind for < 0):
+    g_s is exact, g_t (and g_r = g_s g_t) only approximate (residual about 1e-2 at the default 11.5 mm).
+    ``asymmetry``: the right leg's masses scaled by ``1 + asymmetry`` (a CAD-rounding-sized break of g_s)."""
+    root = _Body("base", None, None, mass=3.0, com=np.array([base_com_x, 0, 0.08]),
+                 inertia=_inertia(0.03, 0.02, 0.025))
+    leg = [
+        _Body("thigh", "ROOT", "hip_joint", "revolute", np.array([0, 0.12, 0]), np.array([0, 1.0, 0]), 0.5,
+              np.array([0, 0.13, -0.08]), _inertia(1.5e-3, 1.5e-3, 2e-4), (-1.5, 1.5)),
+        _Body("shank", "thigh", "knee_joint", "revolute", np.array([0, 0.13, -0.16]), np.array([0, 1.0, 0]), 0.4,
+              np.array([0, 0.13, -0.24]), _inertia(1e-3, 1e-3, 1e-4), (-2.0, 2.0)),
+        _Body("wheel", "shank", "wheel_joint", "continuous", np.array([0, 0.15, -0.32]), np.array([0, 1.0, 0]), 0.3,
+              np.array([0, 0.16, -0.32]), _inertia(3e-4, 5e-4, 3e-4)),
+    ]
+    left = _copy_chain(leg, np.eye(3), "left_", "base")
+    right = _copy_chain(leg, np.diag([1.0, -1.0, 1.0]), "right_", "base")
+    for b in right:
+        b.mass *= 1 + asymmetry
+        b.inertia = b.inertia * (1 + asymmetry)
+    return _to_urdf("synthetic_wheeled_biped", root, left + right)
 
 
 def quadruped(front_back: bool = True) -> str:

@@ -21,7 +21,8 @@ from .matching import MATCH_TOL, joint_mismatches, q0_angles, reference_geometry
 
 __all__ = ["verify", "Verification", "SymmetryError", "dynamics_residuals", "expand_joint_action", "symmetrize",
            "check_sample_count", "check_threshold", "identification_tolerances", "sample_states", "MAX_SAMPLES",
-           "DEFAULT_THRESHOLD", "MAX_VERIFIED_ELEMENTS", "SAMPLED_ELEMENTS"]
+           "DEFAULT_THRESHOLD", "MAX_VERIFIED_ELEMENTS", "SAMPLED_ELEMENTS", "APPROXIMATE_RATIO", "EXACT_RESIDUAL",
+           "approximate_mask"]
 
 #: most random states a check may use (each costs a few Pinocchio evaluations per element)
 MAX_SAMPLES = 1_000_000
@@ -35,6 +36,15 @@ DEFAULT_THRESHOLD = 0.2
 MAX_VERIFIED_ELEMENTS = 64
 #: how many elements of a larger group are verified: the generators, then the longest words
 SAMPLED_ELEMENTS = 16
+#: an accepted element is *approximate* when its residual exceeds both APPROXIMATE_RATIO times the best non-identity
+#: element's and EXACT_RESIDUAL (:func:`approximate_mask`). The true groups of 70 real models spread their elements'
+#: residuals by at most a factor 100 (Kinova 8.9e-3 / 8.9e-5, ANYmal-C 2.1e-2 / 3.5e-4): 1000 leaves a factor 10
+#: above that, while an element broken by one design asymmetry against exact ones is far beyond it (a wheeled biped
+#: whose base CoM sits 11.5 mm behind the hips: g_t 1.3e-2 against g_s 1.8e-6, 7000). Below EXACT_RESIDUAL (URDF
+#: numbers carry 3-4 significant digits) an element counts as exact whatever the ratio (Solo8: g_s 2.4e-4 against
+#: g_r 1.7e-15); a group of one non-identity element is exact at any residual under the threshold.
+APPROXIMATE_RATIO = 1000.0
+EXACT_RESIDUAL = 1e-3
 
 
 class SymmetryError(ValueError):
@@ -61,13 +71,32 @@ def check_threshold(threshold, name: str = "threshold") -> float:
     return t
 
 
-def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True) -> dict:
+def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True,
+                              include_approximate: bool = False) -> dict:
     """The tolerances and threshold an identification or verification used (the ``tolerances`` JSON object):
-    ``threshold`` on the relative RMS residuals over ``samples`` random states, and the kinematic-tree matching
+    ``threshold`` on the relative RMS residuals over ``samples`` random states, the kinematic-tree matching
     tolerances of :data:`morphsym.robots.matching.MATCH_TOL` (positions and CoMs relative to the robot's size,
-    axes as ``1 - |cos|``, masses, inertias and limit ranges relative)."""
+    axes as ``1 - |cos|``, masses, inertias and limit ranges relative), and the exactness rule of
+    :func:`approximate_mask` (``ratio``, ``floor``) with whether approximate elements were put into G."""
     return {"threshold": float(threshold), "samples": int(n_samples), "check_limits": bool(check_limits),
-            "match": {k: float(v) for k, v in MATCH_TOL.items()}}
+            "match": {k: float(v) for k, v in MATCH_TOL.items()},
+            "exactness": {"ratio": APPROXIMATE_RATIO, "floor": EXACT_RESIDUAL},
+            "include_approximate": bool(include_approximate)}
+
+
+def approximate_mask(residuals) -> np.ndarray:
+    """(|G|,) bool: the elements whose residual r (max over the identities, NaN where not verified) is
+    ``r > max(APPROXIMATE_RATIO * r_best, EXACT_RESIDUAL)``, r_best the smallest over the non-identity elements
+    (index 0 is the identity; NaN is never approximate)."""
+    r = np.asarray(residuals, dtype=np.float64)
+    rest = r[1:][~np.isnan(r[1:])]
+    if rest.size < 2:
+        return np.zeros(len(r), dtype=bool)
+    level = max(APPROXIMATE_RATIO * float(rest.min()), EXACT_RESIDUAL)
+    with np.errstate(invalid="ignore"):
+        out = r > level
+    out[0] = False
+    return out
 
 
 def expand_joint_action(robot, perm: np.ndarray, signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
