@@ -68,6 +68,9 @@ def register(cli) -> None:
     p.add_argument("--kinetic", action="store_true",
                    help="put kinetic-energy-only symmetries (those that flip gravity) into the group, for data "
                    "without gravity")
+    p.add_argument("--approximate", action="store_true",
+                   help="put approximately symmetric elements (residual over 1000 times the best element's and "
+                   "over 1e-3, though under the threshold) into the group; by default they are listed apart")
     add_progress_argument(p, help="no phase lines on stderr while a large robot is being identified (they start "
                           f"after {PROGRESS_AFTER_S:g} s)")
     add_require_symmetry(p)
@@ -113,9 +116,10 @@ def run(args) -> int:
                 raise ValueError(f"--q0 must be comma-separated numbers, got {args.q0!r}") from None
         sym = identify(robot, threshold=threshold, subgroup=subgroup, n_samples=args.samples, q0=q0,
                        check_limits=not args.ignore_limits, allow_trivial=True, search_q0=not args.no_q0_search,
-                       include_kinetic=args.kinetic,
+                       include_kinetic=args.kinetic, approximate=args.approximate,
                        progress=None if args.no_progress else stderr_progress(robot.name))
-    tolerances = identification_tolerances(threshold, args.samples, check_limits=not args.ignore_limits)
+    tolerances = identification_tolerances(threshold, args.samples, check_limits=not args.ignore_limits,
+                                           include_approximate=args.approximate)
     t_id = time.perf_counter() - t0 - t_load
     if args.symmetrize:
         robot = symmetrize(robot, sym)
@@ -152,10 +156,13 @@ def format_tolerances(tol: dict) -> str:
     """One line: the threshold, the samples and the matching tolerances used."""
     m = tol.get("match", {})
     parts = [f"{k} {m[k]:g}" for k in ("position", "com", "axis", "mass", "inertia", "limits") if k in m]
+    ex = tol.get("exactness")
+    exact = (f"; approximate above {ex['ratio']:g} x the best element's residual and {ex['floor']:g}"
+             f"{' (in G)' if tol.get('include_approximate') else ''}" if ex else "")
     return (f"tolerances: threshold {tol['threshold']:g} on the relative RMS dynamics residuals over "
             f"{tol['samples']} random states; tree match {', '.join(parts)} (position and CoM relative to the "
             f"robot's size, axis as 1 - |cos|, the rest relative)"
-              f"{'' if tol.get('check_limits', True) else '; joint limits ignored'}")
+            f"{'' if tol.get('check_limits', True) else '; joint limits ignored'}{exact}")
 
 
 #: the text output prints the Cayley table up to this group order
@@ -205,7 +212,8 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
     trivial = len(G) == 1
     rejected = rejected_candidates(sym)
     if not trivial:
-        rejected = [c for c in rejected if c["name"] in ("g_s", "g_t", "g_r")]
+        approx = {a["name"] for a in getattr(sym, "approximate", [])}  # listed on a line of their own
+        rejected = [c for c in rejected if c["name"] in ("g_s", "g_t", "g_r") and c["name"] not in approx]
     if rejected:
         lines.append("rejected candidates:" if not trivial else
                      f"no morphological symmetry found: all {len(rejected)} candidate actions were rejected:")
@@ -222,6 +230,12 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
         where = ("in G (--kinetic)" if all(c["name"] in G.names for c in sym.kinetic_only)
                  else "not in G; --kinetic builds the group with them")
         lines.append(f"kinetic-energy symmetries broken by gravity ({where}): {kin}")
+    if getattr(sym, "approximate", None):
+        approx = ", ".join(f"{a['name']} (residual {max(a['residuals'].values()):.1e}, {a['ratio']:.2g} x "
+                           f"{a['best']}'s)" for a in sym.approximate)
+        where = ("in G (--approximate)" if all(a["in_group"] for a in sym.approximate)
+                 else "not in G (--approximate builds the group with them)")
+        lines.append(f"approximate symmetries {where}: {approx}")
     if tolerances is not None:
         lines.append(format_tolerances(tolerances))
     return "\n".join(lines)

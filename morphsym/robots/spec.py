@@ -35,9 +35,13 @@ __all__ = ["SpecError", "symmetry_to_dict", "spec_dict", "save_spec", "load_spec
 
 
 def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict:
-    """The ``morphsym identify --json`` object: robot, joints, group, order, elements, residuals (max), then
-    ``tolerances`` (when given: see :func:`morphsym.robots.verification.identification_tolerances`) and
-    ``rejected_candidates`` (every candidate action not in G, with its reason)."""
+    """The ``morphsym identify --json`` object: robot, joints, group, order, elements, residuals (max over the
+    elements), ``tolerances`` (when given: see :func:`morphsym.robots.verification.identification_tolerances`),
+    ``rejected_candidates`` (every candidate action not in G, with its reason), then ``floating_base``, ``q0`` (the
+    reference configuration of the affine action, nq_j entries), ``reference`` (how it was chosen: ``zero``,
+    ``mid-range``, ``coplanar g_s``, ``given``, ...; null for a hand-written spec), ``element_residuals`` (per
+    element in the order of ``elements``; null where a large group was not verified) and ``approximate``
+    (:attr:`RobotSymmetry.approximate`)."""
     elements = []
     for g in sym.group:
         elements.append({"name": g.name, "joint_perm": [int(x) for x in sym.rep_TqQ.perms[g.index]],
@@ -51,7 +55,21 @@ def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict
     if tolerances is not None:
         d["tolerances"] = dict(tolerances)
     d["rejected_candidates"] = rejected_candidates(sym)
+    d["floating_base"] = bool(sym.floating_base)
+    d["q0"] = [float(x) for x in sym.q0]
+    d["reference"] = sym.reference
+    d["element_residuals"] = {k: [float(x) if x == x else None for x in v] for k, v in sym.residuals.items()
+                              if len(v) == len(sym.group)}
+    d["approximate"] = [_approximate_entry(a) for a in sym.approximate]
     return d
+
+
+def _approximate_entry(a: dict) -> dict:
+    """One ``approximate`` JSON entry: plain floats and lists (NaN residuals of unverified elements as null)."""
+    return {"name": a["name"], "in_group": bool(a["in_group"]), "ratio": float(a["ratio"]), "best": a["best"],
+            "residuals": {k: float(v) if v == v else None for k, v in a["residuals"].items()},
+            "joint_perm": [int(x) for x in a["joint_perm"]], "joint_signs": [int(x) for x in a["joint_signs"]],
+            "base_matrix": [[float(x) for x in row] for row in a["base_matrix"]]}
 
 
 def rejected_candidates(sym: RobotSymmetry) -> list[dict]:
@@ -94,6 +112,8 @@ def spec_dict(sym: RobotSymmetry, robot_ref: str | None = None, spec_path=None,
     d["q0"] = [float(x) for x in sym.q0]
     if all(x == x for v in sym.residuals.values() for x in v):  # not for a large group verified on a subset
         d["element_residuals"] = {k: [float(x) for x in v] for k, v in sym.residuals.items()}
+    else:
+        d.pop("element_residuals", None)
     if robot is not None:
         d["model"] = model_section(robot)
     d["spec_version"] = SPEC_VERSION
@@ -148,18 +168,21 @@ def _looks_like_path(ref: str) -> bool:
     return Path(ref).suffix.lower() in (".urdf", ".xml") or "/" in ref or "\\" in ref
 
 
-def _spec_robot(path: Path, ref: str):
-    """The robot a spec names: a bundled name, or a URDF path (relative paths are relative to the spec's folder)."""
+def _spec_robot(path: Path, ref: str, floating_base: bool | None = None):
+    """The robot a spec names: a bundled name, or a URDF path (relative paths are relative to the spec's folder),
+    with the spec's base (``floating_base``, when it has one: a path is otherwise floating unless its root link is
+    ``world``)."""
     from .robot import load_robot
 
+    fb = floating_base if isinstance(floating_base, bool) else None  # anything else is refused by the spec check
     if not _looks_like_path(ref):
-        return load_robot(ref)
+        return load_robot(ref, floating_base=fb)
     urdf = Path(ref).expanduser()
     if not urdf.is_absolute():
         urdf = path.parent / urdf
     if not urdf.exists():
         raise FileNotFoundError(f"{path}: robot: URDF file not found: {urdf}")
-    return load_robot(urdf)
+    return load_robot(urdf, floating_base=fb)
 
 
 def robot_reference(ref: str, spec_path, floating_base: bool | None = None) -> str:
@@ -232,7 +255,9 @@ def load_spec(path, robot=None, *, verify: bool = True, threshold: float | None 
             raise SpecError(f"{path}: no 'robot' key and no robot given")
         from .spec_input import FieldReader
 
-        robot = _spec_robot(path, FieldReader(str(path), SpecError).string(data["robot"], "robot"))
+        model = data.get("model") if isinstance(data.get("model"), dict) else {}
+        base = data.get("floating_base", model.get("floating_base"))
+        robot = _spec_robot(path, FieldReader(str(path), SpecError).string(data["robot"], "robot"), base)
     else:
         robot = load_robot(robot)
     sym = symmetry_from_dict(data, robot, source=str(path), check_geometry=verify)

@@ -24,9 +24,11 @@ class SpecError(ValueError):
     """A malformed symmetry spec (missing keys, wrong shapes, elements that do not form a group)."""
 
 
-#: the keys a spec may hold (``tolerances`` and ``rejected_candidates`` are informative, from ``identify --json``)
+#: the keys a spec may hold (``tolerances``, ``rejected_candidates``, ``floating_base``, ``reference`` and
+#: ``approximate`` are informative, from ``identify --json``)
 SPEC_KEYS = ("robot", "joints", "group", "order", "elements", "generators", "q0", "residuals", "element_residuals",
-             "spec_version", "tolerances", "rejected_candidates", "model")
+             "spec_version", "tolerances", "rejected_candidates", "model", "floating_base", "reference",
+             "approximate")
 ELEMENT_KEYS = ("name", "joint_perm", "joint_signs", "base_matrix")
 
 
@@ -42,6 +44,19 @@ def symmetry_from_dict(data: dict, robot, source: str = "spec", check_geometry: 
         f.fail("spec_version", f"{data['spec_version']} is newer than this morphsym reads ({SPEC_VERSION})")
     joints = f.strings(data["joints"], "joints")
     _check_joints(joints, robot, source)
+    model = data.get("model")
+    for key, fb in (("floating_base", data.get("floating_base")),
+                    ("model.floating_base", model.get("floating_base") if isinstance(model, dict) else None)):
+        if fb is not None and not isinstance(fb, bool):
+            f.fail(key, f"must be true or false, got {type(fb).__name__} {fb!r}")
+        if fb is not None and fb != bool(robot.floating_base):
+            f.fail(key, f"{str(fb).lower()} but {robot.name} is loaded with a "
+                   f"{'floating' if robot.floating_base else 'fixed'} base (the action on the base differs): load it "
+                   f"with {'--fixed-base' if robot.floating_base else '--floating-base'} (load_robot(..., "
+                   f"floating_base={not robot.floating_base}))")
+    for key, kinds, what in (("reference", str, "a string"), ("approximate", list, "a list")):
+        if data.get(key) is not None and not isinstance(data[key], kinds):
+            f.fail(key, f"must be {what} (informative), got {type(data[key]).__name__}")
     nv = robot.nv_j
     els = f.sequence(data["elements"], "elements")
     if not els:
@@ -77,8 +92,11 @@ def symmetry_from_dict(data: dict, robot, source: str = "spec", check_geometry: 
     res = {}
     if data.get("element_residuals") is not None:
         for key, v in f.mapping(data["element_residuals"], "element_residuals").items():
-            res[f.string(key, "element_residuals key")] = [float(x) for x in
-                                                           f.numbers(v, f"element_residuals.{key}", n)]
+            # null: an element a large group did not verify (``identify --json``)
+            vals = f.sequence(v, f"element_residuals.{key}", n)
+            res[f.string(key, "element_residuals key")] = [
+                float("nan") if x is None else float(f.number(x, f"element_residuals.{key}[{k}]"))
+                for k, x in enumerate(vals)]
     for key in ("residuals", "tolerances"):
         if data.get(key) is not None:
             f.mapping(data[key], key)
