@@ -34,7 +34,9 @@ EXPECTED = {
     "dmc:suite/hopper.xml": ("C2", None, 1e-9),
     "dmc:suite/humanoid.xml": ("C2", None, 1e-9),
     "dmc:suite/humanoid_CMU.xml": (None, None, None),  # g_t matches but both wrists have the range [-180, 0]
-    "dmc:suite/quadruped.xml": ("D4", None, 1e-2),
+    # D4 with approximate=True: the torso inertia is not square (Ixx 1.53, Iyy 1.76 kg m^2), so the 90 deg rotations
+    # and the diagonal mirrors have residual 1.7e-3 against 5e-16 for the axis mirrors: approximate elements
+    "dmc:suite/quadruped.xml": ("K4", None, 1e-9),
     "dmc:suite/walker.xml": ("C2", None, 1e-9),  # legs offset in y: g_s swaps them
     "dmc:swimmer6": ("C2", None, 1e-9),  # suite.swimmer.get_model_and_assets(6)
     "dmc:third_party/ant/ant.xml": ("D4", True, 1e-9),

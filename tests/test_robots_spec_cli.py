@@ -84,7 +84,12 @@ def test_cli_json_contract(capsys):
     assert main(["identify", "solo", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["robot", "joints", "group", "order", "elements", "residuals", "tolerances",
-                         "rejected_candidates"]
+                         "rejected_candidates", "floating_base", "q0", "reference", "element_residuals", "approximate"]
+    assert out["floating_base"] is True and out["q0"] == [0.0] * 12 and out["reference"] == "zero"
+    assert out["approximate"] == [] and set(out["tolerances"]) >= {"match", "exactness", "include_approximate"}
+    # per element, in the order of "elements"; their max is "residuals"
+    assert all(len(v) == 4 for v in out["element_residuals"].values())
+    assert {k: max(v) for k, v in out["element_residuals"].items()} == out["residuals"]
     assert out["tolerances"]["threshold"] == 0.2 and out["tolerances"]["samples"] == 16
     assert {c["name"] for c in out["rejected_candidates"]} >= {"g_h", "g_r90"}  # not in K4, each with a reason
     assert all(c["reason"] for c in out["rejected_candidates"])
@@ -160,9 +165,43 @@ def test_cli_q0_offset(tmp_path, capsys):
     assert main(["identify", str(urdf)]) == 0  # the reference-configuration search finds it
     assert "reference configuration: mid-range (--q0 " in capsys.readouterr().out
     assert main(["identify", str(urdf), "--q0", "0,0,0,0,0,0.3", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["group"] == "C2"
+    out = json.loads(capsys.readouterr().out)
+    assert out["group"] == "C2" and out["q0"] == [0, 0, 0, 0, 0, 0.3] and out["reference"] == "given"  # echoed
     assert main(["identify", str(urdf), "--q0", "0,1"]) == 2
     assert "q0 must have" in capsys.readouterr().err
+
+
+def test_cli_json_carries_the_searched_q0_and_the_base(capsys):
+    """The action is affine about q0: `identify ur5 --json` gives the searched q0 the text prints as --q0."""
+    assert main(["identify", "ur5"]) == 0
+    text = capsys.readouterr().out
+    printed = re.search(r"reference configuration: coplanar g_s \(--q0 ([^)]*)\)", text).group(1)
+    assert main(["identify", "ur5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["reference"] == "coplanar g_s" and out["floating_base"] is False
+    np.testing.assert_allclose(out["q0"], [float(x) for x in printed.split(",")], atol=1e-5)
+    sym = identify("ur5")
+    np.testing.assert_array_equal(out["q0"], sym.q0)
+
+
+def test_json_output_is_a_spec_and_its_base_is_checked(tmp_path, capsys):
+    """`identify --json` output loads as a spec (new keys informative); a spec of the other base is refused."""
+    from morphsym.robots import synthetic
+
+    urdf = synthetic.write(synthetic.biped(), tmp_path / "biped.urdf")
+    assert main(["identify", str(urdf), "--json"]) == 0
+    spec = tmp_path / "biped.json"
+    spec.write_text(capsys.readouterr().out)
+    assert main(["identify", str(urdf), "--spec", str(spec)]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(urdf), "--spec", str(spec), "--fixed-base"]) == 2
+    err = capsys.readouterr().err
+    assert "floating_base: true but synthetic_biped is loaded with a fixed base" in err and "--floating-base" in err
+    # a saved spec of a fixed-base identification loads its robot with a fixed base again
+    fixed = identify(load_robot(urdf, floating_base=False))
+    p = save_spec(fixed, tmp_path / "fixed.yaml")
+    assert yaml.safe_load(p.read_text())["floating_base"] is False
+    assert load_spec(p).floating_base is False
 
 
 def test_wrong_base_matrix_is_rejected(tmp_path):

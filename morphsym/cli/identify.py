@@ -69,8 +69,8 @@ def register(cli) -> None:
                    help="put kinetic-energy-only symmetries (those that flip gravity) into the group, for data "
                    "without gravity")
     p.add_argument("--approximate", action="store_true",
-                   help="put approximately symmetric elements (residual over 1000 times the best element's and "
-                   "over 1e-3, though under the threshold) into the group; by default they are listed apart")
+                   help="put approximately symmetric elements into the group (under the threshold, but their "
+                   "residuals over 1e-3 and 1000 times those of the others); by default they are listed apart")
     add_progress_argument(p, help="no phase lines on stderr while a large robot is being identified (they start "
                           f"after {PROGRESS_AFTER_S:g} s)")
     add_require_symmetry(p)
@@ -157,7 +157,7 @@ def format_tolerances(tol: dict) -> str:
     m = tol.get("match", {})
     parts = [f"{k} {m[k]:g}" for k in ("position", "com", "axis", "mass", "inertia", "limits") if k in m]
     ex = tol.get("exactness")
-    exact = (f"; approximate above {ex['ratio']:g} x the best element's residual and {ex['floor']:g}"
+    exact = (f"; approximate: residuals above a gap of {ex['ratio']:g} x ending above {ex['floor']:g}"
              f"{' (in G)' if tol.get('include_approximate') else ''}" if ex else "")
     return (f"tolerances: threshold {tol['threshold']:g} on the relative RMS dynamics residuals over "
             f"{tol['samples']} random states; tree match {', '.join(parts)} (position and CoM relative to the "
@@ -232,7 +232,7 @@ def format_summary(robot, sym, t_load: float, t_id: float, symmetrized: bool = F
         lines.append(f"kinetic-energy symmetries broken by gravity ({where}): {kin}")
     if getattr(sym, "approximate", None):
         approx = ", ".join(f"{a['name']} (residual {max(a['residuals'].values()):.1e}, {a['ratio']:.2g} x "
-                           f"{a['best']}'s)" for a in sym.approximate)
+                           f"{a['relative_to']}'s)" for a in sym.approximate)
         where = ("in G (--approximate)" if all(a["in_group"] for a in sym.approximate)
                  else "not in G (--approximate builds the group with them)")
         lines.append(f"approximate symmetries {where}: {approx}")

@@ -30,8 +30,8 @@ Candidates that flip the vertical axis preserve the kinetic energy but not the p
 they are reported in ``RobotSymmetry.kinetic_only`` and put into G only with ``include_kinetic=True`` (for data
 without gravity). Reference configurations: see :func:`reference_configurations`.
 
-Approximate elements: of the accepted group, the elements whose residual is far worse than the best element's
-(:func:`.verification.approximate_mask`) are kept out of G, which is then the largest subgroup found greedily (best
+Approximate elements: of the accepted group, the elements whose residuals stand off the others' by a gap of
+more than a factor 1000 (:func:`.verification.approximate_mask`) are kept out of G, which is then the largest subgroup found greedily (best
 elements first) without them; they are listed in ``RobotSymmetry.approximate`` with their residuals, and
 ``RobotSymmetry.approximate_symmetry`` is the group with them. ``approximate=True`` returns that group instead.
 """
@@ -538,7 +538,7 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     without gravity; they are always listed in ``RobotSymmetry.kinetic_only``, with the reference configuration
     where they hold when that is not q0.
     ``approximate``: put the approximately symmetric elements (accepted under ``threshold`` but far worse than the
-    best element, see :func:`.verification.approximate_mask`) into G; by default G is the largest subgroup
+    others, see :func:`.verification.approximate_mask`) into G; by default G is the largest subgroup
     without them, and they are listed in ``RobotSymmetry.approximate`` either way.
     ``subgroup``: element names generating the subgroup to return (e.g. ``["g_s"]``).
     ``progress``: None, or a callable taking a one-line message at the start of each phase (reference screening,
@@ -660,7 +660,9 @@ def _set_approximate(sym: RobotSymmetry, include: bool) -> RobotSymmetry:
     bad = approximate_mask(r)
     if not bad.any():
         return sym
-    best = 1 + int(np.nanargmin(r[1:]))
+    # the ratio is reported to the worst exact element: the lower end of the gap that the rule found
+    below = np.array([a for a in range(1, len(G)) if not bad[a] and r[a] == r[a]])
+    ref = int(below[np.argmax(r[below])])
     members, gens = {0}, []
     for a in sorted((a for a in range(1, len(G)) if not bad[a] and r[a] == r[a]), key=lambda a: (r[a], a)):
         if a in members:
@@ -675,7 +677,7 @@ def _set_approximate(sym: RobotSymmetry, include: bool) -> RobotSymmetry:
                        "joint_perm": [int(x) for x in sym.rep_TqQ.perms[g.index]],
                        "joint_signs": [int(x) for x in sym.rep_TqQ.signs[g.index]],
                        "residuals": {k: float(v[int(a)]) for k, v in sym.residuals.items()},
-                       "ratio": float(r[a] / max(r[best], np.finfo(float).tiny)), "best": G.names[best],
+                       "ratio": float(r[a] / max(r[ref], np.finfo(float).tiny)), "relative_to": G.names[ref],
                        "in_group": True})
     sym.approximate = listed
     if include:
@@ -688,7 +690,7 @@ def _set_approximate(sym: RobotSymmetry, include: bool) -> RobotSymmetry:
         hit = next((x for x in listed if c.get("matched") and np.allclose(R, x["base_matrix"], atol=1e-6)), None)
         if hit is not None:
             c["reason"] = (f"approximate: residual {max(hit['residuals'].values()):.2e}, {hit['ratio']:.3g} x that "
-                           f"of {hit['best']} (--approximate / approximate=True puts it into G)")
+                           f"of {hit['relative_to']} (--approximate / approximate=True puts it into G)")
     return out
 
 

@@ -88,9 +88,10 @@ class RobotSymmetry:
     reference: str | None = None
     #: the elements whose residuals were computed, when not all (large groups: the others are NaN in residuals)
     verified_elements: list[str] | None = None
-    #: approximately symmetric elements (accepted under the threshold, but far worse than the best element: see
+    #: approximately symmetric elements (accepted under the threshold, but far worse than the others: see
     #: :func:`morphsym.robots.verification.approximate_mask`), each ``{name, base_matrix, joint_perm, joint_signs,
-    #: residuals, ratio, in_group}``; in G only with ``identify(..., approximate=True)`` (``in_group``)
+    #: residuals, ratio, relative_to, in_group}`` (``ratio``: its residual over that of the worst exact element,
+    #: ``relative_to``); in G only with ``identify(..., approximate=True)`` (``in_group``)
     approximate: list[dict] = field(default_factory=list)
     #: when the approximate elements are not in G: the symmetry whose group includes them (what
     #: ``identify(..., approximate=True)`` returns), e.g. for a residual-pathway prior (:mod:`morphsym.nn.rpp`)

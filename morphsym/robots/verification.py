@@ -36,13 +36,14 @@ DEFAULT_THRESHOLD = 0.2
 MAX_VERIFIED_ELEMENTS = 64
 #: how many elements of a larger group are verified: the generators, then the longest words
 SAMPLED_ELEMENTS = 16
-#: an accepted element is *approximate* when its residual exceeds both APPROXIMATE_RATIO times the best non-identity
-#: element's and EXACT_RESIDUAL (:func:`approximate_mask`). The true groups of 70 real models spread their elements'
-#: residuals by at most a factor 100 (Kinova 8.9e-3 / 8.9e-5, ANYmal-C 2.1e-2 / 3.5e-4): 1000 leaves a factor 10
-#: above that, while an element broken by one design asymmetry against exact ones is far beyond it (a wheeled biped
-#: whose base CoM sits 11.5 mm behind the hips: g_t 1.3e-2 against g_s 1.8e-6, 7000). Below EXACT_RESIDUAL (URDF
-#: numbers carry 3-4 significant digits) an element counts as exact whatever the ratio (Solo8: g_s 2.4e-4 against
-#: g_r 1.7e-15); a group of one non-identity element is exact at any residual under the threshold.
+#: the accepted elements' residuals, sorted, split at the first gap of more than APPROXIMATE_RATIO whose upper end is
+#: above EXACT_RESIDUAL: the elements above it are *approximate* (:func:`approximate_mask`). In the true groups of the
+#: bundled, example-robot-data and MuJoCo models the elements' residuals lie within a factor 100 of each other
+#: (Kinova 8.9e-5 and 8.9e-3, ANYmal-C 3.5e-4 and 2.1e-2): 1000 leaves a factor 10 above that, while an element
+#: broken by one design asymmetry stands far off exact ones (a wheeled biped whose base CoM sits 11.5 mm behind the
+#: hips: g_t 1.3e-2 against g_s 1.8e-6, 7000). Gaps below EXACT_RESIDUAL are precision, not asymmetry (URDF numbers
+#: carry 3-4 significant digits): Solo8's g_s and g_t at 2.4e-4 against its g_r at 1.7e-15 are exact, and so is an
+#: element whose residual the product of two others cancels. A group of one non-identity element is exact.
 APPROXIMATE_RATIO = 1000.0
 EXACT_RESIDUAL = 1e-3
 
@@ -85,17 +86,18 @@ def identification_tolerances(threshold: float, n_samples: int, check_limits: bo
 
 
 def approximate_mask(residuals) -> np.ndarray:
-    """(|G|,) bool: the elements whose residual r (max over the identities, NaN where not verified) is
-    ``r > max(APPROXIMATE_RATIO * r_best, EXACT_RESIDUAL)``, r_best the smallest over the non-identity elements
-    (index 0 is the identity; NaN is never approximate)."""
+    """(|G|,) bool: the approximate elements. With the non-identity residuals r (max over the identities; index 0 is
+    the identity, NaN where not verified and never approximate) sorted, ``r_(1) <= ... <= r_(m)``, the first k with
+    ``r_(k+1) > APPROXIMATE_RATIO * r_(k)`` and ``r_(k+1) > EXACT_RESIDUAL`` splits them: ``r_(k+1), ..., r_(m)``
+    are approximate (none when there is no such gap)."""
     r = np.asarray(residuals, dtype=np.float64)
-    rest = r[1:][~np.isnan(r[1:])]
-    if rest.size < 2:
-        return np.zeros(len(r), dtype=bool)
-    level = max(APPROXIMATE_RATIO * float(rest.min()), EXACT_RESIDUAL)
-    with np.errstate(invalid="ignore"):
-        out = r > level
-    out[0] = False
+    out = np.zeros(len(r), dtype=bool)
+    idx = np.array([a for a in range(1, len(r)) if r[a] == r[a]], dtype=np.int64)
+    idx = idx[np.argsort(r[idx], kind="stable")]
+    v = r[idx]
+    gap = np.flatnonzero((v[1:] > APPROXIMATE_RATIO * v[:-1]) & (v[1:] > EXACT_RESIDUAL))
+    if gap.size:
+        out[idx[gap[0] + 1:]] = True
     return out
 
 
