@@ -48,6 +48,8 @@ BASIS_TESTS = ("tests/test_nn_dense_basis.py", "tests/test_nn_basis.py", "tests/
 ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.py", "tests/test_robots_bundled.py",
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
+FREE_TESTS = ("tests/test_robots_free_origins.py",) + ID_TESTS
+APPROX_TESTS = ("tests/test_robots_approximate.py", "tests/test_robots_reference.py") + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
@@ -169,6 +171,18 @@ MUTANTS: list[Mutant] = [
     Mutant("identify_no_limits_check", "morphsym/robots/matching.py",
            'fin_bad = fin & (np.maximum(np.abs(a - lo), np.abs(b - hi)) / np.where(fin, rng, 1.0) > tol["limits"])',
            "fin_bad = fin & False", ID_TESTS, "joint limits are not required to map onto joint limits"),
+    Mutant("identify_no_free_origins", "morphsym/robots/matching.py",
+           "        perm, signs, reason = _match(geo, R, q0_angles, check_limits, free_origins=True)",
+           "        pass", FREE_TESTS, "a hinge whose origin sits elsewhere on its axis line matches no joint"),
+    Mutant("approximate_no_floor", "morphsym/robots/verification.py",
+           "(v[1:] > APPROXIMATE_RATIO * v[:-1]) & (v[1:] > EXACT_RESIDUAL)",
+           "(v[1:] > APPROXIMATE_RATIO * v[:-1])", APPROX_TESTS,
+           "a gap that ends at precision level (Solo8's 2.4e-4 over 1.7e-15) makes elements approximate"),
+    Mutant("approximate_always_included", "morphsym/robots/identification.py", "    if include:\n        return sym",
+           "    if True:\n        return sym", APPROX_TESTS, "approximate elements join G without approximate=True"),
+    Mutant("approximate_subgroup_keeps_them", "morphsym/robots/identification.py",
+           "        if not bad[emb].any():", "        if True:", APPROX_TESTS,
+           "the exact subgroup is grown without checking that it avoids the approximate elements"),
     # ---------------------------------------------------------------- augmentation
     Mutant("augment_dense_stacking_cpu", "morphsym/observables/augmentation.py",
            "self.stacked = np.transpose(tab.mats, (2, 0, 1))", "self.stacked = np.transpose(tab.mats, (1, 0, 2))",

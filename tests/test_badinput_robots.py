@@ -388,7 +388,8 @@ def test_success_reports_tolerances(tmp_path, capsys, monkeypatch):
     assert len(line) == 1 and "threshold 0.3" in line[0] and "over 5 random states" in line[0]
     rc, out, _ = _cli(["identify", "bolt", "--samples", "5", "--json", "--ignore-limits"], capsys, tmp_path)
     tol = json.loads(out)["tolerances"]
-    assert tol == {"threshold": 0.2, "samples": 5, "check_limits": False, "match": dict(MATCH_TOL)}
+    assert tol == {"threshold": 0.2, "samples": 5, "check_limits": False, "match": dict(MATCH_TOL),
+                   "exactness": {"ratio": 1000.0, "floor": 1e-3}, "include_approximate": False}
 
 
 def test_no_symmetry_is_a_result(tmp_path, capsys, monkeypatch):

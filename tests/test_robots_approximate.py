@@ -101,12 +101,14 @@ def test_residual_pathway_prior_from_the_approximate_group(wheeled):
 def test_cli_text_and_json_list_approximate_elements(wheeled, capsys):
     assert main(["identify", str(wheeled)]) == 0
     text = capsys.readouterr().out
-    assert "group C2" in text and "approximate symmetries not in G (--approximate builds the group with them): g_t" in text
+    assert "group C2" in text
+    assert "approximate symmetries not in G (--approximate builds the group with them): g_t" in text
     assert main(["identify", str(wheeled), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["group"] == "C2" and [a["name"] for a in out["approximate"]] == ["g_t", "g_r"]
     a = out["approximate"][0]
-    assert set(a) == {"name", "in_group", "ratio", "relative_to", "residuals", "joint_perm", "joint_signs", "base_matrix"}
+    assert set(a) == {"name", "in_group", "ratio", "relative_to", "residuals", "joint_perm", "joint_signs",
+                      "base_matrix"}
     assert a["in_group"] is False and a["ratio"] > 1000 and a["base_matrix"][0][0] == -1.0
     assert out["tolerances"]["exactness"] == {"ratio": 1000.0, "floor": 1e-3}
     assert out["tolerances"]["include_approximate"] is False

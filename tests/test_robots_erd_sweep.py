@@ -25,8 +25,11 @@ URDFS = sorted(ERD.rglob("*.urdf"))
 #: moved romeo_laas_small to "unreadable" (base inertia not positive semi-definite); the reference-configuration
 #: search turned 11 "no symmetry" arms into 10 C2 and 1 K4; the tree-commuting joint matcher
 #: (coincident joints told apart by their subtrees) turned tiago_dual into C2 (checked by hand: all 101 joints on
-#: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3).
-SWEEP_COUNTS = {"C2": 43, "K4": 7, "no symmetry": 15, "unreadable": 4}
+#: their left/right name partner, head yaw and caster swivels -1, residual 1.9e-3); matching hinges by their axis
+#: lines (free origins) turned so101 (shoulder_lift 18 mm off the mid-plane along its axis; C2 at mid-range, every
+#: joint onto itself, residual 1.4e-2) and tiago_pro (each arm's second joint 74 mm apart from its mirror image
+#: along its axis; arms, grippers and wheels on their partners, residual 2.2e-3) into C2.
+SWEEP_COUNTS = {"C2": 45, "K4": 7, "no symmetry": 13, "unreadable": 4}
 
 #: groups expected of well-known models (relative path -> group name)
 EXPECTED = {
@@ -46,6 +49,9 @@ EXPECTED = {
     # both wheel suspensions start at one point of the mid-plane (same axis, 10 kg each), like the dog's scapulae;
     # each hand holds three identical coincident motor joints (paired order-preserving)
     "tiago_description/robots/tiago_dual.urdf": "C2",
+    # a hinge is its axis line: origins slid along the axis (shoulder_lift 18 mm off the plane; arm_*_2 74 mm)
+    "so_arm_description/urdf/so101.urdf": "C2",
+    "tiago_pro_description/robots/tiago_pro.urdf": "C2",
 }
 #: the files refused (relative path -> part of the one-line message); every other file must load
 REFUSED = {

@@ -154,3 +154,32 @@ def test_point_matches_come_first(tmp_path):
     perm, _, _ = match_joints(geo, S, q0_angles(robot, None))
     names = robot.joint_names
     assert all(names[perm[i]] == ("r_" if n.startswith("l_") else "l_") + n[2:] for i, n in enumerate(names))
+
+
+def _spider(n: int, slide: float, phase_deg: float):
+    """``n`` legs at ``phase_deg + 360 k / n`` deg (a yaw joint, then two pitch joints about the tangent), each leg
+    symmetric about its own vertical plane, the pitch joints' origins slid ``slide`` along their axes."""
+    from morphsym.robots.synthetic import _copy_chain, _rz
+
+    leg = [_Body("l0", "ROOT", "j0", "revolute", np.array([0.3, 0, 0]), np.array([0, 0, 1.0]), 0.2,
+                 np.array([0.33, 0, 0]), _inertia(1e-4, 3e-4, 3e-4), (-0.5, 0.5)),
+           _Body("l1", "l0", "j1", "revolute", np.array([0.38, slide, 0]), np.array([0, 1.0, 0]), 0.3,
+                 np.array([0.42, 0, -0.02]), _inertia(1e-4, 6e-4, 6e-4), (-1.0, 1.0)),
+           _Body("l2", "l1", "j2", "revolute", np.array([0.46, -slide, -0.05]), np.array([0, 1.0, 0]), 0.15,
+                 np.array([0.5, 0, -0.08]), _inertia(1e-4, 3e-4, 3e-4), (-1.0, 1.0))]
+    bodies = []
+    for k in range(n):
+        bodies += _copy_chain(leg, _rz(phase_deg + 360.0 * k / n), f"leg{k}_", "base")
+    root = _Body("base", None, None, mass=3.0, com=np.zeros(3), inertia=_inertia(0.05, 0.05, 0.09))
+    return root, bodies
+
+
+@pytest.mark.parametrize("n", [5, 7])
+def test_radial_robot_with_slid_hinge_origins_keeps_its_mirror_planes(tmp_path, n):
+    """Candidate mirror planes come from the joints' rings; with the pitch origins slid along their (tangential)
+    axes the origins' rings are no longer mirror-symmetric, their feet on the axis lines are: D_n, not C_n."""
+    root, bodies = _spider(n, 0.03, phase_deg=10.0)  # no leg on a base plane: the mirrors come from the rings
+    sym = identify(_write(tmp_path, f"spider{n}", bodies, root=root))
+    assert sym.group.name == f"D{n}" and len(sym.group) == 2 * n
+    root, bodies = _spider(n, 0.0, phase_deg=10.0)
+    assert identify(_write(tmp_path, f"spider{n}_plain", bodies, root=root)).group.name == f"D{n}"

@@ -31,9 +31,10 @@ they are reported in ``RobotSymmetry.kinetic_only`` and put into G only with ``i
 without gravity). Reference configurations: see :func:`reference_configurations`.
 
 Approximate elements: of the accepted group, the elements whose residuals stand off the others' by a gap of
-more than a factor 1000 (:func:`.verification.approximate_mask`) are kept out of G, which is then the largest subgroup found greedily (best
-elements first) without them; they are listed in ``RobotSymmetry.approximate`` with their residuals, and
-``RobotSymmetry.approximate_symmetry`` is the group with them. ``approximate=True`` returns that group instead.
+more than a factor 1000 (:func:`.verification.approximate_mask`) are kept out of G, which is then the largest
+subgroup found greedily (best elements first) without them; they are listed in ``RobotSymmetry.approximate``
+with their residuals, and ``RobotSymmetry.approximate_symmetry`` is the group with them. ``approximate=True``
+returns that group instead.
 """
 
 from __future__ import annotations
@@ -155,19 +156,30 @@ def _split_sorted(values: np.ndarray, members: np.ndarray, tol: float, relative:
     return np.split(m, cuts)
 
 
-def _rings(geo: Geometry, axis: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Joints off the axis grouped by (radius, height, mass): per group (members, angles, radii). A rotation about
-    the axis that maps the tree onto itself permutes each group, freely (off-axis points have full orbits)."""
+_Ring = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _rings(geo: Geometry, axis: int, points: np.ndarray | None = None) -> list[_Ring]:
+    """Joints off the axis grouped by (radius, height, mass) of their ``points`` (default the origins): per group
+    (members, angles, radii). A rotation about the axis that maps the tree onto itself permutes each group, freely
+    (off-axis points have full orbits)."""
+    pts = geo.pos if points is None else points
     i, j = _PLANE[axis]
-    rho = np.hypot(geo.pos[:, i], geo.pos[:, j])
+    rho = np.hypot(pts[:, i], pts[:, j])
     tol = MATCH_TOL["position"] * geo.scale / 2
     off = np.flatnonzero(rho > 2 * tol)
     out = []
     for g1 in _split_sorted(rho, off, tol) if off.size else []:
-        for g2 in _split_sorted(geo.pos[:, axis], g1, tol):
+        for g2 in _split_sorted(pts[:, axis], g1, tol):
             for g3 in _split_sorted(geo.mass / geo.mass_scale, g2, MATCH_TOL["mass"] / 2, relative=True):
-                out.append((g3, np.arctan2(geo.pos[g3, j], geo.pos[g3, i]) % (2 * np.pi), rho[g3]))
+                out.append((g3, np.arctan2(pts[g3, j], pts[g3, i]) % (2 * np.pi), rho[g3]))
     return out
+
+
+def _point_sets(geo: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """The joint origins, and the points the free-origin matching maps (:attr:`.matching.Geometry.anchor`: a
+    hinge's foot on its axis line): candidate rotations and mirrors come from either."""
+    return geo.pos, geo.anchor
 
 
 def _angles_invariant(rings, fn, tol: float) -> bool:
@@ -188,36 +200,42 @@ def _divisors(n: int) -> list[int]:
 
 
 def rotation_orders(geo: Geometry, axis: int) -> list[int]:
-    """The rotation orders m > 1 about a base axis that the joint origins allow: m divides the size of every ring
-    (:func:`_rings`) and the rotation by 360/m maps every ring's angles onto themselves."""
-    rings = _rings(geo, axis)
-    if not rings:
-        return []
-    g = 0
-    for members, _, _ in rings:
-        g = gcd(g, len(members))
-    tol = MATCH_TOL["position"] * geo.scale
-    return [m for m in _divisors(g) if 1 < m <= MAX_GROUP_ORDER // 2
-            and _angles_invariant(rings, lambda a, m=m: a + 2 * np.pi / m, tol)]
+    """The rotation orders m > 1 about a base axis that the joint origins (or the free-origin anchors, see
+    :func:`_point_sets`) allow: m divides the size of every ring (:func:`_rings`) and the rotation by 360/m maps
+    every ring's angles onto themselves."""
+    out: set[int] = set()
+    for pts in _point_sets(geo):
+        rings = _rings(geo, axis, pts)
+        if not rings:
+            continue
+        g = 0
+        for members, _, _ in rings:
+            g = gcd(g, len(members))
+        tol = MATCH_TOL["position"] * geo.scale
+        out |= {m for m in _divisors(g) if 1 < m <= MAX_GROUP_ORDER // 2
+                and _angles_invariant(rings, lambda a, m=m: a + 2 * np.pi / m, tol)}
+    return sorted(out)
 
 
 def mirror_angles(geo: Geometry, period: int = 1) -> list[float]:
-    """Angles psi of the vertical mirror planes (through z) that the joint origins allow: planes mapping the first
-    joint of the smallest ring (about z) onto a joint of that ring and every ring onto itself, one per class
-    modulo 180/period degrees (the mirrors of a coset of a rotation group C_period are equivalent)."""
-    rings = _rings(geo, 2)
-    if not rings:
-        return []
-    _, ang, _ = min(rings, key=lambda r: len(r[0]))
+    """Angles psi of the vertical mirror planes (through z) that the joint origins (or the free-origin anchors, see
+    :func:`_point_sets`) allow: planes mapping the first joint of the smallest ring (about z) onto a joint of that
+    ring and every ring onto itself, one per class modulo 180/period degrees (the mirrors of a coset of a rotation
+    group C_period are equivalent)."""
     step = np.pi / max(int(period), 1)
     tol = MATCH_TOL["position"] * geo.scale
     out: list[float] = []
-    for a in ang:
-        psi = ((ang[0] + a) / 2) % step
-        if any(min(abs(psi - x), step - abs(psi - x)) < 1e-9 for x in out):
+    for pts in _point_sets(geo):
+        rings = _rings(geo, 2, pts)
+        if not rings:
             continue
-        if _angles_invariant(rings, lambda t, psi=psi: 2 * psi - t, tol):
-            out.append(float(psi))
+        _, ang, _ = min(rings, key=lambda r: len(r[0]))
+        for a in ang:
+            psi = ((ang[0] + a) / 2) % step
+            if any(min(abs(psi - x), step - abs(psi - x)) < 1e-9 for x in out):
+                continue
+            if _angles_invariant(rings, lambda t, psi=psi: 2 * psi - t, tol):
+                out.append(float(psi))
     return out
 
 

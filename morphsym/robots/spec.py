@@ -66,7 +66,8 @@ def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict
 
 def _approximate_entry(a: dict) -> dict:
     """One ``approximate`` JSON entry: plain floats and lists (NaN residuals of unverified elements as null)."""
-    return {"name": a["name"], "in_group": bool(a["in_group"]), "ratio": float(a["ratio"]), "relative_to": a["relative_to"],
+    return {"name": a["name"], "in_group": bool(a["in_group"]), "ratio": float(a["ratio"]),
+            "relative_to": a["relative_to"],
             "residuals": {k: float(v) if v == v else None for k, v in a["residuals"].items()},
             "joint_perm": [int(x) for x in a["joint_perm"]], "joint_signs": [int(x) for x in a["joint_signs"]],
             "base_matrix": [[float(x) for x in row] for row in a["base_matrix"]]}
