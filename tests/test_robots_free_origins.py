@@ -183,3 +183,16 @@ def test_radial_robot_with_slid_hinge_origins_keeps_its_mirror_planes(tmp_path, 
     assert sym.group.name == f"D{n}" and len(sym.group) == 2 * n
     root, bodies = _spider(n, 0.0, phase_deg=10.0)
     assert identify(_write(tmp_path, f"spider{n}_plain", bodies, root=root)).group.name == f"D{n}"
+
+
+def test_symmetrize_moves_a_slid_hinge_onto_its_orbit_average(tmp_path):
+    """symmetrize averages the matched origins (points of one axis line average to a point on it): the head pitch
+    lands on the mid-plane and the symmetrized model verifies exactly."""
+    from morphsym.robots import symmetrize
+
+    robot = load_robot(syn.write(syn.biped(head_offset=0.04), tmp_path / "b.urdf"))
+    sym = identify(robot)
+    exact = symmetrize(robot, sym)
+    k = robot.joint_names.index("head_pitch_joint")
+    assert abs(reference_geometry(exact, sym.q0).pos[k, 1]) < 1e-12
+    assert max(max(v) for v in verify(exact, sym, n=8).residuals.values()) < 1e-12

@@ -225,17 +225,23 @@ def mirror_angles(geo: Geometry, period: int = 1) -> list[float]:
     step = np.pi / max(int(period), 1)
     tol = MATCH_TOL["position"] * geo.scale
     out: list[float] = []
-    for pts in _point_sets(geo):
+    for k, pts in enumerate(_point_sets(geo)):
         rings = _rings(geo, 2, pts)
         if not rings:
             continue
         _, ang, _ = min(rings, key=lambda r: len(r[0]))
+        # the anchors' planes add only planes the origins' (and the base planes, psi = 0 and 90 deg) do not
+        # already give within the matching tolerance: a plane a hair off another matches the same tree, and the
+        # two would close into a rotation by twice that hair (a group of thousands of elements)
+        near = 1e-9 if k == 0 else tol / max(max(float(r.max()) for _, _, r in rings), tol)
+        known = out + ([0.0, np.pi / 2 % step] if k else [])
         for a in ang:
             psi = ((ang[0] + a) / 2) % step
-            if any(min(abs(psi - x), step - abs(psi - x)) < 1e-9 for x in out):
+            if any(min(abs(psi - x), step - abs(psi - x)) < near for x in known):
                 continue
             if _angles_invariant(rings, lambda t, psi=psi: 2 * psi - t, tol):
                 out.append(float(psi))
+                known.append(float(psi))
     return out
 
 
