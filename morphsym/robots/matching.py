@@ -220,9 +220,20 @@ def match_joints(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limi
     reason = _base_reason(geo, R)
     if reason:
         return None, None, reason
-    perm, signs, reason = _match(geo, R, q0_angles, check_limits, free_origins=False)
-    if perm is None:
-        perm, signs, reason = _match(geo, R, q0_angles, check_limits, free_origins=True)
+    tol, L = MATCH_TOL, geo.scale
+    rows, cols = _kd_pairs(geo, geo.tree, geo.pos @ R.T, tol["position"] * L)
+    ratios = _pair_ratios(geo, R, rows, cols)
+    perm, signs, reason = _assign(geo, R, rows, cols, ratios, ratios[0], q0_angles, check_limits, False)
+    if perm is None:  # free origins: the pairs whose anchors match, besides those whose origins do
+        r2, c2 = _kd_pairs(geo, geo.anchor_tree, geo.anchor @ R.T, max(2 * tol["position"], tol["com"]) * L,
+                           known=len(rows))
+        new = ~np.isin(r2 * len(geo.mass) + c2, rows * len(geo.mass) + cols)
+        r2, c2 = r2[new], c2[new]
+        ratios2 = _pair_ratios(geo, R, r2, c2, free_origins=True)
+        cost2 = _position_ratio(geo, R, r2, c2, True)[1]
+        perm, signs, reason = _assign(geo, R, np.concatenate([rows, r2]), np.concatenate([cols, c2]),
+                                      np.concatenate([ratios, ratios2], axis=1),
+                                      np.concatenate([ratios[0], cost2]), q0_angles, check_limits, True)
     return perm, signs, reason
 
 
@@ -238,39 +249,31 @@ def _base_reason(geo: Geometry, R: np.ndarray) -> str:
     return ""
 
 
-def _candidate_pairs(geo: Geometry, R: np.ndarray, free_origins: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols): the pairs (joint rows[p] the image of joint cols[p]) whose origins lie within the position
-    tolerance, from the k-d tree; with ``free_origins`` also those whose :attr:`Geometry.anchor` points do,
-    within ``max(2 position, com)``."""
-    tol, L, n = MATCH_TOL, geo.scale, len(geo.mass)
-    lookups = [(geo.tree, geo.pos @ R.T, tol["position"] * L)]
-    if free_origins:
-        lookups.append((geo.anchor_tree, geo.anchor @ R.T, max(2 * tol["position"], tol["com"]) * L))
-    pairs = sum(int(np.sum(tree.query_ball_point(x, r=r, return_length=True))) for tree, x, r in lookups)
+def _kd_pairs(geo: Geometry, tree, moved: np.ndarray, radius: float, known: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols): the pairs (joint rows[p] the image of joint cols[p]) whose points ``moved[cols]`` lie within
+    ``radius`` of the tree's points ``rows``; refused when, with ``known`` pairs already found, they exceed
+    :data:`MAX_CANDIDATE_PAIRS`."""
+    n = len(geo.mass)
+    pairs = known + int(np.sum(tree.query_ball_point(moved, r=radius, return_length=True)))
     if pairs > MAX_CANDIDATE_PAIRS:
         raise CandidateLimitError(f"{pairs:,} candidate joint pairs for {n} joints (over the {MAX_CANDIDATE_PAIRS:,} "
                                   "limit): the joints nearly all sit at one point, which no real robot does")
-    rows, cols = [], []
-    for tree, x, r in lookups:
-        hits = tree.query_ball_point(x, r=r)  # per source k: targets i
-        cols.append(np.repeat(np.arange(n), [len(h) for h in hits]))
-        rows.append(np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols[-1])))
-    if len(lookups) == 1:
-        return rows[0], cols[0]
-    key = np.unique(np.concatenate(rows) * n + np.concatenate(cols))
-    return key // n, key % n
+    hits = tree.query_ball_point(moved, r=radius)  # per source k: targets i
+    cols = np.repeat(np.arange(n), [len(h) for h in hits])
+    rows = np.fromiter((i for h in hits for i in h), dtype=np.int64, count=len(cols))
+    return rows, cols
 
 
-def _match(geo: Geometry, R: np.ndarray, q0_angles: np.ndarray, check_limits: bool, free_origins: bool):
-    """:func:`match_joints` without the base test, with origins at points or free (see there)."""
+def _assign(geo: Geometry, R: np.ndarray, rows, cols, ratios, position_cost, q0_angles, check_limits: bool,
+            free_origins: bool):
+    """:func:`match_joints` on the candidate pairs (rows, cols) with their ratios (:func:`_pair_ratios`), ranked
+    with ``position_cost`` in place of the position ratio."""
     from .tree_match import tree_matching
 
     n = len(geo.mass)
-    rows, cols = _candidate_pairs(geo, R, free_origins)
-    ratios = _pair_ratios(geo, R, rows, cols, free_origins)
     same_type = (geo.prismatic[rows] == geo.prismatic[cols]) & (geo.continuous[rows] == geo.continuous[cols])
     ok = same_type & np.all(ratios[:4] <= 1, axis=0)
-    ratios[0] = _position_ratio(geo, R, rows, cols, free_origins)[1]  # rank by the position cost
+    ratios = np.concatenate([position_cost[None], ratios[1:]])
     rows, cols, cost = rows[ok], cols[ok], ratios[:, ok].sum(axis=0)
     covered = np.zeros(n, bool)
     covered[rows] = True
