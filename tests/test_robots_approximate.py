@@ -140,3 +140,19 @@ def test_dm_control_quadruped_rotations_are_approximate():
     assert sym.group.name == "K4" and sym.approximate_symmetry.group.name == "D4"
     assert {a["name"] for a in sym.approximate} == {"g_r90", "g_r270", "g_m45", "g_m135"}
     assert all(1e-3 < max(a["residuals"].values()) < 1e-2 for a in sym.approximate)
+
+
+def test_exact_group_never_holds_an_approximate_product(tmp_path):
+    """Sampled residuals are only nearly subadditive: where the product of two exact elements is the approximate
+    one, the exact group keeps one of the factors and not both."""
+    from dataclasses import replace
+
+    from morphsym.robots.identification import _set_approximate
+
+    sym = identify(syn.write(syn.quadruped(), tmp_path / "q.urdf"))
+    assert sym.group.names == ["e", "g_s", "g_t", "g_r"]
+    fake = {"centroidal_momentum": [0.0, 1e-6, 2e-6, 1e-2], "mass_matrix": [0.0, 1e-6, 2e-6, 1e-2]}
+    out = _set_approximate(replace(sym, residuals=fake), include=False)
+    assert out.group.names == ["e", "g_s"]  # the best element first; g_t would bring g_r = g_s g_t
+    assert [a["name"] for a in out.approximate] == ["g_r"]
+    assert out.approximate_symmetry.group.name == "K4"
