@@ -326,3 +326,75 @@ def test_orbit_viewer_warns_on_a_public_host(hand_made_solo):
         assert _status(v.port, f"127.0.0.1:{v.port}") == 200
     finally:
         v.stop()
+
+
+# ------------------------------------------------------------------ no markup from the model reaches the page
+_HOSTILE = '<iframe srcdoc="<script>parent.pwned=1</script>"></iframe>**x**[l](javascript:alert(1))'
+
+
+def _viser_strings(port: int, want: str, timeout: float = 30.0) -> list[str]:
+    """Every string of the websocket messages the page's client receives (until one holds ``want``)."""
+    import time
+
+    import msgspec
+    import zstandard
+    from websockets.sync.client import connect
+
+    def strings(obj):
+        if isinstance(obj, str):
+            yield obj
+        elif isinstance(obj, dict):
+            for k, v in obj.items():
+                yield from strings(k)
+                yield from strings(v)
+        elif isinstance(obj, (list, tuple)):
+            for v in obj:
+                yield from strings(v)
+
+    found: list[str] = []
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
+                 origin=f"http://127.0.0.1:{port}", max_size=2**28, open_timeout=timeout) as ws:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not any(want in s for s in found):
+            frame = ws.recv(timeout=max(0.1, deadline - time.monotonic()))
+            n_inner, n_comp = int.from_bytes(frame[:8], "little"), int.from_bytes(frame[8:16], "little")
+            inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + n_comp], max_output_size=n_inner)
+            found += list(strings(msgspec.msgpack.decode(inner)))
+    return found
+
+
+def test_model_names_reach_the_page_as_text_never_markup(tmp_path):
+    """A URDF whose <robot name> is an iframe with a script: the page and the websocket messages hold its
+    escaped text in the markdown panel and no tag of it (viser renders raw HTML inside markdown)."""
+    import urllib.request
+    from xml.sax.saxutils import quoteattr
+
+    from morphsym.robots.library import resolve
+    from morphsym.viz.viewer import markdown_text
+
+    text = resolve("trifinger")[1].read_text()
+    head, rest = text.split("<robot", 1)
+    rest = rest.split(">", 1)[1]
+    urdf = tmp_path / "trifinger.urdf"
+    urdf.write_text(f"{head}<robot name={quoteattr(_HOSTILE)}>{rest}")
+    robot = load_robot(str(urdf))
+    assert robot.symmetry.robot_name == _HOSTILE
+    v = OrbitViewer(robot, port=0)
+    try:
+        page = urllib.request.urlopen(f"http://127.0.0.1:{v.port}/").read().decode("utf-8", "replace")
+        assert "pwned" not in page and "<iframe" not in page
+        escaped = markdown_text(_HOSTILE)
+        strings = _viser_strings(v.port, "Sliders move the identity copy")  # the markdown panel
+        assert not [s for s in strings if "<iframe" in s or "<script" in s or "](javascript" in s]
+        assert [s for s in strings if escaped in s], "the robot name never reached the page"
+    finally:
+        v.stop()
+
+
+def test_markdown_text_leaves_no_markup():
+    from morphsym.viz.viewer import markdown_text
+
+    out = markdown_text(_HOSTILE + "<!-- c -->&lt;\n# h `c` $x$")
+    assert "<" not in out and ">" not in out and "\n" not in out
+    assert "&amp;lt;" in out  # the input's own entity stays text, never decoded into a "<"
+    assert "\\*\\*x\\*\\*" in out and "\\[l\\]\\(javascript" in out and "\\$x\\$" in out

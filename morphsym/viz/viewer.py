@@ -9,6 +9,11 @@ Serving: every HTTP and WebSocket request is checked by :class:`RequestGuard` be
 name, or an extra ``allowed_hosts`` name) and a browser's ``Origin`` must be the page's own
 (``http://<Host>``); anything else gets ``403`` (cross-site WebSocket hijacking, DNS rebinding). A
 non-loopback ``host`` (e.g. ``0.0.0.0``) serves the page to the network and emits :class:`PublicHostWarning`.
+
+Text from the model (robot, group, joint and element names) is never markup: viser renders raw HTML inside
+markdown, so every such string in the markdown panel goes through :func:`markdown_text` (``<``, ``>``, ``&``,
+quotes as entities, markdown punctuation backslash-escaped); labels, sliders and checkboxes are plain-text
+components.
 """
 
 from __future__ import annotations
@@ -28,7 +33,26 @@ from .orbit import base_slices, orbit_configurations, symmetry_elements_geometry
 from .palette import ANGULAR_MOMENTUM_COLOUR, LINEAR_MOMENTUM_COLOUR, element_colour, rgb255
 
 __all__ = ["OrbitViewer", "angles_to_q", "RequestGuard", "PublicHostWarning", "ViewerSecurityError",
-           "is_loopback_host"]
+           "is_loopback_host", "markdown_text"]
+
+_HTML_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;"}
+_MARKDOWN_PUNCTUATION = set("\\`*_{}[]()#+-.!|~$:")
+
+
+def markdown_text(text) -> str:
+    """``text`` as literal text inside markdown: HTML characters as entities (no tag, comment or entity of the
+    input survives), markdown punctuation backslash-escaped (no emphasis, link or code), line breaks as spaces."""
+    out = []
+    for ch in str(text):
+        if ch in _HTML_ENTITIES:
+            out.append(_HTML_ENTITIES[ch])
+        elif ch in _MARKDOWN_PUNCTUATION:
+            out.append("\\" + ch)
+        elif ch in "\r\n\t" or not ch.isprintable():
+            out.append(" ")
+        else:
+            out.append(ch)
+    return "".join(out)
 
 
 class PublicHostWarning(UserWarning):
@@ -267,7 +291,8 @@ class OrbitViewer:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
-        gui.add_markdown(f"**{self.symmetry.robot_name}** — G = {self.symmetry.group.name} "
+        gui.add_markdown(f"**{markdown_text(self.symmetry.robot_name)}** — G = "
+                         f"{markdown_text(self.symmetry.group.name)} "
                          f"(|G| = {len(self.symmetry.group)}). Sliders move the identity copy; copy g shows g.q.")
         lower, upper = self.model.lowerPositionLimit, self.model.upperPositionLimit
         self.sliders = []
