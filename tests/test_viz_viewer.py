@@ -370,7 +370,6 @@ def test_model_names_reach_the_page_as_text_never_markup(tmp_path):
     from xml.sax.saxutils import quoteattr
 
     from morphsym.robots.library import resolve
-    from morphsym.viz.viewer import markdown_text
 
     text = resolve("trifinger")[1].read_text()
     head, rest = text.split("<robot", 1)
@@ -383,9 +382,11 @@ def test_model_names_reach_the_page_as_text_never_markup(tmp_path):
     try:
         page = urllib.request.urlopen(f"http://127.0.0.1:{v.port}/").read().decode("utf-8", "replace")
         assert "pwned" not in page and "<iframe" not in page
-        escaped = markdown_text(_HOSTILE)
         strings = _viser_strings(v.port, "Sliders move the identity copy")  # the markdown panel
         assert not [s for s in strings if "<iframe" in s or "<script" in s or "](javascript" in s]
+        from morphsym.viz.viewer import markdown_text
+
+        escaped = markdown_text(_HOSTILE)
         assert [s for s in strings if escaped in s], "the robot name never reached the page"
     finally:
         v.stop()
