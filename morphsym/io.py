@@ -1,7 +1,12 @@
 """Safe, atomic file output: JSON, CSV, NPZ and text written to a temporary file then renamed.
 
 Only safe formats are read or written (no pickle): ``np.load(..., allow_pickle=False)``, JSON, CSV,
-YAML through ``yaml.safe_load``.
+YAML through ``yaml.safe_load``. Every JSON and YAML text morphsym parses goes through :func:`parse_json` /
+:func:`parse_yaml` (or :func:`check_nesting` before a loader of its own), which refuse nesting deeper than
+:data:`MAX_NESTING` levels (:class:`NestingError`) before the recursive parsers see it.
+
+:func:`folder_lock` serialises the processes that write into one results folder (``fcntl.flock`` on a lock
+file in it); :func:`claim_folder` marks a folder as in use by a live process (the claim vanishes with it).
 
 Writes only ever create a new file or replace a regular file: a target that is a symlink, a device node,
 a FIFO, a socket or a directory is refused (:class:`WriteTargetError`) before anything is written. A
@@ -12,13 +17,15 @@ failure of the operating system (permissions, read-only or full file system) is 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import os
+import re
 import stat
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +33,9 @@ import numpy as np
 __all__ = ["FileInputError", "FigureSizeError", "WriteTargetError", "FileWriteError", "NonFiniteDataError",
            "read_regular_file",
            "read_regular_text", "atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "save_npz",
-           "load_npz", "save_figure", "current_umask", "check_write_targets"]
+           "load_npz", "save_figure", "current_umask", "check_write_targets", "NestingError", "MAX_NESTING",
+           "check_nesting", "parse_json", "parse_yaml", "read_json", "folder_lock", "FolderClaim", "claim_folder",
+           "live_claims"]
 
 
 class FileInputError(ValueError):
@@ -56,6 +65,90 @@ class FileWriteError(OSError):
 
 class NonFiniteDataError(ValueError):
     """A data file holds NaN or inf where finite numbers are required (the message names file and array)."""
+
+
+class NestingError(ValueError):
+    """A JSON or YAML text whose lists / mappings nest deeper than the bound (the message names the input)."""
+
+
+#: deepest nesting of lists and mappings read from a JSON or YAML text (morphsym's own files nest under 10
+#: levels; Python's recursive parsers and everything that walks the result fail near 1000)
+MAX_NESTING = 100
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+
+
+def _bracket_depth(text: str) -> int:
+    """The deepest nesting of ``[ {`` against ``] }`` in ``text`` (vectorised; an upper bound for YAML)."""
+    b = np.frombuffer(text.encode("utf-8", errors="replace"), dtype=np.uint8)
+    if b.size == 0:
+        return 0
+    step = ((b == 91) | (b == 123)).astype(np.int64) - ((b == 93) | (b == 125))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def _yaml_depth(text: str, limit: int) -> int:
+    """The nesting depth of a YAML text from its parse events (the event parser keeps a stack, no recursion);
+    stops counting past ``limit``. A text that does not parse returns 0 (the loader reports it)."""
+    import yaml
+
+    depth = deepest = 0
+    try:
+        for ev in yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+            if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                deepest = max(deepest, depth)
+                if deepest > limit:
+                    break
+            elif isinstance(ev, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+    except yaml.YAMLError:
+        return deepest
+    return deepest
+
+
+def check_nesting(text: str, kind: str = "json", what: str = "input", max_depth: int = MAX_NESTING) -> None:
+    """Raise :class:`NestingError` when the JSON (``kind="json"``) or YAML text nests lists and mappings more
+    than ``max_depth`` levels. JSON: bracket depth outside strings; YAML: a bound from brackets and
+    indentation, then (only when that bound is over) the exact depth from the parse events."""
+    if kind == "json":
+        deepest = _bracket_depth(_JSON_STRING.sub('""', text))
+    else:
+        indent = max((len(ln) - len(ln.lstrip(" -")) for ln in text.splitlines()), default=0)
+        deepest = _bracket_depth(text) + indent + 1
+        if deepest > max_depth:
+            deepest = _yaml_depth(text, max_depth)
+    if deepest > max_depth:
+        raise NestingError(f"{what} nests lists or mappings more than {max_depth} levels deep (the limit of "
+                           "morphsym's inputs; a malformed or hostile file?)")
+
+
+def parse_json(text: str | bytes, what: str = "JSON input", max_depth: int = MAX_NESTING, **kwargs):
+    """``json.loads(text, **kwargs)`` after :func:`check_nesting` (a RecursionError becomes NestingError too)."""
+    if isinstance(text, (bytes, bytearray)):
+        text = bytes(text).decode("utf-8")
+    check_nesting(text, "json", what, max_depth)
+    try:
+        return json.loads(text, **kwargs)
+    except RecursionError:
+        raise NestingError(f"{what} nests too deeply to be read") from None
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file", max_bytes: int | None = None, **kwargs):
+    """The JSON value of the regular file ``path`` (:func:`read_regular_text`, then :func:`parse_json`)."""
+    text = read_regular_text(path, max_bytes=MAX_INPUT_BYTES if max_bytes is None else max_bytes, what=what)
+    return parse_json(text, what=f"{what} {path}", **kwargs)
+
+
+def parse_yaml(text: str, what: str = "YAML input", max_depth: int = MAX_NESTING):
+    """``yaml.safe_load(text)`` after :func:`check_nesting` (a RecursionError becomes NestingError too)."""
+    import yaml
+
+    check_nesting(text, "yaml", what, max_depth)
+    try:
+        return yaml.safe_load(text)
+    except RecursionError:
+        raise NestingError(f"{what} nests too deeply to be read") from None
 
 
 #: Default size bound of a model or spec file read by morphsym (a 200-leg URDF is about 1 MiB).
@@ -325,3 +418,121 @@ def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **savefig_kwargs)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- folders shared by processes
+#: the lock file :func:`folder_lock` creates in a folder
+LOCK_NAME = ".morphsym.lock"
+_CLAIM_GLOB = ".claim-*.json"
+_HELD: dict[str, list] = {}  # realpath -> [fd, depth]: the locks this process holds (flock is per open file)
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
+    """Hold the exclusive lock of ``folder`` (created if missing): ``fcntl.flock`` on ``folder/.morphsym.lock``,
+    blocking until every other process has released it. Re-entrant within a process. Where ``fcntl`` is
+    missing (Windows) the block runs unlocked."""
+    folder = Path(folder)
+    _ensure_folder(folder / LOCK_NAME)
+    key = os.path.realpath(folder)
+    held = _HELD.get(key)
+    if held is not None:
+        held[1] += 1
+        try:
+            yield folder
+        finally:
+            held[1] -= 1
+        return
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield folder
+        return
+    path = folder / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o666 & ~current_umask())
+    except OSError as exc:
+        raise FileWriteError(path, exc) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        _HELD[key] = [fd, 1]
+        yield folder
+    finally:
+        _HELD.pop(key, None)
+        os.close(fd)  # closing the descriptor releases the lock
+
+
+class FolderClaim:
+    """A live process's claim on a folder: ``folder/.claim-<pid>-<token>.json`` holding ``record``, flocked by
+    this process for as long as the claim lives, so that :func:`live_claims` in another process sees it while
+    this process runs and drops it once the process is gone (however it ended). Create and read claims only
+    inside :func:`folder_lock` of the folder."""
+
+    def __init__(self, folder: str | os.PathLike, record: Mapping):
+        import fcntl
+        import secrets
+
+        self.path = Path(folder) / f".claim-{os.getpid()}-{secrets.token_hex(6)}.json"
+        try:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        except OSError as exc:
+            raise FileWriteError(self.path, exc) from None
+        fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(self.fd, (json.dumps(dict(record), default=_jsonable) + "\n").encode("utf-8"))
+
+    def release(self) -> None:
+        if self.fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)
+            os.close(self.fd)
+            self.fd = None
+
+    def __enter__(self) -> FolderClaim:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def claim_folder(folder: str | os.PathLike, record: Mapping) -> FolderClaim | None:
+    """A :class:`FolderClaim` on ``folder`` (None where ``fcntl`` is missing: claims need flock)."""
+    try:
+        import fcntl  # noqa: F401
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    return FolderClaim(folder, record)
+
+
+def live_claims(folder: str | os.PathLike, exclude: FolderClaim | None = None) -> list[dict]:
+    """The records of the claims on ``folder`` whose processes are alive (stale claim files are removed)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return []
+    out = []
+    for p in sorted(Path(folder).glob(_CLAIM_GLOB)):
+        if exclude is not None and p == exclude.path:
+            continue
+        try:
+            fd = os.open(p, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+        except OSError:
+            continue
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except BlockingIOError:  # its process holds it: alive
+                with os.fdopen(os.dup(fd), "rb") as fh:
+                    data = fh.read(MAX_INPUT_BYTES)
+                try:
+                    record = parse_json(data.decode("utf-8", "replace"), what=f"claim file {p}")
+                except ValueError:
+                    record = {}
+                out.append(record if isinstance(record, dict) else {})
+                continue
+            with contextlib.suppress(OSError):  # nobody holds it: its process is gone
+                os.unlink(p)
+        finally:
+            os.close(fd)
+    return out

@@ -26,10 +26,10 @@ def pytest_ignore_collect(collection_path: Path, config):
 @pytest.fixture(scope="session")
 def hand_made_solo():
     """Solo12 with its K4 symmetry written by hand (sagittal g_s: y -> -y, transversal g_t: x -> -x)."""
-    from morphsym.groups import from_generators
-    from morphsym.reps import Rep, signed_perm
     import pinocchio as pin
 
+    from morphsym.groups import from_generators
+    from morphsym.reps import Rep, signed_perm
     from morphsym.robots.library import resolve
     from morphsym.robots.symmetry import RobotSymmetry
 

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import time
 
+from ..io import parse_json
 from ..workers import adaptive_threads, available_cpus, openmp_wait_policy
 
 __all__ = ["MODELS", "POLICIES", "run_contention_benchmark", "add_arguments", "run", "main", "busy_loops"]
@@ -84,7 +85,7 @@ def _serve(argv: list[str]) -> int:
     """Worker loop: one JSON command per stdin line ({"model", "threads", "seconds"}), one JSON reply per line."""
     import torch
 
-    cfg = json.loads(argv[0])
+    cfg = parse_json(argv[0])
     built, x, y = _build(cfg["models"], cfg["hidden"], cfg["batch"], cfg["seed"])
 
     def step(name):
@@ -102,7 +103,7 @@ def _serve(argv: list[str]) -> int:
     print(json.dumps({"ready": True, "policy": openmp_wait_policy(), "pid": os.getpid()}), flush=True)
     last = None
     for line in sys.stdin:
-        cmd = json.loads(line)
+        cmd = parse_json(line)
         # "auto": what a training loop gets from morphsym.workers.adaptive_threads() before its epoch
         n = adaptive_threads(cpus) if cmd["threads"] == "auto" else int(cmd["threads"])
         torch.set_num_threads(n)
@@ -130,7 +131,7 @@ class _Worker:
         line = self.proc.stdout.readline()
         if not line:
             raise RuntimeError(f"contention worker exited with code {self.proc.wait()}")
-        return json.loads(line)
+        return parse_json(line)
 
     def time(self, model: str, threads, seconds: float) -> tuple[float, int]:
         """(seconds per step, threads used) of one timed block."""

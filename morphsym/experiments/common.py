@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import read_regular_text, write_csv, write_json
+from ..io import read_json, write_csv, write_json
 from ..observables.equivariance import RandomGroupAugment, act, equivariance_error, orbit
 from ..observables.standardize import EquivariantStandardizer, coordinate_blocks
 from ..workers import adaptive_threads
@@ -410,7 +410,7 @@ def read_run_jsons(folder: str | Path, pattern: str = "*.json") -> list[dict]:
     rows = []
     for p in sorted(folder.glob(pattern)):
         try:
-            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
+            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
         except json.JSONDecodeError as exc:
             raise ValueError(f"malformed run file {p}: {exc}") from None
         if isinstance(obj, dict) and "result" in obj:

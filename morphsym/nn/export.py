@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from ..groups import FiniteGroup
-from ..io import atomic_write_bytes, read_regular_file
+from ..io import atomic_write_bytes, parse_json, read_regular_file
 from ..reps import Rep
 from .conv import EquivariantConv1d
 from .isotypic import IsotypicEMLP, IsotypicLinear
@@ -255,7 +255,7 @@ def load_model(path, map_location="cpu") -> nn.Module:
     if payload.get("version") != VERSION:
         raise ModelFileError(f"{path}: unsupported model file version {payload.get('version')!r} (expected {VERSION})")
     try:
-        spec = json.loads(payload.get("spec"))
+        spec = parse_json(payload.get("spec"), what="the model spec")
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f"{path}: the model spec is not valid JSON ({exc})") from None
     state = payload.get("state_dict")

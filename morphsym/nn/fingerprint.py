@@ -24,6 +24,7 @@ import warnings
 import numpy as np
 import torch
 
+from ..io import parse_json
 from ..reps import Rep
 
 __all__ = ["FORMAT", "StateDictMismatchError", "StateDictValueError", "FingerprintWarning",
@@ -76,7 +77,7 @@ def _decode(state) -> dict | None:
     if isinstance(state, torch.Tensor) and state.dtype == torch.uint8 and state.dim() == 1 \
             and state.numel() <= _MAX_BYTES:
         try:
-            state = json.loads(bytes(state.cpu().tolist()).decode("utf-8"))
+            state = parse_json(bytes(state.cpu().tolist()).decode("utf-8"), what="a layer fingerprint")
         except (UnicodeDecodeError, ValueError):
             return None
     return state if isinstance(state, dict) and state.get("format") == FORMAT else None

@@ -10,7 +10,6 @@ gait is exactly symmetric).
 from __future__ import annotations
 
 import io
-import json
 import time
 import warnings
 from pathlib import Path
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import atomic_write_bytes, read_regular_text, save_figure, write_csv, write_json
+from ..io import atomic_write_bytes, read_json, save_figure, write_csv, write_json
 from ..stats import sample_sd
 from .layout import LayoutError
 from .train import METHODS, Budget, budget_dict, evaluate_policy, train_run
@@ -33,7 +32,7 @@ def _load_done(path: Path, budget: dict) -> dict | None:
     if not path.is_file():
         return None
     try:
-        rec = json.loads(read_regular_text(path, what="run record"))
+        rec = read_json(path, what="run record")
     except (ValueError, OSError):
         return None
     return rec if rec.get("budget") == budget and "row" in rec else None

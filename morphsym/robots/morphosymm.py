@@ -198,12 +198,14 @@ def read_reference_config(path) -> dict:
 def _load_yaml_mapping(path: Path, what: str = "MorphoSymm robot config") -> dict:
     import yaml
 
-    from ..io import read_regular_text
+    from ..io import NestingError, parse_yaml, read_regular_text
 
     try:
-        data = yaml.safe_load(read_regular_text(path, what=what))
+        data = parse_yaml(read_regular_text(path, what=what), what=str(path))
     except yaml.YAMLError as exc:
         raise MorphoSymmConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    except NestingError as exc:
+        raise MorphoSymmConfigError(str(exc)) from None
     if not isinstance(data, dict):
         raise MorphoSymmConfigError(f"{path}: a robot config must be a YAML mapping, got {type(data).__name__}")
     return data

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import MAX_NESTING
+
 __all__ = ["MAX_SPEC_BYTES", "MAX_SPEC_NODES", "read_spec_mapping", "FieldReader"]
 
 #: largest spec file read (a 200-leg robot's spec is a few MB)
@@ -25,14 +27,16 @@ MAX_SPEC_NODES = 4_000_000
 def read_spec_mapping(path: Path, error) -> dict:
     """The top-level mapping of the spec file ``path`` (JSON for ``.json``, else YAML); ``error`` is the exception
     class raised (with a one-line message naming the file) for anything malformed."""
-    from ..io import read_regular_text
+    from ..io import NestingError, check_nesting, read_regular_text
 
     text = read_regular_text(path, max_bytes=MAX_SPEC_BYTES, what="symmetry spec")
     is_json = path.suffix.lower() == ".json"
     try:
+        check_nesting(text, "json" if is_json else "yaml", str(path))
         data = _load_json(text, path, error) if is_json else _load_yaml(text, path, error)
-    except RecursionError:
-        raise error(f"{path}: nested too deeply to be a symmetry spec") from None
+    except (RecursionError, NestingError):
+        raise error(f"{path}: nested too deeply to be a symmetry spec (more than {MAX_NESTING} levels of lists "
+                    "or mappings)") from None
     if not isinstance(data, dict):
         raise error(f"{path}: a symmetry spec must be a mapping with keys robot, joints, elements, ..., got "
                     f"{describe(data)}")
@@ -40,11 +44,13 @@ def read_spec_mapping(path: Path, error) -> dict:
 
 
 def _load_json(text: str, path: Path, error):
+    from ..io import parse_json
+
     def no_constants(name):  # NaN, Infinity: refused where they are read
         raise error(f"{path}: non-finite number {name} in a JSON spec")
 
     try:
-        data = json.loads(text, parse_constant=no_constants)
+        data = parse_json(text, what=str(path), parse_constant=no_constants)
     except json.JSONDecodeError as exc:
         raise error(f"{path}: not valid JSON: {exc}") from None
     count = [0]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass
@@ -94,9 +93,9 @@ def resolve_configuration(robot, config: str = "random", seed: int = 0) -> tuple
 
             raw = load_npz(path)
         else:
-            from ..io import read_regular_text
+            from ..io import read_json
 
-            raw = json.loads(read_regular_text(path, what="configuration file"))
+            raw = read_json(path, what="configuration file")
     except (OSError, ValueError) as exc:
         raise ConfigError(f"cannot read configuration file {path}: {exc}") from None
     if not isinstance(raw, dict) or "q" not in raw:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ...groups import FiniteGroup
-from ...io import load_npz, save_npz
+from ...io import load_npz, parse_json, save_npz
 from ...reps import Rep, direct_sum
 from ...robots.symmetry import RobotSymmetry
 from .robot import MomentumRobot, load_momentum_robot
@@ -246,7 +246,7 @@ def read_dataset(path: str | Path, spec: DatasetSpec) -> ComDataset:
 
     try:
         z = load_npz(path, finite=True, what="dataset cache")
-        meta = json.loads(str(z["meta"]))
+        meta = parse_json(str(z["meta"]), what="the data set's metadata")
         G = FiniteGroup(z["group_table"], meta["element_names"], name=meta["group"])
         rep_x = _rep_from_arrays(z, "in", G, "x=[q_js,v_js]")
         rep_y = _rep_from_arrays(z, "out", G, "h=[l,k]")

@@ -8,14 +8,13 @@ restarted search reuses them) and tabulated in ``out/lr_search.csv`` (:mod:`morp
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from ...io import read_regular_text
+from ...io import read_json
 from ..lr_search import LrTableError, write_lr_table
 from .plots import variant
 from .train import RunConfig, run_id, run_one
@@ -47,7 +46,7 @@ def _stored(path: Path, cfg: RunConfig) -> dict | None:
     if not path.is_file():
         return None
     try:
-        obj = json.loads(read_regular_text(path, what="run file"))
+        obj = read_json(path, what="run file")
         same = _key(_identity(obj["config"])) == _key(_identity(cfg))
         return dict(obj["result"]) if same else None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:

@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ...io import read_regular_text
+from ...io import parse_json, read_json
 from .. import common
 from .dataset import load_dataset, robot_fingerprint
 from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, RunConfig, run_id, run_one
@@ -78,7 +78,7 @@ def _plain(cfg: RunConfig | dict) -> dict:
     existed gets that field's default (which reproduces the older behaviour)."""
     if not isinstance(cfg, RunConfig):
         cfg = {**_DEFAULTS, **cfg}
-    return json.loads(json.dumps(asdict(cfg) if isinstance(cfg, RunConfig) else cfg))
+    return parse_json(json.dumps(asdict(cfg) if isinstance(cfg, RunConfig) else cfg))
 
 
 _DEFAULTS = {"aug": "random", "floating_base": None, "budget": "epochs", "rpp_prior": RPP_PRIOR_TIMES_N,
@@ -114,7 +114,7 @@ def _read_runs(runs_dir: Path) -> dict[str, dict]:
     runs = {}
     for p in sorted(runs_dir.glob("*.json")):
         try:
-            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
+            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
             # a run written before lr_schedule existed trained at a constant rate
             runs[p.stem] = {"config": dict(obj["config"]), "result": {"lr_schedule": "constant", **obj["result"]},
                             "path": p}

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...io import load_npz, read_regular_text, save_npz, write_json
+from ...io import load_npz, read_json, save_npz, write_json
 from . import balance, bouts
 from .bouts import GaitSchedule
 from .loader import FEATURE_KEYS, ContactDataError, Recording
@@ -485,7 +485,7 @@ def generate_sim_dataset(out_dir: str | Path | None = None, configs=DEFAULT_SIM_
     manifest = out / "manifest.json"
     if not force and manifest.is_file():
         try:
-            if json.loads(read_regular_text(manifest, what="dataset manifest")).get("config_hash") == key:
+            if read_json(manifest, what="dataset manifest").get("config_hash") == key:
                 return out
         except (json.JSONDecodeError, AttributeError):  # unreadable or not an object: regenerate
             pass
@@ -523,7 +523,7 @@ def load_sim_dataset(folder: str | Path) -> tuple[dict[str, Recording], list[str
     manifest = folder / "manifest.json"
     if not manifest.is_file():
         raise FileNotFoundError(f"{folder}: no manifest.json (generate with `morphsym experiment contact --sim`)")
-    meta = json.loads(read_regular_text(manifest, what="dataset manifest"))
+    meta = read_json(manifest, what="dataset manifest")
     recs = {}
     for c in meta["recordings"]:
         path = folder / f"{c['name']}.npz"

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ...io import read_regular_text
+from ...io import parse_json, read_json
 from ..common import (
     EpochThreads,
     LrSchedule,
@@ -261,7 +261,7 @@ def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
     runs = {}
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
-            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
+            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
             runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])),
                             "result": {"lr_schedule": "constant", **dict(obj["result"])},
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
@@ -286,7 +286,7 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
         runs_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise FileWriteError(runs_dir, exc) from None
-    setting = json.loads(json.dumps(run_setting(cfg, sym, splits, data_source)))
+    setting = parse_json(json.dumps(run_setting(cfg, sym, splits, data_source)))
     existing = _read_contact_runs(runs_dir)
     for run in existing.values():
         if run["setting"] != setting:
@@ -372,12 +372,12 @@ def run_lr_search(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunCo
     log(f"learning-rate search: {len(models)} model(s) x {len(grid)} rates on {len(splits.train)} training windows")
     for k, (m, lr) in enumerate(plan, start=1):
         tcfg = replace(cfg, lr={**cfg.lr, m: lr}, progress=cfg.progress)
-        setting = json.loads(json.dumps(run_setting(tcfg, sym, splits, data_source)))
+        setting = parse_json(json.dumps(run_setting(tcfg, sym, splits, data_source)))
         path = folder / f"{m}-lr{lr:.4e}.json"
         row = None
         if path.is_file():
             try:
-                obj = json.loads(read_regular_text(path, what="run file"))
+                obj = read_json(path, what="run file")
                 row = dict(obj["result"]) if _stored_setting(dict(obj["setting"])) == setting else None
             except (ValueError, KeyError, TypeError) as exc:
                 raise ValueError(f"malformed run file {path} ({type(exc).__name__}: {exc}); move it away or delete "
