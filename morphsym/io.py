@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["FileInputError", "FigureSizeError", "WriteTargetError", "FileWriteError", "NonFiniteDataError",
-           "read_regular_file",
+           "read_regular_file", "check_regular_file",
            "read_regular_text", "atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "save_npz",
            "load_npz", "save_figure", "current_umask", "check_write_targets", "NestingError", "MAX_NESTING",
            "check_nesting", "parse_json", "parse_yaml", "read_json", "folder_lock", "FolderClaim", "claim_folder",
@@ -176,6 +176,12 @@ def read_regular_file(path: str | os.PathLike, *, max_bytes: int = MAX_INPUT_BYT
     if len(data) > max_bytes:
         raise FileInputError(f"{what} {path} is over the {max_bytes}-byte limit")
     return data
+
+
+def check_regular_file(path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_INPUT_BYTES) -> None:
+    """Raise unless ``path`` (symlinks followed) is a regular file of at most ``max_bytes``
+    (:class:`FileInputError`; FileNotFoundError / IsADirectoryError for a missing path / a folder)."""
+    _require_regular(Path(path), what, max_bytes)
 
 
 def _require_regular(path: Path, what: str, max_bytes: int) -> None:

@@ -97,17 +97,59 @@ def _array(mat: dict, key: str, cols: int, name: str) -> np.ndarray:
     return a
 
 
-def load_mat_recording(path: str | Path) -> Recording:
-    """One ``.mat`` recording as a :class:`Recording` (features in the order q, qd, imu_acc, imu_omega, p, v)."""
+#: largest uncompressed size of the arrays read from one ``.mat`` recording (the paper's longest is ~40 MB)
+MAX_MAT_BYTES = 2 * 1024 ** 3
+_MAT_ITEMSIZE = {"double": 8, "single": 4, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2, "int32": 4,
+                 "uint32": 4, "int64": 8, "uint64": 8, "logical": 1, "char": 2}
+
+
+def _check_mat_size(path: Path, keys: Sequence[str], max_bytes: int) -> None:
+    """Refuse a recording whose arrays ``keys`` would take more than ``max_bytes`` (or more memory than is
+    available) once decompressed, from the variable headers alone (``scipy.io.whosmat``: no data inflated)."""
+    from scipy.io import whosmat
+
+    from ...memory import check_memory
+
+    total = 0
+    for name, shape, cls in whosmat(path):
+        if name not in keys:
+            continue
+        if cls not in _MAT_ITEMSIZE:
+            raise ContactDataError(f"{path.name}: {name!r} is a MATLAB {cls}, not a numeric array")
+        total += int(np.prod([int(d) for d in shape], dtype=object)) * _MAT_ITEMSIZE[cls]
+    if total > max_bytes:
+        raise ContactDataError(f"{path.name}: its arrays take {total} bytes uncompressed, over the {max_bytes}-byte "
+                               "limit of a recording (a compressed file that inflates far beyond its size?)")
+    check_memory(f"recording {path.name}", 2 * total, "its arrays uncompressed, and a float32 copy",
+                 "use a machine with more memory", error=ContactDataError)
+
+
+def load_mat_recording(path: str | Path, max_bytes: int = MAX_MAT_BYTES) -> Recording:
+    """One ``.mat`` recording as a :class:`Recording` (features in the order q, qd, imu_acc, imu_omega, p, v).
+
+    The file must be a regular file; only the arrays named in :data:`FEATURE_KEYS` and ``contacts`` are read,
+    and only when their headers say they fit in ``max_bytes`` uncompressed (and in the available memory)."""
     from scipy.io import loadmat
     from scipy.io.matlab import MatReadError
 
+    from ...io import MAX_INPUT_BYTES, FileInputError, check_regular_file
+
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no such recording: {path}")
     try:
-        mat = loadmat(path)
-    except (MatReadError, ValueError, OSError, TypeError, NotImplementedError) as exc:
+        check_regular_file(path, "recording", 32 * MAX_INPUT_BYTES)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no such recording: {path}") from None
+    except (FileInputError, IsADirectoryError) as exc:
+        raise ContactDataError(str(exc)) from None
+    keys = [*FEATURE_KEYS, "contacts"]
+    try:
+        _check_mat_size(path, keys, max_bytes)
+        mat = loadmat(path, variable_names=keys)
+    except MemoryError:
+        raise ContactDataError(f"{path.name}: not enough memory to decompress it") from None
+    except (MatReadError, ValueError, OSError, TypeError, NotImplementedError, EOFError) as exc:
+        if isinstance(exc, ContactDataError):
+            raise
         raise ContactDataError(f"{path.name}: not a readable MATLAB file ({exc})") from None
     name = path.stem
     blocks = [_array(mat, key, d, name) for key, d in FEATURE_BLOCKS]
