@@ -34,7 +34,8 @@ __all__ = ["FileInputError", "FigureSizeError", "WriteTargetError", "FileWriteEr
            "read_regular_file", "check_regular_file",
            "read_regular_text", "atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "save_npz",
            "load_npz", "save_figure", "current_umask", "check_write_targets", "NestingError", "MAX_NESTING",
-           "check_nesting", "parse_json", "parse_yaml", "read_json", "folder_lock", "FolderClaim", "claim_folder",
+           "plain_texts", "check_nesting", "parse_json", "parse_yaml", "read_json", "folder_lock", "FolderClaim",
+           "claim_folder",
            "live_claims"]
 
 
@@ -416,11 +417,31 @@ def check_figure_size(fig, dpi=None) -> None:
                               f"{MAX_FIGURE_SIDE} pixels a side and {MAX_FIGURE_PIXELS:,} in all); use a smaller dpi")
 
 
+def plain_texts(fig) -> None:
+    """Draw every text of ``fig`` as written (``parse_math`` off), except the tick labels and offset texts
+    matplotlib formats itself (log axes use mathtext): names of robots, links, joints and elements in titles,
+    labels, legends and annotations are text, never mathtext (``$\\foo{$`` in a robot name raised
+    ParseFatalException at draw time). Call it after the texts exist and before anything draws the figure."""
+    from matplotlib.text import Text
+
+    own = set()
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis, getattr(ax, "zaxis", None)):
+            if axis is not None:
+                own.update(axis.get_ticklabels(which="both"))
+                own.add(axis.get_offset_text())
+    for t in fig.findobj(Text):
+        if t not in own:
+            t.set_parse_math(False)
+
+
 def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
     """Render a matplotlib figure (format from the suffix, PNG by default) and write it atomically; a resolution
-    that is not positive or too large is refused first (:func:`check_figure_size`)."""
+    that is not positive or too large is refused first (:func:`check_figure_size`), and every text but the tick
+    labels is drawn as written (:func:`plain_texts`)."""
     path = Path(path)
     check_figure_size(fig, savefig_kwargs.get("dpi"))
+    plain_texts(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **savefig_kwargs)
     return atomic_write_bytes(path, buf.getvalue())

@@ -57,3 +57,41 @@ def test_mat_recording_that_is_not_a_regular_file_is_refused(tmp_path):
     (tmp_path / "zero.mat").symlink_to("/dev/zero")
     with pytest.raises(ContactDataError, match=r"zero\.mat is a device"):
         load_mat_recording(tmp_path / "zero.mat")
+
+
+# ------------------------------------------------------------------ --device: checked before any work
+@pytest.mark.parametrize("device", ["xla", "vulkan", "privateuseone"])
+def test_device_without_a_backend_is_refused_before_any_work(tmp_path, capsys, device):
+    rc, line = _cli(capsys, "experiment", "com", "--quick", "--device", device, "--out", tmp_path / "out",
+                    "--cache", tmp_path / "cache", "--no-progress")
+    assert rc == 2 and line.startswith(f"morphsym: error: device '{device}' cannot hold a tensor here")
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+
+
+# ------------------------------------------------------------------ names are text, never mathtext
+MATH = "$\\foo{$"
+
+
+def test_show_draws_a_robot_named_like_broken_mathtext(tmp_path, capsys):
+    from xml.sax.saxutils import quoteattr
+
+    from morphsym.robots.library import resolve
+
+    head, rest = resolve("bolt")[1].read_text().split("<robot", 1)
+    urdf = tmp_path / "bolt.urdf"
+    urdf.write_text(f"{head}<robot name={quoteattr(MATH)}>{rest.split('>', 1)[1]}")
+    rc = main(["show", str(urdf), "--out", str(tmp_path / "o.png"), "--cayley", str(tmp_path / "c.png")])
+    assert "Traceback" not in capsys.readouterr().err
+    assert rc == 0 and (tmp_path / "o.png").stat().st_size > 0 and (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_sample_efficiency_plot_titled_with_broken_mathtext_keeps_its_log_ticks(tmp_path):
+    import matplotlib.image as mpimg
+
+    from morphsym.experiments.com.plots import plot_sample_efficiency
+
+    rows = [{"model": m, "group": MATH, "hidden": 8, "fraction": f, "n_train": int(100 * f), "seed": s,
+             "test_mse": 0.1 / f + 0.01 * s, "epochs": 3, "max_epochs": 3, "stopped": "patience"}
+            for m in ("mlp", "emlp") for f in (0.1, 1.0) for s in (0, 1)]
+    path = plot_sample_efficiency(rows, tmp_path / "se.png", title=f"{MATH} (K4)")
+    assert mpimg.imread(path).shape[0] > 100

@@ -163,6 +163,8 @@ def run(args) -> int:
 
     # --quick gets its own folder: its setting (5k samples, 40 epochs) would be refused in the full sweep's
     out = args.out or f"runs/com-{_safe(_display_name(args.robot))}{'-quick' if args.quick else ''}"
+    args.resume_note = (f"the runs that finished are kept in {out}/runs; run the same command again to resume "
+                        "(finished runs are not repeated)")
     cfgs = [c for g in groups for c in sweep_configs(base(args.robot, g), models, hidden, fractions, seeds,
                                                      augs=augs)]
     _prepare_folders(args, out)
@@ -219,6 +221,8 @@ def _paper(args, base, models, fractions, seeds, progress, augs=None, grid=None)
     from morphsym.io import atomic_write_bytes, read_regular_file
 
     out = Path(args.out or "runs/com-paper")
+    args.resume_note = (f"the runs that finished are kept in {out}/runs; run the same command again to resume "
+                        "(finished runs are not repeated)")
     _prepare_folders(args, out)
     seeds = seeds if args.seeds is not None else list(range(10))  # the paper's 10 seeds
     panels = [

@@ -88,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _check_device(args)
         rc = args.func(args)
     except (ValueError, FileNotFoundError, KeyError, NotADirectoryError, IsADirectoryError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
@@ -98,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print(f"morphsym: interrupted; {_interrupted_note(args)}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
         import os
@@ -108,6 +110,29 @@ def main(argv: list[str] | None = None) -> int:
         print(f"morphsym: error: {_os_error_line(exc)}", file=sys.stderr)
         return 2
     return int(rc or 0)
+
+
+def _check_device(args) -> None:
+    """A ``--device`` that names no usable backend (xla, vulkan, a CUDA device on a machine without one) is refused
+    before the command does any work (it used to fail at the first tensor move, after the data set was built)."""
+    device = getattr(args, "device", None)
+    if isinstance(device, str) and device not in ("", "auto"):
+        from morphsym.experiments.common import choose_device
+
+        choose_device(device)
+
+
+def _interrupted_note(args) -> str:
+    """What an interrupted command kept and how to resume: the run folder of an experiment (``args.resume_note``
+    set by the command, else ``--out``); files are written atomically, so no file is left half-written."""
+    note = getattr(args, "resume_note", None)
+    if note:
+        return note
+    out = getattr(args, "out", None)
+    if getattr(args, "command", None) == "experiment" and out:
+        return (f"the runs that finished are kept in {out}/runs; run the same command again to resume (finished "
+                "runs are not repeated)")
+    return "every file is written atomically, so none is left half-written; run the command again to redo it"
 
 
 def _os_error_line(exc: OSError) -> str:

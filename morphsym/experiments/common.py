@@ -199,6 +199,13 @@ def choose_device(name: str | torch.device | None = "auto") -> torch.device:
     mps = getattr(torch.backends, "mps", None)
     if dev.type == "mps" and not (mps is not None and mps.is_available()):
         raise ValueError(f"device {name!r} requested but MPS is not available")
+    if dev.type != "cpu":
+        try:  # xla, vulkan, privateuseone, ...: torch names them, but only a built-in backend can hold a tensor
+            torch.zeros(1, device=dev)
+        except Exception as exc:  # noqa: BLE001 - RuntimeError, ModuleNotFoundError, NotImplementedError, ...
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0].split(". ")[0]
+            first = first if len(first) <= 120 else first[:117] + "..."
+            raise ValueError(f"device {name!r} cannot hold a tensor here ({first}); use cpu, cuda or mps") from None
     return dev
 
 

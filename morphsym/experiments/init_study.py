@@ -233,6 +233,9 @@ def plot_init_study(result: InitStudyResult, path: str | os.PathLike, dpi: int =
                 ax.legend(fontsize=8, loc="upper right")
     fig.suptitle(f"Per-layer activation distributions at initialization (K4-EMLP on {result.reps_source}; "
                  "cf. supp. fig. 8)", fontsize=10)
+    from ..io import plain_texts
+
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     from ..io import save_figure
 

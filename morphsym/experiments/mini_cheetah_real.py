@@ -126,6 +126,9 @@ def plot_isotypic_energy(dec: SignalDecomposition, path: str | Path, title: str 
     ax.set_ylim(0, 1.12)
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(title or "energy per isotypic component", fontsize=10)
+    from ..io import plain_texts
+
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     out = save_figure(fig, path, dpi=120)
     plt.close(fig)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import atomic_write_bytes, read_json, save_figure, write_csv, write_json
+from ..io import atomic_write_bytes, plain_texts, read_json, save_figure, write_csv, write_json
 from ..stats import sample_sd
 from .layout import LayoutError
 from .train import METHODS, Budget, budget_dict, evaluate_policy, train_run
@@ -149,6 +149,7 @@ def plot_gait(film: dict, path, title: str = "") -> Path:
     ax.set_title("top view: base path and feet (every T/6 steps)", fontsize=9)
     ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     out = save_figure(fig, path, dpi=110)
     plt.close(fig)
@@ -175,6 +176,7 @@ def plot_curves(curves: dict, path) -> Path:
     ax.set_xlabel("environment steps")
     ax.set_ylabel("mean episode return (training)")
     ax.legend()
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     out = save_figure(fig, path, dpi=110)
     plt.close(fig)

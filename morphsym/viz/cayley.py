@@ -120,6 +120,9 @@ def draw_cayley(G: FiniteGroup, path: str | os.PathLike | None = None, *, title:
     ax.set_ylim(-1.3, 1.3)
     ax.set_aspect("equal")
     ax.axis("off")
+    from ..io import plain_texts
+
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     if path is not None:
         from ..io import save_figure

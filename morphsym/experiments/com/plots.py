@@ -111,6 +111,9 @@ def plot_sample_efficiency(rows: Sequence[dict], path: str | Path, title: str | 
         ax.set_title(full_title, fontsize=9 if note else None)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2 if len(lines) > 6 else 1)
+    from ...io import plain_texts
+
+    plain_texts(fig)  # names are text, never mathtext (before anything draws)
     fig.tight_layout()
     from ...io import save_figure
 
