@@ -450,7 +450,7 @@ def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
 # --------------------------------------------------------------------------- folders shared by processes
 #: the lock file :func:`folder_lock` creates in a folder
 LOCK_NAME = ".morphsym.lock"
-_CLAIM_GLOB = ".claim-*.json"
+_CLAIM_GLOB = ".claim-*"  # no .json suffix: run readers glob *.json
 _HELD: dict[str, list] = {}  # realpath -> [fd, depth]: the locks this process holds (flock is per open file)
 
 
@@ -490,7 +490,7 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
 
 
 class FolderClaim:
-    """A live process's claim on a folder: ``folder/.claim-<pid>-<token>.json`` holding ``record``, flocked by
+    """A live process's claim on a folder: ``folder/.claim-<pid>-<token>`` holding ``record``, flocked by
     this process for as long as the claim lives, so that :func:`live_claims` in another process sees it while
     this process runs and drops it once the process is gone (however it ended). Create and read claims only
     inside :func:`folder_lock` of the folder."""
@@ -499,7 +499,7 @@ class FolderClaim:
         import fcntl
         import secrets
 
-        self.path = Path(folder) / f".claim-{os.getpid()}-{secrets.token_hex(6)}.json"
+        self.path = Path(folder) / f".claim-{os.getpid()}-{secrets.token_hex(6)}"
         try:
             self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
         except OSError as exc:

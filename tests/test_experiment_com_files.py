@@ -115,7 +115,9 @@ def test_no_progress_prints_one_line_per_finished_run(tmp_path, capsys):
                      r"[12]/2 epochs \((stopped early|hit the epoch cap)\), [0-9.]+ s; sweep ETA \d+m\d\ds$")
     assert [int(pat.match(ln).group(1)) for ln in lines] == [1, 2, 3, 4], lines
     # the lines agree with the run files
-    runs = {p.stem: json.loads(p.read_text())["result"] for p in (tmp_path / "out" / "runs").glob("*.json")}
+    # run files are named <line's run>-<setting hash>
+    runs = {p.stem.rsplit("-", 1)[0]: json.loads(p.read_text())["result"]
+            for p in (tmp_path / "out" / "runs").glob("*.json")}
     for ln in lines:
         rid, mse = re.match(r"^\[\d/4\] (\S+): test_mse ([0-9.e+-]+)", ln).groups()
         assert float(mse) == pytest.approx(runs[rid]["test_mse"], rel=1e-3)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -210,7 +211,7 @@ def test_orbit_augmentation_trains_on_the_whole_orbit(tmp_path, monkeypatch):
     c = _base(tmp_path, model="mlp-aug", aug="orbit", max_epochs=1)
     row = run_one(c)
     assert sizes == [4 * row["n_train"]] and row["aug"] == "orbit"
-    assert run_id(c).endswith("mlp-aug-orbit-h16-f1-s0")
+    assert re.search(r"mlp-aug-orbit-h16-f1-s0-[0-9a-f]{8}$", run_id(c))
     assert RunConfig(model="emlp", aug="orbit").aug == "random"  # only mlp-aug augments
     with pytest.raises(ValueError, match="unknown augmentation"):
         RunConfig(model="mlp-aug", aug="sideways")

@@ -11,6 +11,11 @@ Public API
 - :class:`TrainConfig`, :func:`train` (Adam, mini-batches, early stopping on the validation loss, per-epoch
   history, best weights restored), :func:`evaluate`, :func:`predict`, :func:`parameter_count`.
 - :func:`write_run_json`, :func:`read_run_jsons`, :func:`write_results_csv`.
+- Result folders shared by processes: :func:`read_run_file` (cached by the file's stat), :func:`setting_hash`,
+  :func:`claim_run_folder` (the folder lock held while the setting is checked against the run files and the
+  live claims of other processes, then this process's claim), :func:`check_foreign_summary`. Every run file is
+  renamed in under :func:`morphsym.io.folder_lock` of its folder (:func:`write_run_json`), and summaries are
+  rebuilt from the run files under the same lock, so two processes on one folder lose no run.
 - :class:`EpochThreads`: the torch thread count of each epoch, re-read from the spare cores
   (:func:`morphsym.workers.adaptive_threads`) unless the user pinned it.
 - :func:`check_int`, :func:`check_number`: the field checks of every run config (one line naming the field).
@@ -36,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import read_json, write_csv, write_json
+from ..io import claim_folder, folder_lock, live_claims, read_json, write_csv, write_json
 from ..observables.equivariance import RandomGroupAugment, act, equivariance_error, orbit
 from ..observables.standardize import EquivariantStandardizer, coordinate_blocks
 from ..workers import adaptive_threads
@@ -60,6 +65,10 @@ __all__ = [
     "write_run_json",
     "read_run_jsons",
     "write_results_csv",
+    "read_run_file",
+    "setting_hash",
+    "claim_run_folder",
+    "check_foreign_summary",
     "check_int",
     "check_number",
     "LR_SCHEDULES",
@@ -403,10 +412,97 @@ def parameter_count(model: torch.nn.Module) -> int:
 # --------------------------------------------------------------------------- result files
 def write_run_json(path: str | Path, row: Mapping, history: Sequence[Mapping] = (), config: Mapping | None = None,
                    **extra) -> Path:
-    """One run's results file: ``{"result": row, "config": ..., "history": [...], **extra}`` (atomic)."""
+    """One run's results file: ``{"result": row, "config": ..., "history": [...], **extra}`` (atomic, renamed in
+    under the folder's lock, :func:`morphsym.io.folder_lock`)."""
     obj = {"result": dict(row), "config": dict(config or {}), "history": [dict(h) for h in history]}
     obj.update(extra)
-    return write_json(path, obj)
+    with folder_lock(Path(path).parent):
+        return write_json(path, obj)
+
+
+_RUN_CACHE: dict[str, tuple[tuple, object]] = {}
+
+
+def read_run_file(path: str | Path, what: str = "run file"):
+    """The JSON value of a run file, re-read only when its inode, size or mtime changed (summaries rebuilt after
+    every run re-read the folder; a sweep of 1,200 runs would otherwise parse O(n^2) files)."""
+    import os
+
+    path = Path(path)
+    try:
+        st = os.stat(path)
+        sig = (st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:
+        sig = None
+    hit = _RUN_CACHE.get(str(path))
+    if sig is not None and hit is not None and hit[0] == sig:
+        return _copy(hit[1])
+    obj = read_json(path, what=what)
+    if sig is not None:
+        _RUN_CACHE[str(path)] = (sig, obj)
+    return _copy(obj)
+
+
+def _copy(obj):
+    """A deep copy of a parsed JSON value (iterative enough: run files nest a few levels)."""
+    if isinstance(obj, dict):
+        return {k: _copy(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_copy(v) for v in obj]
+    return obj
+
+
+def setting_hash(setting: Mapping) -> str:
+    """Eight hex digits of sha256 over a setting's canonical JSON: the part of a run file's name that keeps runs
+    of different settings from sharing a name."""
+    import hashlib
+
+    text = json.dumps(setting, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+
+
+def _setting_keys(settings: Iterable[Mapping]) -> set[str]:
+    return {json.dumps(s, sort_keys=True, default=str) for s in settings}
+
+
+def claim_run_folder(runs_dir: str | Path, settings: Sequence[Mapping], out: str | Path,
+                     check: Callable[[], None] | None = None):
+    """Under the lock of ``runs_dir``: run ``check()`` (the caller's test of the run files already there), refuse
+    a folder that another live process is filling with another set of settings (its summaries would mix
+    incomparable runs, and ours), then claim the folder for ``settings``. Returns the claim (release it when the
+    sweep ends; it also vanishes with the process)."""
+    import os
+
+    runs_dir = Path(runs_dir)
+    mine = _setting_keys(settings)
+    with folder_lock(runs_dir):
+        if check is not None:
+            check()
+        for other in live_claims(runs_dir):
+            theirs = _setting_keys(other.get("settings") or [])
+            if theirs != mine:
+                diff = _first_difference(other.get("settings") or [{}], settings)
+                raise ValueError(f"{out} is being filled by another running process (pid {other.get('pid', '?')}) "
+                                 f"with runs of another setting ({diff}); wait for it to finish or use another "
+                                 "--out")
+        return claim_folder(runs_dir, {"pid": os.getpid(), "settings": [dict(s) for s in settings]})
+
+
+def _first_difference(theirs: Sequence[Mapping], mine: Sequence[Mapping]) -> str:
+    """Up to three differing fields of the first settings of two lists, for messages."""
+    a, b = dict(theirs[0]) if theirs else {}, dict(mine[0]) if mine else {}
+    diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return ", ".join(f"{k} {a.get(k)!r} there, {b.get(k)!r} here" for k in diff[:3]) or "another grid"
+
+
+def check_foreign_summary(out: str | Path, runs: Mapping, name: str = "results.csv") -> None:
+    """Refuse a summary file ``out/name`` that no run file backs (``runs`` empty): another tool's table, or one an
+    older morphsym wrote without run files; the sweep would replace it."""
+    path = Path(out) / name
+    if not runs and (path.exists() or path.is_symlink()):
+        raise ValueError(f"{path} exists but no run file in {Path(out) / 'runs'} backs it (another tool's table, "
+                         "or one an older morphsym wrote?); this command would replace it: move it away or use "
+                         "another --out")
 
 
 def read_run_jsons(folder: str | Path, pattern: str = "*.json") -> list[dict]:

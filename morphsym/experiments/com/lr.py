@@ -17,7 +17,7 @@ from pathlib import Path
 from ...io import read_json
 from ..lr_search import LrTableError, write_lr_table
 from .plots import variant
-from .train import RunConfig, run_id, run_one
+from .train import RunConfig, legacy_run_id, run_id, run_one
 
 __all__ = ["lr_key", "search_variants", "run_lr_search", "apply_lrs"]
 
@@ -72,6 +72,8 @@ def run_lr_search(configs: Sequence[RunConfig], grid: Sequence[float], out: str 
     todo = []
     for i, (c, d) in enumerate(plan):
         done = _stored(d / f"{run_id(c)}.json", c)
+        if done is None:  # a trial an older morphsym stored under the name without the setting
+            done = _stored(d / f"{legacy_run_id(c)}.json", c)
         if done is not None:
             rows[i] = done
         else:

@@ -22,18 +22,23 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from ...io import parse_json, read_json
+from ...io import folder_lock, parse_json
 from .. import common
 from .dataset import load_dataset, robot_fingerprint
-from .train import RESULT_COLUMNS, RPP_PRIOR_TIMES_N, RunConfig, run_id, run_one
+from .train import (
+    GRID_FIELDS,
+    IGNORED_FIELDS,
+    RESULT_COLUMNS,
+    RPP_PRIOR_TIMES_N,
+    RunConfig,
+    legacy_run_id,
+    run_id,
+    run_one,
+)
 
 __all__ = ["sweep_configs", "run_sweep", "collect_results", "write_summary", "GRID_FIELDS", "IGNORED_FIELDS",
            "SweepProgress"]
 
-#: Config fields a sweep varies; runs differing only in these share a folder and a summary.
-GRID_FIELDS = ("group", "model", "hidden", "fraction", "seed", "aug")
-#: Config fields that do not change a run's result (where it ran, where the data cache lives).
-IGNORED_FIELDS = ("device", "cache_dir")
 
 
 #: at most this many worker processes per usable CPU (``jobs`` above it is refused, not spawned)
@@ -110,11 +115,12 @@ def _check_result(result: dict) -> None:
 
 
 def _read_runs(runs_dir: Path) -> dict[str, dict]:
-    """``{file stem: {"config", "result"}}`` of every run file in ``runs_dir``; malformed files are refused."""
+    """``{file stem: {"config", "result"}}`` of every run file in ``runs_dir`` (none if it does not exist);
+    malformed files are refused."""
     runs = {}
-    for p in sorted(runs_dir.glob("*.json")):
+    for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
-            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
+            obj = common.read_run_file(p)  # a FIFO named x.json blocked here
             # a run written before lr_schedule existed trained at a constant rate
             runs[p.stem] = {"config": dict(obj["config"]), "result": {"lr_schedule": "constant", **obj["result"]},
                             "path": p}
@@ -220,7 +226,7 @@ class SweepProgress:
                                      f"{row['test_mse']:.3g}; sweep ETA {eta}")
         else:
             stop = " (stopped early)" if row.get("stopped_early") else " (hit the epoch cap)"
-            self.log(f"[{self.done}/{self.total}] {run_id(cfg)}: test_mse {row['test_mse']:.4g} val_mse "
+            self.log(f"[{self.done}/{self.total}] {legacy_run_id(cfg)}: test_mse {row['test_mse']:.4g} val_mse "
                      f"{row.get('val_mse', float('nan')):.4g}, {epochs}/{cfg.epoch_cap} epochs{stop}, "
                      f"{row.get('seconds', 0.0):.1f} s; sweep ETA {eta}")
 
@@ -280,25 +286,37 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     shared = runs_dir is not None
     runs_dir = Path(runs_dir) if shared else out / "runs"
     configs = _resolve_model_hashes(configs)
-    existing = _read_runs(runs_dir) if runs_dir.is_dir() else {}
-    _check_setting(existing, configs, out)
+
+    def check() -> dict[str, dict]:
+        existing = _read_runs(runs_dir)
+        _check_setting(existing, configs, out)
+        if not shared:
+            common.check_foreign_summary(out, existing)
+        return existing
+
+    check()  # at once, before any data set is built (and again under the folder's lock below)
     # generate/cache each dataset once in this process so that workers only read it (and bad data is refused
     # before the output folder is created)
     for spec in dict.fromkeys(c.dataset_spec for c in configs):
         cache = next(c.cache_dir for c in configs if c.dataset_spec == spec)
         load_dataset(spec, cache, progress=progress)
     _mkdir(runs_dir)
-    rows: dict[str, dict] = {}
-    todo: dict[str, RunConfig] = {}
-    for c in configs:
-        run = existing.get(run_id(c))
-        if run is not None and _key(_identity(run["config"])) == _key(_identity(c)):
-            rows[run_id(c)] = run["result"]
-        else:
-            todo.setdefault(run_id(c), c)
+    settings = list({_key(_setting(c)): _setting(c) for c in configs}.values())
+    claim = common.claim_run_folder(runs_dir, settings, out, check)
+    try:
+        return _run_claimed(configs, out, runs_dir, shared, jobs, ray_address, progress, plot, title, lines)
+    finally:
+        if claim is not None:
+            claim.release()
+
+
+def _run_claimed(configs, out: Path, runs_dir: Path, shared: bool, jobs, ray_address, progress, plot, title,
+                 lines) -> list[dict]:
+    """:func:`run_sweep` once the folder is claimed: the runs not done yet, the summaries after each."""
+    rows, others = _collect(runs_dir, configs, shared)
+    todo: dict[str, RunConfig] = {run_id(c): c for c in configs if run_id(c) not in rows}
     # seed 0 of every cell first, then seed 1, ...: an interrupted sweep leaves whole cells (stable otherwise)
     todo = sorted(todo.values(), key=lambda c: int(c.seed))
-    others = {k: v for k, v in existing.items() if k not in rows and _selected(v["config"], configs, shared)}
     if others:
         print(f"{out}: {len(others)} earlier run(s) in {runs_dir} are kept and summarised with this sweep",
               flush=True)
@@ -311,7 +329,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
         rows[run_id(cfg)] = row
         reporter.finish(cfg, row)
         # keep results.csv current, so an interrupted sweep still leaves its finished runs in it
-        _write_csv(out, configs, rows, others)
+        _write_summary(out, runs_dir, configs, shared)
 
     try:
         if ray_address:
@@ -333,9 +351,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     finally:
         reporter.close()
     ordered = [rows[run_id(c)] for c in dict.fromkeys(configs) if run_id(c) in rows]
-    summary = _write_csv(out, configs, rows, others)
-    if plot and summary:
-        _plot(summary, out / "sample_efficiency.png", title)
+    summary = _write_summary(out, runs_dir, configs, shared, plot, title)
     if progress or lines:
         print(f"{len(todo)} runs in {time.perf_counter() - t0:.1f} s; {len(summary)} in {out / 'results.csv'}",
               flush=True)
@@ -366,9 +382,32 @@ def _summary_rows(configs: Sequence[RunConfig], rows: dict[str, dict], others: d
     return unique
 
 
-def _write_csv(out: Path, configs, rows, others) -> list[dict]:
-    summary = _summary_rows(configs, rows, others)
-    common.write_results_csv(out / "results.csv", summary, RESULT_COLUMNS)
+def _collect(runs_dir: Path, configs: Sequence[RunConfig], shared: bool) -> tuple[dict[str, dict], dict[str, dict]]:
+    """From the run files now in ``runs_dir``: ``({run_id: result} of the configs already run, {file stem: run}
+    of the other runs this sweep summarises})``. A run is matched by its stored config (every field but
+    :data:`IGNORED_FIELDS`), whatever its file is called (older morphsym named files without the setting)."""
+    existing = _read_runs(runs_dir)
+    by_identity = {_key(_identity(v["config"])): k for k, v in existing.items()}
+    rows, mine = {}, set()
+    for c in configs:
+        stem = by_identity.get(_key(_identity(c)))
+        if stem is not None:
+            rows[run_id(c)] = existing[stem]["result"]
+            mine.add(stem)
+    others = {k: v for k, v in existing.items() if k not in mine and _selected(v["config"], configs, shared)}
+    return rows, others
+
+
+def _write_summary(out: Path, runs_dir: Path, configs, shared: bool, plot: bool = False,
+                   title: str | None = None) -> list[dict]:
+    """results.csv (and with ``plot`` the PNG) rebuilt from the run files in ``runs_dir`` at write time, under the
+    folder's lock: another process's runs finished meanwhile are in it, and no older summary replaces it."""
+    with folder_lock(runs_dir):
+        rows, others = _collect(runs_dir, configs, shared)
+        summary = _summary_rows(configs, rows, others)
+        common.write_results_csv(out / "results.csv", summary, RESULT_COLUMNS)
+        if plot and summary:
+            _plot(summary, out / "sample_efficiency.png", title)
     return summary
 
 
@@ -390,12 +429,15 @@ def write_summary(configs: Sequence[RunConfig], out: str | Path, runs_dir: str |
     shared ``runs_dir`` would summarise (no run is started)."""
     out, runs_dir = Path(out), Path(runs_dir)
     configs = _resolve_model_hashes(configs)
-    existing = _read_runs(runs_dir) if runs_dir.is_dir() else {}
-    others = {k: v for k, v in existing.items() if _selected(v["config"], configs, True)}
     _mkdir(out)
-    summary = _write_csv(out, [], {}, others)
-    if plot and summary:
-        _plot(summary, out / "sample_efficiency.png", title)
+    _mkdir(runs_dir)
+    with folder_lock(runs_dir):
+        existing = _read_runs(runs_dir)
+        others = {k: v for k, v in existing.items() if _selected(v["config"], configs, True)}
+        summary = _summary_rows([], {}, others)
+        common.write_results_csv(out / "results.csv", summary, RESULT_COLUMNS)
+        if plot and summary:
+            _plot(summary, out / "sample_efficiency.png", title)
     return summary
 
 

@@ -26,7 +26,8 @@ from .. import common
 from .dataset import DEFAULT_CACHE, ComDataset, DatasetSpec, load_dataset, split_indices
 
 __all__ = ["RunConfig", "MODELS", "AUG_MODES", "RESULT_COLUMNS", "DEFAULT_LR", "run_one", "build_com_model",
-           "run_id", "PerBatchGroupAugment", "BUDGETS"]
+           "run_id", "legacy_run_id", "run_setting", "GRID_FIELDS", "IGNORED_FIELDS", "PerBatchGroupAugment",
+           "BUDGETS"]
 
 MODELS = ("mlp", "mlp-aug", "emlp", "rpp")
 RESULT_COLUMNS = ["model", "group", "hidden", "fraction", "n_train", "seed", "test_mse", "lin_cos", "ang_cos",
@@ -126,14 +127,32 @@ def _scaled(epochs: int, cfg: RunConfig) -> int:
     return int(math.ceil(int(epochs) / float(cfg.fraction) - 1e-9))
 
 
-def run_id(cfg: RunConfig) -> str:
-    """File-name-safe identifier of a run within a sweep (a URDF path robot by its file stem)."""
+#: Config fields a sweep varies; runs differing only in these share a folder and a summary.
+GRID_FIELDS = ("group", "model", "hidden", "fraction", "seed", "aug")
+#: Config fields that do not change a run's result (where it ran, where the data cache lives).
+IGNORED_FIELDS = ("device", "cache_dir")
+
+
+def run_setting(cfg: RunConfig) -> dict:
+    """The run's *setting*: every config field but the grid axes and the fields that do not change a result."""
+    return {k: v for k, v in asdict(cfg).items() if k not in GRID_FIELDS and k not in IGNORED_FIELDS}
+
+
+def legacy_run_id(cfg: RunConfig) -> str:
+    """The run file name morphsym used before run ids carried the setting (such files are still read)."""
     from .dataset import _display_name, _safe
 
     robot = _safe(_display_name(cfg.robot))
     base = "" if cfg.floating_base is None else ("-floating" if cfg.floating_base else "-fixed")
     aug = f"-{cfg.aug}" if cfg.model == "mlp-aug" and cfg.aug != "random" else ""
     return f"{robot}{base}-{_safe(cfg.group)}-{cfg.model}{aug}-h{cfg.hidden}-f{cfg.fraction:g}-s{cfg.seed}"
+
+
+def run_id(cfg: RunConfig) -> str:
+    """File-name-safe identifier of a run (a URDF path robot by its file stem): robot, group, model, width,
+    fraction, seed, then eight hex digits of the setting (:func:`run_setting`), so that two sweeps of different
+    settings never write the same file."""
+    return f"{legacy_run_id(cfg)}-{common.setting_hash(run_setting(cfg))}"
 
 
 class PerBatchGroupAugment:

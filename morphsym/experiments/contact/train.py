@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -211,8 +212,16 @@ def majority_rate(labels: np.ndarray) -> float:
 
 
 def run_name(model: str, seed: int, fraction: float) -> str:
-    """File stem of one run under ``out/runs``."""
+    """The name of one run of a folder: model, seed, training fraction."""
     return f"{model}-s{int(seed)}-f{float(fraction):g}"
+
+
+def run_file_stem(model: str, seed: int, fraction: float, setting: dict) -> str:
+    """File stem of one run under ``out/runs``: :func:`run_name` and eight hex digits of the setting, so that runs
+    of two settings never share a file (files named by :func:`run_name` alone, as older morphsym wrote, are read)."""
+    from ..common import setting_hash
+
+    return f"{run_name(model, seed, fraction)}-{setting_hash(setting)}"
 
 
 def run_setting(cfg: ContactRunConfig, sym: ContactSymmetry, splits: ContactSplits,
@@ -246,7 +255,7 @@ def _check_kept_run(stem: str, result: dict, confusion: np.ndarray) -> None:
     """A kept run counts as the run its file names: a copied file (cnn-s1 holding seed 0's result) made one seed
     count twice, and a confusion matrix of another shape was broadcast into the summed one."""
     name = run_name(result["model"], result["seed"], result["fraction"])
-    if name != stem:
+    if name != stem and not re.fullmatch(re.escape(name) + "-[0-9a-f]{8}", stem):
         raise ValueError(f"its result is run {name}, not {stem} (a copied or renamed file?)")
     if confusion.shape != (NUM_STATES, NUM_STATES) or (confusion < 0).any():
         raise ValueError(f"its confusion matrix is not {NUM_STATES} x {NUM_STATES} counts >= 0 (shape "
@@ -258,10 +267,13 @@ def _check_kept_run(stem: str, result: dict, confusion: np.ndarray) -> None:
 
 
 def _read_contact_runs(runs_dir: Path) -> dict[str, dict]:
+    """``{file stem: {"setting", "result", "confusion", "path"}}`` of every run file; malformed ones refused."""
+    from ..common import read_run_file
+
     runs = {}
     for p in sorted(runs_dir.glob("*.json")) if runs_dir.is_dir() else []:
         try:
-            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
+            obj = read_run_file(p)  # a FIFO named x.json blocked here
             runs[p.stem] = {"setting": _stored_setting(dict(obj["setting"])),
                             "result": {"lr_schedule": "constant", **dict(obj["result"])},
                             "confusion": np.asarray(obj["confusion"], dtype=np.int64), "path": p}
@@ -277,7 +289,8 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
                    data_source: str | None = None) -> list[dict]:
     """All (model, seed, fraction) runs; writes runs/*.json, then results.csv (after every run), confusion.npz
     and plots over every run of the folder. Returns the rows of this call's runs."""
-    from ...io import FileWriteError, save_npz, write_csv, write_json
+    from ...io import FileWriteError
+    from ..common import check_foreign_summary, claim_run_folder
 
     out = Path(out_dir)
     runs_dir = out / "runs"
@@ -287,15 +300,47 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
     except OSError as exc:
         raise FileWriteError(runs_dir, exc) from None
     setting = parse_json(json.dumps(run_setting(cfg, sym, splits, data_source)))
-    existing = _read_contact_runs(runs_dir)
+
+    def check() -> None:
+        existing = _read_contact_runs(runs_dir)
+        _check_contact_setting(existing, setting, out, runs_dir)
+        check_foreign_summary(out, existing)
+
+    claim = claim_run_folder(runs_dir, [setting], out, check)
+    try:
+        return _run_contact_claimed(splits, sym, cfg, out, runs_dir, setting, plots, log)
+    finally:
+        if claim is not None:
+            claim.release()
+
+
+def _check_contact_setting(existing: dict[str, dict], setting: dict, out: Path, runs_dir: Path) -> None:
+    """Refuse a runs folder holding a run of another setting (naming the file and up to three fields)."""
     for run in existing.values():
         if run["setting"] != setting:
             diff = [k for k in sorted(set(setting) | set(run["setting"])) if run["setting"].get(k) != setting.get(k)]
             what = ", ".join(f"{k} {run['setting'].get(k)!r} there, {setting.get(k)!r} now" for k in diff[:3])
             raise ValueError(f"{out} already holds runs of another setting ({run['path'].name}: {what}); use "
                              f"another --out, or move {runs_dir} away to start over")
-    if not existing and (out / "results.csv").exists():
-        log(f"note: {out / 'results.csv'} has no run files next to it (an older morphsym wrote it); it is replaced")
+
+
+def _by_run(existing: dict[str, dict]) -> dict[str, dict]:
+    """The runs of a folder by :func:`run_name` (an older file and a newer one of the same run: the newer)."""
+    out: dict[str, dict] = {}
+    for stem, run in existing.items():
+        r = run["result"]
+        name = run_name(r["model"], r["seed"], r["fraction"])
+        if name not in out or stem != name:
+            out[name] = run
+    return out
+
+
+def _run_contact_claimed(splits, sym, cfg: ContactRunConfig, out: Path, runs_dir: Path, setting: dict, plots: bool,
+                         log) -> list[dict]:
+    """:func:`run_experiment` once the folder is claimed: the runs not done yet, the summaries after each."""
+    from ...io import folder_lock, write_json
+
+    existing = _by_run(_read_contact_runs(runs_dir))
     plan = [(name, seed, fraction) for fraction in cfg.fractions for seed in cfg.seeds for name in cfg.models]
     todo = [p for p in plan if run_name(*p) not in existing]
     if existing:
@@ -310,11 +355,11 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
         row, cm = train_one(name, seed, fraction, splits, sym, cfg, on_epoch=history.append)
         row["wall_s"] = time.perf_counter() - t0
         key = run_name(name, seed, fraction)
-        path = write_json(runs_dir / f"{key}.json", {"result": row, "setting": setting, "confusion": cm,
-                                                     "history": history})
-        existing[key] = {"setting": setting, "result": row, "confusion": np.asarray(cm), "path": path}
+        with folder_lock(runs_dir):  # renamed in, and the table rebuilt from every run file, under the lock
+            write_json(runs_dir / f"{run_file_stem(name, seed, fraction, setting)}.json",
+                       {"result": row, "setting": setting, "confusion": cm, "history": history})
+            _write_contact_summary(out, runs_dir, setting, columns, final=False)
         mine[key] = row
-        write_csv(out / "results.csv", [r["result"] for r in existing.values()], columns)
         elapsed = time.perf_counter() - t_start
         eta = elapsed / k * (len(todo) - k)
         cap = {"patience": "stopped early", "cap": "hit the epoch cap"}.get(row["stopped"], row["stopped"])
@@ -322,12 +367,27 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
             f"{row['majority_rate']:.3f}) mean_f1={row['mean_f1']:.3f} balanced_acc={row['balanced_acc']:.3f} "
             f"best val_loss={row['val_loss']:.3f} epoch={row['epoch_s']:.1f}s best_epoch={row['best_epoch']}/"
             f"{row['epochs_run']} ({cap}); ETA {_duration(eta)}")
-    rows = [r["result"] for r in existing.values()]
+    with folder_lock(runs_dir):
+        _write_contact_summary(out, runs_dir, setting, columns, final=True, plots=plots)
+    return [mine[run_name(*p)] for p in plan]
+
+
+def _write_contact_summary(out: Path, runs_dir: Path, setting: dict, columns: list[str], final: bool,
+                           plots: bool = False) -> None:
+    """results.csv, and when ``final`` confusion.npz, config.json (and with ``plots`` the plots), from the run
+    files in ``runs_dir`` now (call it under the folder's lock, so that a run another process renamed in is
+    counted and no older table wins)."""
+    from ...io import save_npz, write_csv, write_json
+
+    runs = _by_run(_read_contact_runs(runs_dir))
+    rows = [r["result"] for r in runs.values()]
     confusions: dict[str, np.ndarray] = {}
-    for r in existing.values():
+    for r in runs.values():
         key = f"{r['result']['model']}|{float(r['result']['fraction']):g}"
         confusions[key] = confusions.get(key, 0) + r["confusion"]
     write_csv(out / "results.csv", rows, columns)
+    if not final:
+        return
     save_npz(out / "confusion.npz", **{k.replace("|", "__frac"): v for k, v in confusions.items()})
     write_json(out / "config.json", {**setting, "models": sorted({r["model"] for r in rows}),
                                      "seeds": sorted({int(r["seed"]) for r in rows}),
@@ -336,7 +396,6 @@ def run_experiment(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunC
         from .plots import plot_all
 
         plot_all(rows, confusions, out)
-    return [mine[run_name(*p)] for p in plan]
 
 
 def _duration(seconds: float) -> str:
