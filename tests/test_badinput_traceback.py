@@ -95,3 +95,25 @@ def test_sample_efficiency_plot_titled_with_broken_mathtext_keeps_its_log_ticks(
             for m in ("mlp", "emlp") for f in (0.1, 1.0) for s in (0, 1)]
     path = plot_sample_efficiency(rows, tmp_path / "se.png", title=f"{MATH} (K4)")
     assert mpimg.imread(path).shape[0] > 100
+
+
+# ------------------------------------------------------------------ Ctrl-C: what was kept, how to resume
+def test_ctrl_c_says_what_was_kept_and_how_to_resume(tmp_path, capsys, monkeypatch):
+    from morphsym.experiments.com import sweep
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep, "run_sweep", interrupted)
+    out = tmp_path / "out"
+    rc = main(["experiment", "com", "--quick", "--out", str(out), "--cache", str(tmp_path / "cache"),
+               "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 130 and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (f"morphsym: interrupted; the runs that finished are kept in {out}/runs; "
+                                            "run the same command again to resume (finished runs are not repeated)")
+    from morphsym.robots import identification
+
+    monkeypatch.setattr(identification, "_identify", interrupted)
+    assert main(["identify", "bolt"]) == 130
+    assert "morphsym: interrupted; every file is written atomically" in capsys.readouterr().err

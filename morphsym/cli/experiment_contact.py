@@ -170,9 +170,14 @@ def run(args) -> int:
     from .args import check_out_dir
 
     check_out_dir(args.out)
-    from morphsym.experiments.contact.train import check_summary_targets
+    from pathlib import Path
+
+    from morphsym.experiments.common import check_foreign_summary
+    from morphsym.experiments.contact.train import _read_contact_runs, check_summary_targets
 
     check_summary_targets(args.out, models)
+    # a table no run file backs, refused before the data are simulated (run_experiment checks again under the lock)
+    check_foreign_summary(args.out, _read_contact_runs(Path(args.out) / "runs"))
     if args.sim and args.data_dir is not None:
         check_out_dir(args.data_dir, "--data-dir")
     if not args.sim and args.sim_controller is not None:
