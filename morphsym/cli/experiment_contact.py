@@ -170,7 +170,6 @@ def run(args) -> int:
     from .args import check_out_dir
 
     check_out_dir(args.out)
-    from pathlib import Path
 
     from morphsym.experiments.common import check_foreign_summary
     from morphsym.experiments.contact.train import _read_contact_runs, check_summary_targets
