@@ -108,11 +108,15 @@ def test_cli_quick_end_to_end(tmp_path, capsys):
         assert (out / f).stat().st_size > 1000
     state = torch.load(out / "runs" / "equivariant_s0_actor.pt", weights_only=True)
     assert any("coefficients" in k for k in state)
-    rec = json.loads((out / "runs" / "plain_s0.json").read_text())
-    mtime = (out / "runs" / "plain_s0.json").stat().st_mtime_ns
+    (plain,) = (out / "runs").glob("plain_s0-*.json")  # <method>_s<seed>-<budget hash>
+    rec = json.loads(plain.read_text())
+    mtime = plain.stat().st_mtime_ns
     assert main(["experiment", "rl", "--quick", "--no-progress", "--no-plots", "--methods", "plain",
                  "--out", str(out)]) == 0  # resumes: the finished run is reused, not retrained
-    assert (out / "runs" / "plain_s0.json").stat().st_mtime_ns == mtime and rec["row"]["method"] == "plain"
+    assert plain.stat().st_mtime_ns == mtime and rec["row"]["method"] == "plain"
+    # the summary is rebuilt from every run file of the budget, not only this call's
+    assert [r["method"] for r in csv.DictReader((out / "results.csv").open())] == ["plain", "aug", "mirror",
+                                                                                   "equivariant"]
 
 
 @pytest.mark.parametrize("argv, msg", [

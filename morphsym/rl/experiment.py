@@ -1,7 +1,10 @@
 """`morphsym experiment rl`: PPO plain vs augmented vs mirror loss vs equivariant actor-critic, same budget.
 
-Per (method, seed) a JSON under ``out/runs/`` (row + learning curve) and the actor's state dict; a rerun with
-the same budget skips finished runs (resumable). Writes ``results.csv``, ``curves.png`` (mean episode return
+Per (method, seed) a JSON under ``out/runs/`` (``<method>_s<seed>-<budget hash>.json``: row + learning curve) and
+the actor's state dict; a rerun with the same budget skips finished runs (resumable; files an older morphsym named
+``<method>_s<seed>.json`` are read too). Run files are renamed in under the folder's lock, and ``results.csv`` and
+``curves.png`` are rebuilt under it from every run file of this budget, so two processes on one folder lose no
+run. Writes ``results.csv``, ``curves.png`` (mean episode return
 vs environment steps, mean +- sd over seeds) and ``gait_<method>.png`` (a filmstrip of seed 0's gait from a
 state s and from its mirror g_s.s, with the feet of the mirrored run relabelled: identical panels mean the
 gait is exactly symmetric).
@@ -17,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import atomic_write_bytes, plain_texts, read_json, save_figure, write_csv, write_json
+from ..io import atomic_write_bytes, folder_lock, plain_texts, read_json, save_figure, write_csv, write_json
 from ..stats import sample_sd
 from .layout import LayoutError
 from .train import METHODS, Budget, budget_dict, evaluate_policy, train_run
@@ -35,7 +38,40 @@ def _load_done(path: Path, budget: dict) -> dict | None:
         rec = read_json(path, what="run record")
     except (ValueError, OSError):
         return None
-    return rec if rec.get("budget") == budget and "row" in rec else None
+    return rec if isinstance(rec, dict) and rec.get("budget") == budget and "row" in rec else None
+
+
+def _run_stem(method: str, seed: int, budget: dict) -> str:
+    from ..experiments.common import setting_hash
+
+    return f"{method}_s{seed}-{setting_hash(budget)}"
+
+
+def _find_done(runs: Path, method: str, seed: int, budget: dict) -> dict | None:
+    """The finished run of this budget, under its name or the older one without the budget hash."""
+    for name in (_run_stem(method, seed, budget), f"{method}_s{seed}"):
+        rec = _load_done(runs / f"{name}.json", budget)
+        if rec is not None:
+            return rec
+    return None
+
+
+def _budget_runs(runs: Path, methods, budget: dict) -> tuple[list[dict], dict]:
+    """(rows, {method: [curve, ...]}) of every run file in ``runs`` with this budget, methods in ``methods``
+    order first (then any other method), seeds ascending; one per (method, seed)."""
+    found: dict[tuple, dict] = {}
+    for p in sorted(runs.glob("*.json")) if runs.is_dir() else []:
+        rec = _load_done(p, budget)
+        if rec is not None and isinstance(rec.get("row"), dict) and "method" in rec["row"]:
+            key = (str(rec["row"]["method"]), int(rec["row"].get("seed", 0)))
+            if key not in found or "-" in p.stem:  # the newer name wins over the older one
+                found[key] = rec
+    order = {m: i for i, m in enumerate([*methods, *(m for m in METHODS if m not in methods)])}
+    keys = sorted(found, key=lambda k: (order.get(k[0], len(order)), k[0], k[1]))
+    curves: dict[str, list] = {}
+    for k in keys:
+        curves.setdefault(k[0], []).append(found[k].get("curve", []))
+    return [found[k]["row"] for k in keys], curves
 
 
 def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", progress: bool = True,
@@ -47,11 +83,11 @@ def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", pro
     out = Path(out)
     runs = out / "runs"
     bd = budget_dict(budget)
-    rows, curves, films = [], {}, {}
+    films = {}
     for method in methods:
         for seed in seeds:
-            path = runs / f"{method}_s{seed}.json"
-            rec = _load_done(path, bd)
+            path = runs / f"{_run_stem(method, seed, bd)}.json"
+            rec = _find_done(runs, method, seed, bd)
             if rec is None:
                 t0 = time.perf_counter()
                 cb = None
@@ -72,21 +108,24 @@ def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", pro
                        "wall_s": round(time.perf_counter() - t0, 1)}
                 buf = io.BytesIO()
                 torch.save(res["alg"].actor.state_dict(), buf)
-                atomic_write_bytes(runs / f"{method}_s{seed}_actor.pt", buf.getvalue())
                 rec = {"budget": bd, "row": row, "curve": res["curve"]}
-                write_json(path, rec)
+                with folder_lock(runs):
+                    atomic_write_bytes(runs / f"{method}_s{seed}_actor.pt", buf.getvalue())
+                    write_json(path, rec)
                 if seed == seeds[0] and plots:
                     films[method] = gait_pair(res["alg"], budget, seed, device)
                 log(f"{method} seed {seed}: return {row['return']:.3f}, symmetry index {row['symmetry_index']:.3g}, "
                     f"contact asymmetry {row['contact_asymmetry']:.3f} ({row['wall_s']:.0f} s)")
-            rows.append(rec["row"])
-            curves.setdefault(method, []).append(rec["curve"])
-    write_csv(out / "results.csv", rows, COLUMNS)
+    mine = {(m, int(s)) for m in methods for s in seeds}
+    with folder_lock(runs):  # every run of this budget, also those another process finished meanwhile
+        rows, curves = _budget_runs(runs, methods, bd)
+        write_csv(out / "results.csv", rows, COLUMNS)
+        if plots:
+            plot_curves(curves, out / "curves.png")
     if plots:
-        plot_curves(curves, out / "curves.png")
         for method, film in films.items():
             plot_gait(film, out / f"gait_{method}.png", title=f"{method}: {METHODS[method]}")
-    return rows
+    return [r for r in rows if (r["method"], int(r["seed"])) in mine]
 
 
 @torch.no_grad()

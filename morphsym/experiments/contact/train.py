@@ -414,7 +414,7 @@ def run_lr_search(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunCo
     setting); the table is ``out/lr_search.csv``. Returns ``{model: chosen lr}``."""
     from dataclasses import replace
 
-    from ...io import FileWriteError, write_json
+    from ...io import FileWriteError, folder_lock, write_json
     from ..lr_search import write_lr_table
 
     models = list(models if models is not None else cfg.models)
@@ -432,18 +432,22 @@ def run_lr_search(splits: ContactSplits, sym: ContactSymmetry, cfg: ContactRunCo
     for k, (m, lr) in enumerate(plan, start=1):
         tcfg = replace(cfg, lr={**cfg.lr, m: lr}, progress=cfg.progress)
         setting = parse_json(json.dumps(run_setting(tcfg, sym, splits, data_source)))
-        path = folder / f"{m}-lr{lr:.4e}.json"
+        from ..common import setting_hash
+
+        path = folder / f"{m}-lr{lr:.4e}-{setting_hash(setting)}.json"  # a trial of another setting: another file
         row = None
-        if path.is_file():
-            try:
-                obj = read_json(path, what="run file")
-                row = dict(obj["result"]) if _stored_setting(dict(obj["setting"])) == setting else None
-            except (ValueError, KeyError, TypeError) as exc:
-                raise ValueError(f"malformed run file {path} ({type(exc).__name__}: {exc}); move it away or delete "
-                                 "it") from None
+        for stored in (path, folder / f"{m}-lr{lr:.4e}.json"):  # and the name an older morphsym used
+            if row is None and stored.is_file():
+                try:
+                    obj = read_json(stored, what="run file")
+                    row = dict(obj["result"]) if _stored_setting(dict(obj["setting"])) == setting else None
+                except (ValueError, KeyError, TypeError) as exc:
+                    raise ValueError(f"malformed run file {stored} ({type(exc).__name__}: {exc}); move it away or "
+                                     "delete it") from None
         if row is None:
             row, cm = train_one(m, 0, 1.0, splits, sym, tcfg)
-            write_json(path, {"result": row, "setting": setting, "confusion": cm})
+            with folder_lock(folder):
+                write_json(path, {"result": row, "setting": setting, "confusion": cm})
         log(f"[lr {k}/{len(plan)}] {m} lr {lr:.3g}: val_loss {row['val_loss']:.4f} val_acc {row['val_acc']:.3f}, "
             f"{row['epochs_run']}/{cfg.epochs} epochs ({row.get('stopped', '?')})")
         trials.append({"key": m, "lr": lr, "val_loss": float(row["val_loss"]), "epochs": int(row["epochs_run"]),
