@@ -49,6 +49,7 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
+TB_TESTS = ("tests/test_badinput_traceback.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -224,7 +225,7 @@ MUTANTS: list[Mutant] = [
            "    if False:", RT3_TESTS,
            "coincident joints build n^2 candidate pairs per action (minutes, GBs)"),
     Mutant("runs_folder_read_text", "morphsym/experiments/com/sweep.py",
-           'obj = json.loads(read_regular_text(p, what="run file"))', "obj = json.loads(p.read_text())",
+           "obj = common.read_run_file(p)", "obj = json.loads(p.read_text())",
            RT3_TESTS, "the CoM runs-folder reader blocks on a FIFO named x.json"),
     Mutant("equivariance_error_nan_is_zero", "morphsym/observables/equivariance.py",
            "    if math.isnan(num) or math.isnan(den):", "    if False:", RT3_TESTS,
@@ -237,6 +238,25 @@ MUTANTS: list[Mutant] = [
            "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
+    Mutant("device_backend_not_probed", "morphsym/experiments/common.py", "            torch.zeros(1, device=dev)",
+           "            pass", TB_TESTS, "--device xla passes the check and fails at the first tensor move"),
+    Mutant("viewer_markdown_unescaped", "morphsym/viz/viewer.py",
+           'gui.add_markdown(f"**{markdown_text(self.symmetry.robot_name)}** — G = "',
+           'gui.add_markdown(f"**{self.symmetry.robot_name}** — G = "', ("tests/test_viz_viewer.py",),
+           "the URDF's robot name reaches viser's markdown (raw HTML) unescaped: a script runs in the page"),
+    Mutant("io_no_nesting_bound", "morphsym/io.py", "    if deepest > max_depth:\n        raise NestingError",
+           "    if False:\n        raise NestingError", ("tests/test_io_nesting.py",),
+           "deeply nested JSON/YAML reaches the recursive parsers (a raw RecursionError)"),
+    Mutant("claims_ignore_other_settings", "morphsym/experiments/common.py", "            if theirs != mine:",
+           "            if False:", ("tests/test_results_concurrency.py",),
+           "two sweeps of different settings into one empty folder both run and overwrite each other's files"),
+    Mutant("foreign_summary_replaced", "morphsym/experiments/common.py",
+           "    if not runs and (path.exists() or path.is_symlink()):", "    if False:",
+           ("tests/test_results_concurrency.py",), "a results.csv no run file backs is silently replaced"),
+    Mutant("mat_unbounded", "morphsym/experiments/contact/loader.py", "    if total > max_bytes:", "    if False:",
+           TB_TESTS, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
+    Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
+           TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
 ]
 
 

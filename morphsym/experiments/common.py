@@ -208,7 +208,7 @@ def choose_device(name: str | torch.device | None = "auto") -> torch.device:
     mps = getattr(torch.backends, "mps", None)
     if dev.type == "mps" and not (mps is not None and mps.is_available()):
         raise ValueError(f"device {name!r} requested but MPS is not available")
-    if dev.type != "cpu":
+    if dev.type not in ("cpu", "cuda", "mps"):  # those three are checked above
         try:  # xla, vulkan, privateuseone, ...: torch names them, but only a built-in backend can hold a tensor
             torch.zeros(1, device=dev)
         except Exception as exc:  # noqa: BLE001 - RuntimeError, ModuleNotFoundError, NotImplementedError, ...
