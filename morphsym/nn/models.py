@@ -164,8 +164,9 @@ def _build_mlp(in_rep, out_rep, hidden, num_layers, activation="relu", **kwargs)
 
 
 def regular_copies(name: str, in_rep, out_rep, hidden, options: dict) -> int:
-    """The regular copies ``hidden // |G|`` of an equivariant builder ``name`` (hidden features -> copies of the
-    regular rep), after refusing unknown ``options``, non-Rep in/out reps and widths below one copy."""
+    """The regular copies ``hidden / |G|`` of an equivariant builder ``name`` (hidden features -> copies of the
+    regular rep), after refusing unknown ``options``, non-Rep in/out reps, widths below one copy and widths that
+    are not a multiple of |G| (the model would have fewer neurons than asked for)."""
     if options:
         raise ModelError(f"{name} takes no options {sorted(options)}")
     if not isinstance(in_rep, Rep) or not isinstance(out_rep, Rep):
@@ -174,6 +175,10 @@ def regular_copies(name: str, in_rep, out_rep, hidden, options: dict) -> int:
     hidden = check_positive_int("hidden", hidden)
     if hidden < order:
         raise ModelError(f"{name} hidden width {hidden} is smaller than |G| = {order}; need at least one regular copy")
+    if hidden % order:  # 7 with |G| = 4 built 4 neurons while every table said 7
+        raise ModelError(f"{name} hidden width {hidden} is not a multiple of |G| = {order} (the hidden layers are "
+                         f"copies of the {order}-dimensional regular representation); give {hidden // order * order} "
+                         f"or {(hidden // order + 1) * order}")
     return hidden // order
 
 

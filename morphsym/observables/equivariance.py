@@ -37,6 +37,9 @@ def act(rep: Rep | ObservationSpec, g, x: torch.Tensor) -> torch.Tensor:
         g = int(g)
     elif isinstance(g, (bool, float, np.floating, np.bool_)):  # 1.7 was truncated to element 1
         raise RepError(f"group element index must be an integer, got {g!r}")
+    if not isinstance(x, torch.Tensor):  # a NumPy batch failed inside with "no attribute 'movedim'"
+        raise RepError(f"act needs a torch.Tensor batch, got {type(x).__module__}.{type(x).__name__}; convert it with "
+                       "torch.as_tensor(x) (or use morphsym.observables.augment on the last axis)")
     if x.ndim < 2 or x.shape[1] != rep.dim:
         raise RepError(f"batch has shape {tuple(x.shape)}; axis 1 must match the rep's dim {rep.dim}")
     return augment(x.movedim(1, -1), rep, g).movedim(-1, 1)

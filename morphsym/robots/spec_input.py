@@ -180,6 +180,8 @@ class FieldReader:
     def string(self, x, field: str) -> str:
         if not isinstance(x, str) or not x:
             self.fail(field, f"must be a non-empty string, got {describe(x)}")
+        if not x.isprintable():  # names are printed to terminals: an escape sequence set the title, colours, ...
+            self.fail(field, f"must be printable text, got {ascii(x)} (control characters, line breaks)")
         return x
 
     def integer(self, x, field: str, minimum: int | None = None) -> int:

@@ -51,7 +51,10 @@ def check_sample_count(n, name: str = "n_samples") -> int:
 
 
 def check_threshold(threshold, name: str = "threshold") -> float:
-    """A finite, positive acceptance threshold on the relative residuals."""
+    """A finite, positive acceptance threshold on the relative residuals (a number: the string "0.2" is refused, as
+    the counts refuse 2.5)."""
+    if isinstance(threshold, (str, bytes)):
+        raise ValueError(f"{name} must be a number, got the string {threshold!r}")
     try:
         t = float(threshold)
     except (TypeError, ValueError):
@@ -106,6 +109,9 @@ class _Samples:
 def sample_states(robot, n: int, seed) -> _Samples:
     """``n`` random states of the dynamics check from ``seed``: joints within limits (:meth:`.model.Robot.random_q_js`,
     ``random_v_js``) and, for a floating base, a base position in [-1, 1]^3, a uniform orientation and a twist."""
+    if isinstance(seed, (bool, np.bool_, float, np.floating, str)) or (
+            isinstance(seed, (int, np.integer)) and seed < 0):  # NumPy said only "expected non-negative integer"
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng(seed)
     q_js = robot.random_q_js(n, rng)
     v_js = robot.random_v_js(n, rng)

@@ -299,7 +299,7 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     # before the output folder is created)
     for spec in dict.fromkeys(c.dataset_spec for c in configs):
         cache = next(c.cache_dir for c in configs if c.dataset_spec == spec)
-        load_dataset(spec, cache, progress=progress)
+        _check_widths([c for c in configs if c.dataset_spec == spec], load_dataset(spec, cache, progress=progress))
     _mkdir(runs_dir)
     settings = list({_key(_setting(c)): _setting(c) for c in configs}.values())
     claim = common.claim_run_folder(runs_dir, settings, out, check)
@@ -308,6 +308,17 @@ def run_sweep(configs: Sequence[RunConfig], out: str | Path, jobs: int = 1, ray_
     finally:
         if claim is not None:
             claim.release()
+
+
+def _check_widths(configs: Sequence[RunConfig], ds) -> None:
+    """Refuse an equivariant model's width that is not a multiple of |G| before any run trains (the first mlp runs
+    of a sweep used to finish before the emlp at --hidden 7 failed)."""
+    order = len(ds.in_rep.group)
+    bad = sorted({int(c.hidden) for c in configs if c.model in ("emlp", "rpp") and int(c.hidden) % order})
+    if bad:
+        raise ValueError(f"--hidden {bad[0]} is not a multiple of |G| = {order} for {ds.in_rep.group.name}: the "
+                         f"emlp and rpp hidden layers are copies of the {order}-dimensional regular representation; "
+                         f"give {bad[0] // order * order or order} or {(bad[0] // order + 1) * order}")
 
 
 def _run_claimed(configs, out: Path, runs_dir: Path, shared: bool, jobs, ray_address, progress, plot, title,

@@ -166,6 +166,8 @@ def load_mat_recording(path: str | Path, max_bytes: int = MAX_MAT_BYTES) -> Reco
 def load_mat_folder(folder: str | Path, names: Sequence[str] | None = None) -> dict[str, Recording]:
     """All (or the named) ``<name>.mat`` recordings of a folder, by name; a missing named one is an error."""
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(f"the data folder {folder} is a file, not a folder of .mat recordings")
     if not folder.is_dir():
         raise FileNotFoundError(f"no such data folder: {folder}")
     if names is None:
