@@ -50,6 +50,7 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
 TB_TESTS = ("tests/test_badinput_traceback.py",)
+HOSTILE_TESTS = ("tests/test_badinput_hostile.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -255,6 +256,13 @@ MUTANTS: list[Mutant] = [
            ("tests/test_results_concurrency.py",), "a results.csv no run file backs is silently replaced"),
     Mutant("mat_unbounded", "morphsym/experiments/contact/loader.py", "    if total > max_bytes:", "    if False:",
            TB_TESTS, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
+    Mutant("width_not_multiple_truncated", "morphsym/nn/models.py", "    if hidden % order:  # 7 with |G| = 4",
+           "    if False:  # 7 with |G| = 4", HOSTILE_TESTS,
+           "emlp at --hidden 7 and |G| = 4 silently builds 4 neurons"),
+    Mutant("spec_names_unprintable", "morphsym/robots/spec_input.py", "        if not x.isprintable():",
+           "        if False:", HOSTILE_TESTS, "a spec element name prints terminal escape sequences"),
+    Mutant("act_q_complex_dropped", "morphsym/robots/symmetry.py", '    if a.dtype.kind == "c":', "    if False:",
+           HOSTILE_TESTS, "act_q drops the imaginary part of a complex q"),
     Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
            TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
 ]
