@@ -10,10 +10,12 @@ other processes need; on a loaded 2-core machine a torch train step with 2 threa
 single-thread time (docs/nn.md).
 ``adaptive_threads()`` is the thread count the spare cores allow: cores - (load average - own threads).
 
-Load-adaptive threading is opt-in (``set_adaptive(True)``; the ``morphsym`` command turns it on for the processes it
-owns): by default nothing in the library reads the machine's load or changes torch's thread count. Either way the
-numbers are the same: every kernel whose work is split over threads splits it the same way at any thread count
-and load (see ``nn.linear._index_add``), so the same inputs and seed give bit-identical results.
+Load-adaptive threading is opt-in (``set_adaptive(True)``; the ``morphsym`` command with
+``MORPHSYM_ADAPTIVE_THREADS=1``): by default nothing reads the machine's load or changes torch's thread count, so the
+same inputs and seed give bit-identical results at any load. morphsym's own split kernels give the same bits at any
+thread count too (``nn.linear._index_add`` splits by entry count, not threads); torch's CPU kernels may not (an
+nn.Linear MLP trained with 1 and 2 threads differs in the 8th digit), which is why the thread count is never
+chosen from the load unless asked.
 """
 
 from __future__ import annotations
@@ -40,7 +42,8 @@ _ADAPTIVE = [False]  # set_adaptive: may library code size its thread use by the
 def set_adaptive(enabled: bool = True) -> bool:
     """Let the library size its thread use by the machine's load (:func:`adaptive_threads`): the CPU kernels' worker
     count and, in the experiments' training loops, torch's thread count per epoch. Returns the previous setting.
-    Off by default; results do not depend on it (only wall time does)."""
+    Off by default: torch's own kernels may round differently at another thread count, so with it on results can
+    differ in the last digits between a loaded and an idle machine (morphsym's split kernels do not)."""
     if not isinstance(enabled, bool):
         raise TypeError(f"set_adaptive takes True or False, got {type(enabled).__name__}")
     before, _ADAPTIVE[0] = _ADAPTIVE[0], enabled

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -66,8 +67,6 @@ def build_parser() -> argparse.ArgumentParser:
 def _reopen_closed_std_streams() -> None:
     """Put /dev/null on a closed stdin/stdout/stderr (``2>&-``): the next file opened would take that descriptor
     (C libraries' messages landing in it), and ``sys.stderr`` is None then (``sys.stderr.flush()`` failed)."""
-    import os
-
     for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
         try:
             os.fstat(fd)
@@ -84,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     from morphsym.workers import configure_openmp, set_adaptive
 
     configure_openmp()  # the CLI owns its process: OpenMP threads sleep, not spin (before torch loads; docs/nn.md)
-    set_adaptive(True)  # and may size its thread use by the machine's load (results do not depend on it)
+    # load-adaptive threads only when asked: torch's own CPU kernels round differently at another thread count, so a
+    # thread count read from the load would make results depend on the machine's load
+    set_adaptive(os.environ.get("MORPHSYM_ADAPTIVE_THREADS") == "1")
     _reopen_closed_std_streams()
     from .args import join_signed_values
 
@@ -117,8 +118,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"morphsym: interrupted; {_interrupted_note(args)}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as exc:  # permissions, read-only or full file system, ...: one line naming the path
