@@ -55,6 +55,8 @@ WILD_TESTS = ("tests/test_robots_wild_files.py",)
 RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
 TB_TESTS = ("tests/test_badinput_traceback.py",)
 HOSTILE_TESTS = ("tests/test_badinput_hostile.py",)
+CONV2D_TESTS = ("tests/test_nn_conv2d.py",)
+RNN_TESTS = ("tests/test_nn_recurrent.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -334,6 +336,30 @@ MUTANTS: list[Mutant] = [
            HOSTILE_TESTS, "act_q drops the imaginary part of a complex q"),
     Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
            TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
+    Mutant("conv2d_taps_moved_by_A", "morphsym/nn/conv2d.py", "        src = A.T @ s  # A^-1",
+           "        src = A @ s  # A^-1", CONV2D_TESTS,
+           "the kernel taps move by A_g instead of A_g^-1 (right for flips, wrong for quarter turns)"),
+    Mutant("conv2d_nonsquare_swap_accepted", "morphsym/nn/conv2d.py", "        if self._swaps and rows != cols:",
+           "        if False:", CONV2D_TESTS, "a quarter-turn conv accepts a non-square grid"),
+    Mutant("conv2d_offcentre_stride_accepted", "morphsym/nn/conv2d.py",
+           "            if span < 0 or span % self.stride:", "            if span < 0:", CONV2D_TESTS,
+           "a stride whose output grid is not centred is accepted (the flips no longer map it onto itself)"),
+    Mutant("conv2d_bias_not_invariant", "morphsym/nn/conv2d.py", "            B = invariant_basis(out_rep)",
+           "            B = np.eye(out_rep.dim)", CONV2D_TESTS, "the conv bias is free instead of invariant"),
+    Mutant("encoder_pools_one_cell", "morphsym/nn/conv2d.py",
+           "        z = F.adaptive_avg_pool2d(z, 1).flatten(-3)", "        z = z[..., 0, 0]", CONV2D_TESTS,
+           "the height-map encoder reads one corner cell instead of the mean over the grid"),
+    Mutant("rnn_signed_hidden_accepted", "morphsym/nn/recurrent.py", "        if not hidden.is_permutation:",
+           "        if not hidden.is_signed_perm:", RNN_TESTS,
+           "a hidden rep with sign flips is accepted (sigmoid gates do not commute with -1)"),
+    Mutant("rnn_cache_kept_on_apply", "morphsym/nn/recurrent.py",
+           "    def _apply(self, fn, *args, **kwargs):\n        self.clear_cache()\n",
+           "    def _apply(self, fn, *args, **kwargs):\n", RNN_TESTS,
+           "the eval-mode weight cache survives .to() / .double()"),
+    Mutant("rnn_cache_key_without_identity", "morphsym/nn/recurrent.py",
+           "        key = tuple((id(p), p._version) for p in params)",
+           "        key = tuple(p._version for p in params)", RNN_TESTS,
+           "the eval-mode weight cache serves old weights after load_state_dict(assign=True)"),
 ]
 
 
