@@ -1,4 +1,4 @@
-"""`morphsym bench layers [--quick] [--json] [--groups C2,K4] [--batch N] [--repeats N] [--isotypic ...]`."""
+"""`morphsym bench layers [--quick] [--json] [--groups C2,K4] [--batch N] [--cases perm,gru,conv2d] [--isotypic]`."""
 
 from __future__ import annotations
 
