@@ -193,8 +193,8 @@ def test_the_cli_turns_adaptive_threads_on_only_when_asked(env, expected):
     """A thread count read from the load changes the last digits of torch's CPU kernels, so the morphsym command
     keeps the thread count fixed unless MORPHSYM_ADAPTIVE_THREADS=1."""
     code = ("import contextlib, io\nfrom morphsym import workers\nfrom morphsym.cli.main import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n    main(['--version'])\n"
-            "print(workers.adaptive_enabled())")
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+            "    main(['--version'])\nprint(workers.adaptive_enabled())")
     base = {k: v for k, v in os.environ.items() if k != "MORPHSYM_ADAPTIVE_THREADS"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**base, **env},
                          timeout=120, check=True).stdout.split()
