@@ -62,4 +62,4 @@ def test_bench_augment_text_and_bad_flags(capsys):
     assert exit_info.value.code == 2
     assert "must be >= 1" in capsys.readouterr().err
     assert main(["bench", "augment", "--n", "10", "--device", "no-such-device"]) == 2
-    assert "not available" in capsys.readouterr().err
+    assert "unknown device 'no-such-device'" in capsys.readouterr().err  # checked before any work

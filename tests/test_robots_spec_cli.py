@@ -84,7 +84,8 @@ def test_cli_json_contract(capsys):
     assert main(["identify", "solo", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["robot", "joints", "group", "order", "elements", "residuals", "tolerances",
-                         "rejected_candidates", "floating_base", "q0", "reference", "element_residuals", "approximate"]
+                         "rejected_candidates", "floating_base", "q0", "reference", "element_residuals", "approximate",
+                         "up_axis"]
     assert out["floating_base"] is True and out["q0"] == [0.0] * 12 and out["reference"] == "zero"
     assert out["approximate"] == [] and set(out["tolerances"]) >= {"match", "exactness", "include_approximate"}
     # per element, in the order of "elements"; their max is "residuals"

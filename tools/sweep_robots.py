@@ -25,8 +25,8 @@ import warnings
 from pathlib import Path
 
 SOURCES = ("erd", "gym", "dmc", "mujoco")
-FIELDS = ["source", "model", "outcome", "order", "base", "joints", "residual_cm", "residual_mm", "load_s",
-          "identify_s", "message"]
+FIELDS = ["source", "model", "outcome", "order", "base", "joints", "residual_cm", "residual_mm", "approximate",
+          "load_s", "identify_s", "message"]
 
 
 class _Timeout(Exception):
@@ -79,7 +79,7 @@ def sweep_one(path: Path, n_samples: int, timeout: float) -> dict:
     from morphsym.robots import identify, load_robot
 
     row = {"outcome": "", "order": "", "base": "", "joints": "", "residual_cm": "", "residual_mm": "",
-           "load_s": "", "identify_s": "", "message": ""}
+           "approximate": "", "load_s": "", "identify_s": "", "message": ""}
 
     def expired(signum, frame):
         raise _Timeout()
@@ -100,6 +100,8 @@ def sweep_one(path: Path, n_samples: int, timeout: float) -> dict:
         row.update(outcome=sym.group.name, order=len(sym.group), identify_s=f"{t2 - t1:.2f}",
                    residual_cm=f"{res.get('centroidal_momentum', 0.0):.1e}",
                    residual_mm=f"{res.get('mass_matrix', 0.0):.1e}",
+                   approximate=" ".join(f"{a['name']}({max(a['residuals'].values()):.1e})"
+                                        for a in getattr(sym, "approximate", [])),
                    message="; ".join(getattr(robot, "load_notes", []))[:160])
     except _Timeout:
         row.update(outcome="timeout", message=f"over {timeout:g} s")

@@ -37,12 +37,11 @@ __all__ = ["SpecError", "symmetry_to_dict", "spec_dict", "save_spec", "load_spec
 def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict:
     """The ``morphsym identify --json`` object: robot, joints, group, order, elements, residuals (max over the
     elements), ``tolerances`` (when given: see :func:`morphsym.robots.verification.identification_tolerances`),
-    ``rejected_candidates`` (every candidate action not in G, with its reason), then ``floating_base``, ``up_axis``
-    (the file axis loading rotated to z), ``q0`` (the
+    ``rejected_candidates`` (every candidate action not in G, with its reason), then ``floating_base``, ``q0`` (the
     reference configuration of the affine action, nq_j entries), ``reference`` (how it was chosen: ``zero``,
     ``mid-range``, ``coplanar g_s``, ``given``, ...; null for a hand-written spec), ``element_residuals`` (per
-    element in the order of ``elements``; null where a large group was not verified) and ``approximate``
-    (:attr:`RobotSymmetry.approximate`)."""
+    element in the order of ``elements``; null where a large group was not verified), ``approximate``
+    (:attr:`RobotSymmetry.approximate`) and ``up_axis`` (the file's axis that loading rotated to z)."""
     elements = []
     for g in sym.group:
         elements.append({"name": g.name, "joint_perm": [int(x) for x in sym.rep_TqQ.perms[g.index]],
@@ -57,12 +56,12 @@ def symmetry_to_dict(sym: RobotSymmetry, tolerances: dict | None = None) -> dict
         d["tolerances"] = dict(tolerances)
     d["rejected_candidates"] = rejected_candidates(sym)
     d["floating_base"] = bool(sym.floating_base)
-    d["up_axis"] = sym.up_axis  # the file's axis that loading rotated to z (the robot is loaded again with it)
     d["q0"] = [float(x) for x in sym.q0]
     d["reference"] = sym.reference
     d["element_residuals"] = {k: [float(x) if x == x else None for x in v] for k, v in sym.residuals.items()
                               if len(v) == len(sym.group)}
     d["approximate"] = [_approximate_entry(a) for a in sym.approximate]
+    d["up_axis"] = sym.up_axis  # the file's axis that loading rotated to z (the robot is loaded again with it)
     return d
 
 

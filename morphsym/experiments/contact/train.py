@@ -324,6 +324,13 @@ def _check_contact_setting(existing: dict[str, dict], setting: dict, out: Path, 
                              f"another --out, or move {runs_dir} away to start over")
 
 
+def _row_order(row: dict) -> tuple:
+    """Sort key of a results row: the model's place in MODEL_NAMES (unknown names after), fraction, seed."""
+    m = row["model"]
+    return (MODEL_NAMES.index(m) if m in MODEL_NAMES else len(MODEL_NAMES), m, float(row["fraction"]),
+            int(row["seed"]))
+
+
 def _by_run(existing: dict[str, dict]) -> dict[str, dict]:
     """The runs of a folder by :func:`run_name` (an older file and a newer one of the same run: the newer)."""
     out: dict[str, dict] = {}
@@ -380,7 +387,8 @@ def _write_contact_summary(out: Path, runs_dir: Path, setting: dict, columns: li
     from ...io import save_npz, write_csv, write_json
 
     runs = _by_run(_read_contact_runs(runs_dir))
-    rows = [r["result"] for r in runs.values()]
+    # the table in a fixed order (model as listed in MODEL_NAMES, fraction, seed), not the files' name order
+    rows = sorted((r["result"] for r in runs.values()), key=_row_order)
     confusions: dict[str, np.ndarray] = {}
     for r in runs.values():
         key = f"{r['result']['model']}|{float(r['result']['fraction']):g}"
