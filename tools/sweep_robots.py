@@ -106,7 +106,10 @@ def sweep_one(path: Path, n_samples: int, timeout: float) -> dict:
     except _Timeout:
         row.update(outcome="timeout", message=f"over {timeout:g} s")
     except (ValueError, FileNotFoundError, OSError, RuntimeError, MemoryError) as exc:
-        row.update(outcome="refused", message=(str(exc).strip().splitlines() or [type(exc).__name__])[0][:200])
+        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        # the model's own path is the table's row already: leave this machine's folders out of the message
+        line = line.replace(str(path), Path(path).name).replace(str(Path(path).parent) + "/", "")
+        row.update(outcome="refused", message=line[:200])
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
