@@ -308,3 +308,20 @@ def test_dataset_workers_draw_different_elements():
     loader = torch.utils.data.DataLoader(data, batch_size=16, num_workers=2, collate_fn=collate)
     per_batch = [tuple(gb.tolist()) for _, _, gb in loader]
     assert len(set(per_batch)) == len(per_batch), "two workers' collate drew the same elements"
+
+
+def test_an_rl_term_name_says_which_observation_field_it_is():
+    """robot.observation(["joint_pos"]) is refused (joint_pos of the RL layouts is relative to a default pose), and
+    the message names the RL layouts and the observation field q_js."""
+    from morphsym.groups import klein4
+    from morphsym.observables import ObservableError, observation
+    from morphsym.reps import Rep, signed_perm
+    from morphsym.robots.symmetry import RobotSymmetry
+
+    G = klein4()
+    rep = signed_perm(G, {g: (np.arange(2), np.ones(2, dtype=int)) for g in G.names[1:]})
+    sym = RobotSymmetry("toy", G, ["a", "b"], rep, rep, Rep(G, matrices=np.stack([np.eye(3)] * 4)), np.zeros(2))
+    with pytest.raises(ObservableError, match=r"'joint_pos' is a term of the RL layouts.*'q_js'"):
+        observation(sym, ["joint_pos"])
+    with pytest.raises(ObservableError, match=r"unknown field 'no_such_field'; known fields"):
+        observation(sym, ["no_such_field"])

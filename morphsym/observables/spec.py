@@ -107,9 +107,20 @@ def field_rep(robot_or_symmetry, name: str) -> Rep:
     return _builtin(sym, name).rep
 
 
+#: names of the RL layouts (:mod:`morphsym.rl.layout`) and the observation field of the same quantity; not aliases,
+#: since the RL terms are relative to a default pose / scaled, so the error says which one to use
+RL_TERM_FIELDS = {"joint_pos": "q_js", "joint_vel": "v_js", "joint_torques": "tau_js", "joint_targets": "q_js",
+                  "last_actions": "q_js", "projected_gravity": "gravity", "foot_contacts": "contacts"}
+
+
 def _builtin(sym, name: str) -> Field:
     if name not in _BUILDERS:
-        raise ObservableError(f"unknown field {name!r}; known fields: {', '.join(FIELD_NAMES)} "
+        hint = ""
+        if name in RL_TERM_FIELDS:
+            hint = (f"; {name!r} is a term of the RL layouts (morphsym.rl.obs_layout / action_layout: joint terms "
+                    f"relative to a default pose, in the simulator's joint order); the observation field of the same "
+                    f"quantity is {RL_TERM_FIELDS[name]!r}")
+        raise ObservableError(f"unknown field {name!r}{hint}; known fields: {', '.join(FIELD_NAMES)} "
                               "(or give a user field as (name, rep) or (name, rep, offset))")
     if sym is None:
         raise ObservableError(f"built-in field {name!r} needs a robot or RobotSymmetry, not a bare group")
