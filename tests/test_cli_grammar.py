@@ -83,6 +83,9 @@ def test_every_flag_has_a_help_text_with_at_most_one_default(words, parser):
     for a in parser._actions:
         if isinstance(a, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)):
             continue
+        if getattr(a, "deprecated_for", None):  # a renamed flag's old name: hidden, parsed like the new one
+            assert a.deprecated_for in parser._option_string_actions
+            continue
         name = "/".join(a.option_strings) or a.dest
         assert a.help and a.help is not argparse.SUPPRESS and len(a.help.strip()) > 5, f"{name} has no help"
         assert len(re.findall(r"\(default", a.help)) <= 1 and "(default: None)" not in a.help, name
@@ -213,3 +216,26 @@ def test_bench_identify_and_com_say_which_base(capsys, tmp_path):
     _print_base([urdf], False)
     assert capsys.readouterr().out.split("\n")[:2] == ["baxter: floating base (default)",
                                                        "baxter: fixed base (--fixed-base)"]
+
+
+@pytest.mark.parametrize("argv,old,new,dest,value", [
+    (["experiment", "com", "--group", "K4,C2"], "--group", "--groups", "group", ["K4", "C2"]),
+    (["experiment", "com", "--num-layers", "3"], "--num-layers", "--layers", "num_layers", 3),
+    (["experiment", "com", "--samples", "500"], "--samples", "--dataset-size", "samples", 500),
+    (["experiment", "contact", "--sim", "--epochs", "4"], "--epochs", "--max-epochs", "epochs", 4),
+])
+def test_renamed_flags_keep_their_old_name_for_a_release_with_a_note(argv, old, new, dest, value, capsys):
+    """One vocabulary: lists are plural (--groups), depth is --layers, the epoch cap --max-epochs, the CoM data set's
+    size --dataset-size (identify's --samples are verification states); the old spellings parse alike and say so."""
+    from morphsym.cli.main import build_parser
+
+    parser = build_parser()
+    assert getattr(parser.parse_args(argv), dest) == value
+    assert f"{old} is deprecated; use {new}" in capsys.readouterr().err
+    new_argv = [new if a == old else a for a in argv]
+    assert getattr(parser.parse_args(new_argv), dest) == value
+    assert capsys.readouterr().err == ""
+    with pytest.raises(SystemExit):  # --help offers the new name only
+        parser.parse_args(argv[:2] + ["--help"])
+    offered = re.findall(r"(?<![\w-])--[\w-]+", capsys.readouterr().out)
+    assert new in offered and old not in offered

@@ -113,6 +113,28 @@ class CommaList(argparse.Action):
         setattr(namespace, self.dest, out)
 
 
+def add_deprecated_alias(p, old: str, new: str) -> argparse.Action:
+    """``old`` as a hidden alias of the already-added flag ``new`` (same parsing, same destination); using it
+    prints one ``morphsym: note:`` line naming ``new``. Kept for one release after a flag is renamed."""
+    import sys
+
+    target = p._option_string_actions[new]
+    base = type(target)
+
+    class Deprecated(base):  # type: ignore[valid-type, misc]
+        def __call__(self, parser, namespace, values, option_string=None):
+            print(f"morphsym: note: {option_string} is deprecated; use {new}", file=sys.stderr)
+            super().__call__(parser, namespace, values, option_string)
+
+    kw = {k: getattr(target, k) for k in ("dest", "nargs", "type", "choices", "metavar") if getattr(target, k, None)
+          is not None}
+    if isinstance(target, CommaList):
+        kw.update(item=target.item, item_choices=target.item_choices)
+    action = p.add_argument(old, action=Deprecated, default=argparse.SUPPRESS, help=argparse.SUPPRESS, **kw)
+    action.deprecated_for = new  # hidden from --help; the grammar tests check the flag it stands for
+    return action
+
+
 def add_list_argument(p, *flags: str, item: Callable[[str], object] = str, choices=None, nargs: str | None = "+",
                       **kw) -> argparse.Action:
     """A comma-list flag (``nargs="+"`` also takes space-separated values; ``None`` for exactly one token,

@@ -14,6 +14,7 @@ def register(cli) -> None:
 
     from .args import (
         add_base_arguments,
+        add_deprecated_alias,
         add_device_argument,
         add_list_argument,
         add_lr_schedule_argument,
@@ -29,9 +30,10 @@ def register(cli) -> None:
     p = cli.subcommand("experiment", "com", help="CoM momentum regression: MLP vs MLP-aug vs EMLP (paper Fig. 2)")
     p.add_argument("--robot", default="solo", help="robot name (solo, atlas, ...) or URDF path (default solo)")
     add_base_arguments(p)
-    add_list_argument(p, "--group", item=canonical_group_name, default=None, metavar="G",
+    add_list_argument(p, "--groups", dest="group", item=canonical_group_name, default=None, metavar="G",
                       help="group(s) for the models, comma-separated, any case (e.g. K4,C2); default: the "
                            "robot's group")
+    add_deprecated_alias(p, "--group", "--groups")
     add_list_argument(p, "--models", item=str.lower, default=["mlp", "mlp-aug", "emlp"],
                       metavar="M", help="comma list of mlp, mlp-aug, emlp, rpp, any case (default mlp,mlp-aug,emlp)")
     add_list_argument(p, "--hidden", item=positive_int, default=None, metavar="HC",
@@ -44,8 +46,9 @@ def register(cli) -> None:
                         "--figure paper 10)")
     p.add_argument("--out", default=None, help="output folder (default runs/com-<robot>, --quick "
                                                "runs/com-<robot>-quick; --figure paper runs/com-paper)")
-    p.add_argument("--samples", type=positive_int, default=None,
+    p.add_argument("--dataset-size", dest="samples", type=positive_int, default=None, metavar="N",
                    help=f"dataset size (default: Solo 100k, Atlas 500k; --quick {QUICK['samples']})")
+    add_deprecated_alias(p, "--samples", "--dataset-size")
     p.add_argument("--symmetrize", default="model", choices=["model", "orbit", "none"],
                    help="exact equivariance: symmetrized robot model (default), orbit averaging, or raw")
     p.add_argument("--data-seed", type=nonnegative_int, default=0,
@@ -77,7 +80,9 @@ def register(cli) -> None:
                            "batch (one random g per mini-batch, as the paper's code), orbit (the training set "
                            "extended by its whole orbit)")
     p.add_argument("--batch-size", type=positive_int, default=256, help="mini-batch size (default 256)")
-    p.add_argument("--num-layers", type=nonnegative_int, default=2, help="hidden layers (default 2)")
+    p.add_argument("--layers", dest="num_layers", type=nonnegative_int, default=2, metavar="N",
+                   help="hidden layers (default 2)")
+    add_deprecated_alias(p, "--num-layers", "--layers")
     p.add_argument("--activation", default="elu", help="pointwise activation (default elu)")
     add_device_argument(p)
     p.add_argument("--jobs", type=positive_int, default=1, help="parallel worker processes (default 1)")
@@ -186,7 +191,7 @@ def _check_resources(args) -> None:
     check_jobs(args.jobs, args.ray)  # before the learning-rate search, which spawns workers too
     check_stack_seeds(getattr(args, "stack_seeds", False), args.jobs, args.ray)
     if args.samples is not None:  # 10^12 died in NumPy's MemoryError after the robot was loaded
-        check_fits(f"--samples {args.samples:,}", args.samples * MIN_BYTES_PER_SAMPLE,
+        check_fits(f"--dataset-size {args.samples:,}", args.samples * MIN_BYTES_PER_SAMPLE,
                    f"at least {MIN_BYTES_PER_SAMPLE} B per sample while the dataset is generated",
                    "use a smaller --samples")
 

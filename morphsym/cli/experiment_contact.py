@@ -30,6 +30,7 @@ def _sim_duration(text: str) -> float:
 
 def register(cli) -> None:
     from .args import (
+        add_deprecated_alias,
         add_device_argument,
         add_list_argument,
         add_lr_schedule_argument,
@@ -63,8 +64,9 @@ def register(cli) -> None:
     add_list_argument(p, "--fractions", item=fraction, default=[1.0], metavar="F",
                       help="comma list of training fractions in (0, 1] (default 1.0)")
     p.add_argument("--out", default="runs/contact", help="output folder: results.csv, plots (default runs/contact)")
-    p.add_argument("--epochs", type=positive_int, default=None,
-                   help=f"max epochs (default 60; --quick {QUICK['epochs']})")
+    p.add_argument("--max-epochs", dest="epochs", type=positive_int, default=None,
+                   help=f"epoch cap (default 60; --quick {QUICK['epochs']})")
+    add_deprecated_alias(p, "--epochs", "--max-epochs")
     p.add_argument("--patience", type=positive_int, default=10, help="early-stopping patience in epochs (default 10)")
     add_lr_schedule_argument(p)
     p.add_argument("--batch-size", type=positive_int, default=30, help="mini-batch size in windows (default 30)")
