@@ -85,7 +85,9 @@ def test_nested_run_file_is_refused_by_name(tmp_path):
 def test_every_json_and_yaml_parse_goes_through_the_guard():
     """No module but morphsym/io.py calls json.load(s), yaml.safe_load / yaml.load or a yaml loader's
     construct_document without check_nesting first."""
-    root = Path(__file__).resolve().parents[1] / "morphsym"
+    import morphsym
+
+    root = Path(morphsym.__file__).resolve().parent  # the package that runs (the installed wheel in CI's light venv)
     direct = re.compile(r"\bjson\.loads?\(|\byaml\.(safe_)?load\(|\byaml\.load_all\(")
     offenders = [f"{p.relative_to(root)}:{i}" for p in root.rglob("*.py") if p.name != "io.py" or p.parent != root
                  for i, line in enumerate(p.read_text().splitlines(), 1) if direct.search(line)]
