@@ -108,11 +108,15 @@ def test_cli_quick_end_to_end(tmp_path, capsys):
         assert (out / f).stat().st_size > 1000
     state = torch.load(out / "runs" / "equivariant_s0_actor.pt", weights_only=True)
     assert any("coefficients" in k for k in state)
-    rec = json.loads((out / "runs" / "plain_s0.json").read_text())
-    mtime = (out / "runs" / "plain_s0.json").stat().st_mtime_ns
+    (plain,) = (out / "runs").glob("plain_s0-*.json")  # <method>_s<seed>-<budget hash>
+    rec = json.loads(plain.read_text())
+    mtime = plain.stat().st_mtime_ns
     assert main(["experiment", "rl", "--quick", "--no-progress", "--no-plots", "--methods", "plain",
                  "--out", str(out)]) == 0  # resumes: the finished run is reused, not retrained
-    assert (out / "runs" / "plain_s0.json").stat().st_mtime_ns == mtime and rec["row"]["method"] == "plain"
+    assert plain.stat().st_mtime_ns == mtime and rec["row"]["method"] == "plain"
+    # the summary is rebuilt from every run file of the budget, not only this call's
+    assert [r["method"] for r in csv.DictReader((out / "results.csv").open())] == ["plain", "aug", "mirror",
+                                                                                   "equivariant"]
 
 
 @pytest.mark.parametrize("argv, msg", [
@@ -348,3 +352,18 @@ def test_export_refuses_a_copy_that_differs(monkeypatch):
     monkeypatch.setattr(rsl._DenseHead, "forward", lambda self, x: self.net(x))  # drops the offset
     with pytest.raises(ExportError, match="differs from the model"):
         actor.as_jit()
+
+
+def test_the_rsl_model_checks_the_simulators_joint_order():
+    """EquivariantMLPModel(joint_order=...) accepts layouts built in that order and refuses others, naming it."""
+    from morphsym.rl import LayoutError
+    from morphsym.rl.rsl import equivariant_model_cfgs
+
+    env = QuadrupedVelocityEnv(EnvConfig(num_envs=2), seed=0)
+    sym = env.symmetry
+    order = list(reversed(sym.joint_names))
+    with pytest.raises(LayoutError, match="built with joint_order"):
+        _model(env, joint_order=order)  # the env's layouts are in the model's order
+    assert isinstance(_model(env, joint_order=list(sym.joint_names)), EquivariantMLPModel)
+    actor_cfg, critic_cfg = equivariant_model_cfgs(env.obs_layouts, env.act_layout, joint_order=order)
+    assert actor_cfg["joint_order"] == order and critic_cfg["joint_order"] == order

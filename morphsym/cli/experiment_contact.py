@@ -30,6 +30,7 @@ def _sim_duration(text: str) -> float:
 
 def register(cli) -> None:
     from .args import (
+        add_deprecated_alias,
         add_device_argument,
         add_list_argument,
         add_lr_schedule_argument,
@@ -63,8 +64,9 @@ def register(cli) -> None:
     add_list_argument(p, "--fractions", item=fraction, default=[1.0], metavar="F",
                       help="comma list of training fractions in (0, 1] (default 1.0)")
     p.add_argument("--out", default="runs/contact", help="output folder: results.csv, plots (default runs/contact)")
-    p.add_argument("--epochs", type=positive_int, default=None,
-                   help=f"max epochs (default 60; --quick {QUICK['epochs']})")
+    p.add_argument("--max-epochs", dest="epochs", type=positive_int, default=None,
+                   help=f"epoch cap (default 60; --quick {QUICK['epochs']})")
+    add_deprecated_alias(p, "--epochs", "--max-epochs")
     p.add_argument("--patience", type=positive_int, default=10, help="early-stopping patience in epochs (default 10)")
     add_lr_schedule_argument(p)
     p.add_argument("--batch-size", type=positive_int, default=30, help="mini-batch size in windows (default 30)")
@@ -170,9 +172,13 @@ def run(args) -> int:
     from .args import check_out_dir
 
     check_out_dir(args.out)
-    from morphsym.experiments.contact.train import check_summary_targets
+
+    from morphsym.experiments.common import check_foreign_summary
+    from morphsym.experiments.contact.train import _read_contact_runs, check_summary_targets
 
     check_summary_targets(args.out, models)
+    # a table no run file backs, refused before the data are simulated (run_experiment checks again under the lock)
+    check_foreign_summary(args.out, _read_contact_runs(Path(args.out) / "runs"))
     if args.sim and args.data_dir is not None:
         check_out_dir(args.data_dir, "--data-dir")
     if not args.sim and args.sim_controller is not None:

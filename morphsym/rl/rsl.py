@@ -36,7 +36,7 @@ from ..observables import Field
 from ..observables.standardize import coordinate_blocks
 from ..reps import coordinate_orbits
 from .env import QuadrupedVelocityEnv
-from .layout import Layout, LayoutError, concat_layouts
+from .layout import Layout, LayoutError, check_order, concat_layouts
 from .models import EquivariantActor, InvariantCritic, action_orbits
 
 __all__ = ["EquivariantMLPModel", "EquivariantNormalization", "OrbitGaussianDistribution", "POINTWISE_ACTIVATIONS",
@@ -223,7 +223,8 @@ class EquivariantMLPModel(MLPModel):
     def __init__(self, obs, obs_groups: dict, obs_set: str, output_dim: int,
                  hidden_dims: Sequence[int] = (256, 256, 256), activation: str = "elu", obs_normalization: bool = False,
                  network_cfg: dict | None = None, distribution_cfg: dict | None = None, *,
-                 obs_layouts: Mapping[str, Layout], act_layout: Layout | None = None):
+                 obs_layouts: Mapping[str, Layout], act_layout: Layout | None = None,
+                 joint_order: Sequence[str] | None = None, feet_order: Sequence[str] | None = None):
         if network_cfg is not None:
             raise LayoutError(f"EquivariantMLPModel: network_cfg {network_cfg!r} asks for another network, which is "
                               "not G-equivariant; the equivariant network is set by hidden_dims and activation")
@@ -243,6 +244,10 @@ class EquivariantMLPModel(MLPModel):
         missing = [g for g in groups if g not in obs_layouts]
         if missing:
             raise LayoutError(f"observation groups {missing} of set {obs_set!r} have no layout")
+        for g in groups:  # the simulator's joint / foot order, when given, must be the one the layouts were built in
+            check_order(obs_layouts[g], joint_order, feet_order, f"the layout of observation group {g!r}")
+        if actor:
+            check_order(act_layout, joint_order, None, "the action layout")
         layout = concat_layouts([obs_layouts[g] for g in groups], groups)
         if layout.dim != self.obs_dim:
             raise LayoutError(f"layouts of {groups} have dim {layout.dim}, the observations have {self.obs_dim}")
@@ -350,10 +355,16 @@ class _OnnxPolicy(_JitPolicy):
 
 
 def equivariant_model_cfgs(obs_layouts: Mapping[str, Layout], act_layout: Layout, hidden_dims=(128, 128),
-                           activation: str = "elu", init_std: float = 1.0,
-                           obs_normalization: bool = False) -> tuple[dict, dict]:
-    """``(actor_cfg, critic_cfg)`` for rsl_rl's train config (``cfg["actor"]``, ``cfg["critic"]``)."""
+                           activation: str = "elu", init_std: float = 1.0, obs_normalization: bool = False, *,
+                           joint_order: Sequence[str] | None = None,
+                           feet_order: Sequence[str] | None = None) -> tuple[dict, dict]:
+    """``(actor_cfg, critic_cfg)`` for rsl_rl's train config (``cfg["actor"]``, ``cfg["critic"]``); ``joint_order`` /
+    ``feet_order`` (the simulator's) are checked against the layouts when rsl_rl builds the models."""
     common = {"class_name": EquivariantMLPModel, "obs_layouts": dict(obs_layouts), "act_layout": act_layout,
               "hidden_dims": list(hidden_dims), "activation": activation, "obs_normalization": obs_normalization}
+    if joint_order is not None:
+        common["joint_order"] = list(joint_order)
+    if feet_order is not None:
+        common["feet_order"] = list(feet_order)
     actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std})
     return actor, dict(common)
