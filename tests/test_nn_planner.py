@@ -142,6 +142,30 @@ def test_orbit_emlp_eval_fold_matches_its_layers():
         torch.testing.assert_close(model(x), model.net(x), atol=1e-12, rtol=1e-12)
 
 
+@pytest.mark.parametrize("case", ["K4", "C2", "D4"])
+def test_orbit_emlp_eval_runs_the_block_path_exactly_where_planned(case, monkeypatch):
+    """An eval-mode orbit EMLP projects its folded weights onto the blocks (a group convolution's U blocks,
+    A = S^-1 B; the edges by load_dense) and runs the block path where the planner prefers it: same numbers."""
+    import morphsym.nn.isotypic as iso
+
+    in_rep, out_rep, k = CASES[case]
+    torch.manual_seed(4)
+    model = EMLP(in_rep, out_rep, k, 2, "elu").double()
+    for lin in model.linears:
+        if lin.bias_coefficients is not None:
+            torch.nn.init.normal_(lin.bias_coefficients)
+    keys = set(model.state_dict())
+    model.eval()
+    monkeypatch.setattr(iso, "emlp_path", lambda *a, **kw: "blocks")
+    x = torch.randn(6, in_rep.dim, dtype=torch.float64)
+    with torch.no_grad():
+        torch.testing.assert_close(model(x), model.net(x), atol=1e-12, rtol=1e-12)
+        assert "_iso_shadow" in model.__dict__
+        model.layers[1].coefficients.mul_(-0.5)  # a new fold: the blocks are projected again
+        torch.testing.assert_close(model(x), model.net(x), atol=1e-12, rtol=1e-12)
+    assert set(model.state_dict()) == keys  # the projection is a cache, not state
+
+
 def test_unknown_path_is_refused():
     in_rep, out_rep, k = CASES["K4"]
     with pytest.raises(ModelError, match="path"):

@@ -34,7 +34,7 @@ from .fingerprint import FingerprintMixin
 from .inputs import EquivariantShapeError, check_input
 from .linear import MEMORY_CHECK_MIN_ENTRIES, EquivariantLinear, check_positive_int
 from .memory import check_fits, format_bytes
-from .models import EMLP, ModelError, make_activation, register_model, regular_copies
+from .models import EMLP, EVAL_BLOCKS, ModelError, make_activation, register_model, regular_copies
 from .planner import EMLP_PATHS, emlp_basis, emlp_path
 from .schur import _Layout, block_maps, block_products
 
@@ -632,6 +632,72 @@ def _build_emlp(in_rep, out_rep, hidden, num_layers, activation="relu", basis="o
     if basis == "orbit":
         return EMLP(in_rep, out_rep, copies, num_layers, activation)
     return make_emlp(in_rep, out_rep, copies, num_layers, activation, basis=basis, batch=batch, threads=threads)
+
+
+def _blocks_from_group_convolution(lin: IsotypicLinear, W: torch.Tensor) -> None:
+    """Set ``lin``'s blocks from an equivariant W (m, n) between copies of the regular rep (the rep's coordinate
+    order): W[(a, g), (b, h)] = B_u[a, b] for the U distinct blocks u of the group convolution, and B = S A with S
+    (U, R) square and invertible here, so A = S^-1 B (no n x n change of basis)."""
+    ko, ki, po, pi = lin.lout.k, lin.lin.k, lin.lout.p, lin.lin.p
+    U, R = lin._expand_shape
+    first = lin.__dict__.get("_expand_first")
+    if first is None:
+        idx = lin._expand_index.tolist()
+        first = lin._expand_first = [idx.index(u) for u in range(U)]
+    W4 = W.reshape(ko, po, ki, pi)
+    B = torch.stack([W4[:, e // pi, :, e % pi] for e in first]).reshape(U, ko * ki)
+    A = torch.linalg.solve(lin.expand_S.to(W.dtype), B)
+    with torch.no_grad():
+        if lin.uniform:
+            lin.blocks.copy_(A.view(R, ko, ki))
+        else:
+            row = 0
+            for i, T, mo, mi in lin._expand_order:
+                part = A[row:row + T * mo * mi].view(T, mo, mi, ko, ki).permute(0, 1, 3, 2, 4)
+                lin._block(i).copy_(part.reshape(T, mo * ko, mi * ki))
+                row += T * mo * mi
+
+
+def _emlp_eval_blocks(emlp: EMLP, x: torch.Tensor, folded) -> torch.Tensor | None:
+    """An eval-mode EMLP call through the block path when :func:`morphsym.nn.planner.emlp_path` prefers it: the
+    folded orbit weights projected once (per fold) onto an IsotypicEMLP's blocks (the same function), else None."""
+    if emlp.num_layers < 2:
+        return None
+    rows = x.numel() // max(emlp.in_rep.dim, 1)
+    plans = emlp.__dict__.setdefault("_eval_plans", {})
+    path = plans.get(rows)
+    if path is None:
+        if len(plans) >= 4096:
+            plans.clear()
+        path = plans[rows] = emlp_path(emlp.group, emlp.in_rep.dim, emlp.hidden_rep.dim, emlp.out_rep.dim,
+                                       emlp.num_layers, rows, training=False)
+    if path != "blocks":
+        return None
+    shadow = emlp.__dict__.get("_iso_shadow")
+    if shadow is None or emlp.__dict__.get("_iso_shadow_key") != emlp._fold_key:
+        w0 = folded[0][0]
+        if shadow is None:
+            shadow = IsotypicEMLP(emlp.in_rep, emlp.out_rep, emlp.hidden_copies, emlp.num_layers,
+                                  emlp.activation_name, path="blocks")
+        shadow = shadow.to(dtype=w0.dtype, device=w0.device).eval()
+        if not all(lin.expandable and (not lin._regular_in_out or lin._expand_shape[0] == lin._expand_shape[1])
+                   for lin in shadow.linears):
+            return None
+        for lin, (w, b) in zip(shadow.linears, folded):
+            if lin._regular_in_out:  # between regular copies: the group convolution's blocks, no n x n basis
+                _blocks_from_group_convolution(lin, w)
+                if lin.bias is not None and b is not None:
+                    eb = lin.expand_bias.to(b.dtype)  # (m0, p): bias[mu, c] = sum_g P0[g, mu] b[c, g]
+                    with torch.no_grad():
+                        lin.bias.copy_((eb @ b.view(lin.lout.k, lin.lout.p).t()).reshape(-1))
+            else:
+                lin.load_dense(w.detach().double(), None if b is None else b.detach().double(), rtol=1e-4)
+        emlp.__dict__["_iso_shadow"], emlp.__dict__["_iso_shadow_key"] = shadow, emlp._fold_key
+    with torch.no_grad():
+        return shadow(x)
+
+
+EVAL_BLOCKS[0] = _emlp_eval_blocks
 
 
 register_model("emlp", _build_emlp)

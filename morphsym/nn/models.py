@@ -110,6 +110,11 @@ class _Perceptron(CheckedLoadMixin, nn.Module):
         return self.net(x)
 
 
+#: ``[fn]``: ``fn(emlp, x, folded)`` runs an eval-mode EMLP call through the isotypic block products when the
+#: planner prefers them (else returns None); :mod:`morphsym.nn.isotypic` installs it (it builds on this module)
+EVAL_BLOCKS: list = [None]
+
+
 class EMLP(FingerprintMixin, _Perceptron):
     """G-equivariant MLP: in_rep -> (regular(G) * hidden_copies, pointwise sigma) x num_layers -> out_rep.
 
@@ -155,8 +160,8 @@ class EMLP(FingerprintMixin, _Perceptron):
 
     def clear_cache(self) -> None:
         """Drop the folded weights (needed only after edits through ``.data``, which bypass versioning)."""
-        self.__dict__.pop("_fold_key", None)
-        self.__dict__.pop("_fold", None)
+        for name in ("_fold_key", "_fold", "_iso_shadow_key"):
+            self.__dict__.pop(name, None)
 
     def train(self, mode: bool = True):
         self.clear_cache()
@@ -177,6 +182,10 @@ class EMLP(FingerprintMixin, _Perceptron):
             weights = self.folded()
         except RuntimeError:  # coefficients without storage (batched by torch.func.vmap): nothing to cache on
             return super().forward(x)
+        if EVAL_BLOCKS[0] is not None:  # installed by morphsym.nn.isotypic: the block path where the planner says
+            y = EVAL_BLOCKS[0](self, x, weights)
+            if y is not None:
+                return y
         h = x
         for k, (w, b) in enumerate(weights):
             h = F.linear(h, w, b)
