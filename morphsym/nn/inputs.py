@@ -29,6 +29,7 @@ _LAYOUTS = {
     "last": (None, -1, "(..., {n})"),
     "conv": ((2, 3), -2, "(batch, {n}, time) or ({n}, time)"),
     "channels": ((2, 3), 1, "(batch, {n}) or (batch, {n}, time)"),
+    "image": ((3, 4), -3, "(batch, {n}, rows, cols) or ({n}, rows, cols)"),
 }
 
 
