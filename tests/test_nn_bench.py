@@ -138,3 +138,28 @@ def test_train_paths_benchmark_bad_input():
         bench_paths("D4", 301, 300, 8, "vector")
     with pytest.raises(SystemExit):
         main(["--repeats", "0"])
+
+
+def test_gru_and_conv2d_cases_rows(capsys):
+    """Rows of --cases gru,conv2d: regular-copy layers hold exactly 1/|G| of the plain modules' parameters."""
+    assert main(["--quick", "--json", "--no-timing", "--groups", "K4,D4", "--cases", "GRU,conv2d"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    layers = {(r["group"], r["layer"]) for r in rows}
+    assert layers == {(g, name) for g in ("K4", "D4") for name in ("gru", "policy b1")} | {
+        ("K4", "conv2d 17x11"), ("K4", "encoder 17x11"), ("D4", "conv2d 17x17"), ("D4", "encoder 17x17")}
+    for r in rows:
+        n = 4 if r["group"] == "K4" else 8
+        if r["layer"] == "policy b1":  # the 12-action readout has trivial copies besides regular ones
+            assert r["dense_params"] / n <= r["params"] < 1.1 * r["dense_params"] / n, r
+        else:
+            assert r["params"] * n == r["dense_params"], r
+        assert "train_ratio" not in r and "eval_ratio" not in r
+
+
+def test_conv2d_case_timing_and_groups_without_a_grid_action(capsys):
+    from morphsym.bench.rnn_conv2d import bench_conv2d
+
+    row = bench_conv2d(groups.cyclic(2), 2, 4, batch=2, repeats=1)
+    assert row["train_ratio"] > 0 and row["eval_ratio"] > 0 and row["layer"] == "conv2d 17x11"
+    assert cli_main(["bench", "layers", "--cases", "conv2d", "--groups", "C3", "--no-timing"]) == 2
+    assert "grid actions for C2, K4 and D4" in capsys.readouterr().err

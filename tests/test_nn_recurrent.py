@@ -138,3 +138,27 @@ def test_bad_inputs():
         gru(torch.randn(2, 5, 3, 4))
     with pytest.raises(RecurrentError, match="pair"):
         EquivariantLSTM(R, 8)(torch.randn(5, 3, 4), torch.zeros(1, 3, 8))
+
+
+def test_eval_cache_follows_dtype_and_assigned_parameters():
+    G = groups.cyclic(2)
+    R = reps.regular(G)
+    torch.manual_seed(4)
+    model = EquivariantGRU(R * 2, 6, out_rep=R).eval()
+    x = torch.randn(5, 2, 4)
+    with torch.no_grad():
+        y32, _ = model(x)
+        model.double()  # a cache of float32 weights would raise on the float64 input
+        y64, _ = model(x.double())
+    torch.testing.assert_close(y64.float(), y32, atol=1e-6, rtol=1e-5)
+    model.float()
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    state["readout.coefficients"] = state["readout.coefficients"] + 1.0
+    model.load_state_dict(state, assign=True)  # new Parameter objects: the cache must not serve the old ones
+    with torch.no_grad():
+        y_new, _ = model(x)
+    assert not torch.allclose(y_new, y32)
+    model.train()
+    y, _ = model(x)
+    y.sum().backward()
+    assert model.readout.coefficients.grad is not None and model.ih[0].coefficients.grad is not None

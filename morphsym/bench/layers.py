@@ -23,8 +23,13 @@ EMLP basis case (``--cases emlp``): the measurements behind ``make_emlp(..., bas
 (:mod:`morphsym.bench.emlp_basis`): orbit vs isotypic EMLP vs MLP across ``--widths``, ``--batches`` and
 ``--threads``, with the basis the rule picks and its cost against the faster one.
 
+Recurrent and height-map cases (``--cases gru,conv2d``, :mod:`morphsym.bench.rnn_conv2d`): EquivariantGRU vs
+nn.GRU (train step over a 24-step sequence, eval forward), a recurrent policy's batch-1 step latency
+(EquivariantGRU with an action readout vs nn.GRU + nn.Linear), EquivariantConv2d vs nn.Conv2d on a 17 x 11
+height-scan grid (17 x 17 for D4) and the HeightMapEncoder vs the same plain conv stack.
+
     python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9] [--threads N]
-                                [--cases perm,nonperm,emlp|all] [--widths 128,512] [--batches 1,256]
+                                [--cases perm,nonperm,emlp,gru,conv2d|all] [--widths 128,512] [--batches 1,256]
     morphsym bench layers [...]
 """
 
@@ -297,7 +302,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="comma-separated cases, any case: perm (signed-permutation layers, supp. table 1 sizes), "
                            "nonperm (2100 x 2100 vector layers, C3, D3, D4), emlp (orbit vs isotypic vs MLP CoM "
                            "models across widths, batches and threads: the measurements behind "
-                           "make_emlp(basis='auto')); all = perm,nonperm (default)")
+                           "make_emlp(basis='auto')), gru (EquivariantGRU vs nn.GRU train step, and a recurrent "
+                           "policy's batch-1 step latency), conv2d (EquivariantConv2d and HeightMapEncoder vs "
+                           "nn.Conv2d on a height-scan grid; groups C2, K4, D4); all = perm,nonperm (default)")
     add_list_argument(p, "--widths", item=positive_int, default=None, metavar="W",
                       help="emlp case: comma-separated hidden widths (default 64,128,256,512,1024,2048; --quick "
                            "128,512)")
@@ -307,7 +314,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 
-CASES = ("perm", "nonperm", "emlp")
+CASES = ("perm", "nonperm", "emlp", "gru", "conv2d")
 
 
 def _cases(text) -> list[str]:
@@ -387,6 +394,53 @@ def _run_emlp(args, group_names: list[str], threads: list[int] | None) -> None:
     if not args.json:
         print()
 
+def _loadavg() -> float | None:
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return None
+
+
+def _run_rnn_conv2d(args, cases: list[str], groups: list, batch: int, repeats: int, device: str) -> None:
+    """The gru and conv2d cases: one row per layer and group, ratios to torch.nn measured side by side."""
+    import torch
+
+    from . import rnn_conv2d as rc
+
+    load0 = _loadavg()
+    gru_sizes = ((48, 64, 8),) if args.quick else rc.GRU_SIZES
+    conv_sizes = rc.CONV2D_SIZES[:1] if args.quick else rc.CONV2D_SIZES
+    timing = not args.no_timing
+    rows = []
+    for G in groups:
+        jobs = []
+        if "gru" in cases:
+            for n, h, t in gru_sizes:
+                jobs.append(lambda G=G, n=n, h=h, t=t: rc.bench_gru(G, n, h, t, batch, repeats, device, timing))
+                jobs.append(lambda G=G, n=n, h=h: rc.bench_policy(G, n, h, repeats=repeats, device=device,
+                                                                   timing=timing))
+        if "conv2d" in cases:
+            for c_in, c_out in conv_sizes:
+                jobs.append(lambda G=G, a=c_in, b=c_out: rc.bench_conv2d(G, a, b, batch, repeats, device, timing))
+            jobs.append(lambda G=G: rc.bench_encoder(G, batch=batch, repeats=repeats, device=device, timing=timing))
+        for job in jobs:
+            row = job()
+            row["loadavg"] = _loadavg()
+            rows.append(row)
+            if args.json:
+                print(json.dumps(row), flush=True)
+    if rows and not args.json:
+        load = ["unknown" if v is None else f"{v:.1f}" for v in (load0, _loadavg())]
+        print(f"recurrent and height-map layers vs torch.nn (same run), device {device}, batch {batch} (policy "
+              f"rows: 1, one step per call), {torch.get_num_threads()} torch threads, median of >= {repeats} "
+              f"interleaved trials; ratios = equivariant / nn; load average {load[0]} at start, {load[1]} at end "
+              "(on a loaded machine the ratios are upper bounds)")
+        rc.print_rows(rows)
+        print()
+
+
 def run(args) -> int:
     import torch
     from tqdm import tqdm
@@ -421,6 +475,8 @@ def run(args) -> int:
               f"{torch.get_num_threads()} torch threads, median of >= {repeats} interleaved trials "
               f"(more for fast layers); ratios = equivariant / nn")
         _print_table(rows)
+    if "gru" in cases or "conv2d" in cases:
+        _run_rnn_conv2d(args, cases, groups, batch, repeats, device)
     if "nonperm" in cases:
         copies = 100 if args.quick else 700
         nrows = []

@@ -116,7 +116,7 @@ class EquivariantConv2d(_EquivariantMap):
     def _expand_weight(self) -> torch.Tensor:
         w = super()._expand_weight()  # (m k^2, n), row (o, a, b)
         k = self.kernel_size
-        return w.view(self.out_features, k, k, self.in_features).permute(0, 3, 1, 2)
+        return w.view(self.out_features, k, k, self.in_features).permute(0, 3, 1, 2).contiguous()
 
     def _expand_bias(self) -> torch.Tensor | None:
         cb = self.bias_coefficients

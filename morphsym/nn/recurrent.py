@@ -15,7 +15,8 @@ sequence is equivariant: f(g.x_1..T, g.h_0) = g.f(x_1..T, h_0). Exactness: the t
 coefficients (equal entries are the same float, no projection or approximation), so the two sides differ only
 by the rounding of the matmul sums (float32: about 1e-7 relative per step). Each forward expands the weights
 once and runs torch's fused GRU / LSTM kernels (``torch._VF.gru`` / ``lstm``, cuDNN on CUDA) on them; in eval
-mode without gradients the expanded weights are cached by the layers.
+mode without gradients the expanded weights (readout included) are cached, keyed on the parameters' versions, so
+a batch-1 policy step costs one kernel call and one ``F.linear``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import _VF, nn
 
 from ..reps import Rep, copies, regular
@@ -76,6 +78,8 @@ class _EquivariantRNN(nn.Module):
         self.hh = nn.ModuleList(EquivariantLinear(self.hidden_rep, gates, bias=bias) for _ in range(self.num_layers))
         self.out_rep = out_rep
         self.readout = None if out_rep is None else EquivariantLinear(self.hidden_rep, out_rep)
+        self._cache = self._cache_key = None
+        self._linears = (*self.ih, *self.hh) + (() if self.readout is None else (self.readout,))
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -90,6 +94,19 @@ class _EquivariantRNN(nn.Module):
                 with torch.no_grad():
                     lin.bias_coefficients.normal_(0.0, std)
                 lin.clear_cache()
+        self.clear_cache()
+
+    def clear_cache(self) -> None:
+        """Drop the eval-mode weights (needed only after edits through ``.data``, which bypass versioning)."""
+        self._cache = self._cache_key = None
+
+    def train(self, mode: bool = True):
+        self.clear_cache()
+        return super().train(mode)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.clear_cache()
+        return super()._apply(fn, *args, **kwargs)
 
     @property
     def num_params(self) -> int:
@@ -103,6 +120,19 @@ class _EquivariantRNN(nn.Module):
             (w_ih, b_ih), (w_hh, b_hh) = ih.expanded(), hh.expanded()
             out += [w_ih, w_hh] + ([b_ih, b_hh] if self.bias else [])
         return out
+
+    def _weights(self) -> tuple[list[torch.Tensor], tuple | None]:
+        """(flat weights, readout (W, b) or None): expanded afresh when training or under autograd, else cached."""
+        params = [p for lin in self._linears for p in (lin.coefficients, lin.bias_coefficients) if p is not None]
+        if self.training or torch.jit.is_tracing() or (torch.is_grad_enabled() and any(p.requires_grad
+                                                                                         for p in params)):
+            return self.flat_weights(), None if self.readout is None else self.readout.expanded()
+        key = tuple((id(p), p._version) for p in params)  # .to() / .train() clear the cache (_apply, train)
+        if self._cache is None or self._cache_key != key:
+            with torch.no_grad():
+                self._cache = (self.flat_weights(), None if self.readout is None else self.readout.expanded())
+            self._cache_key = key
+        return self._cache
 
     def _check(self, x) -> bool:
         """Refuse a bad input; True when it is batched (3-D)."""
@@ -126,18 +156,19 @@ class _EquivariantRNN(nn.Module):
             raise RecurrentError(f"{type(self).__name__} {what} has dtype {h.dtype}, the input {x.dtype}")
         return h
 
-    def _run(self, x: torch.Tensor, hx):
+    def _run(self, x: torch.Tensor, hx, batched: bool, weights: list[torch.Tensor]):
         raise NotImplementedError  # pragma: no cover
 
     def forward(self, x: torch.Tensor, hx=None):
         batched = self._check(x)
+        weights, readout = self._weights()
         if not batched:
             x = x.unsqueeze(0 if self.batch_first else 1)
-        out, state = self._run(x, hx, batched)
+        out, state = self._run(x, hx, batched, weights)
         if not batched:
             out = out.squeeze(0 if self.batch_first else 1)
-        if self.readout is not None:
-            out = self.readout(out)
+        if readout is not None:
+            out = F.linear(out, *readout)
         return out, state
 
     def extra_repr(self) -> str:
@@ -160,12 +191,12 @@ class EquivariantGRU(_EquivariantRNN):
     GATES = 3
     KIND = "gru"
 
-    def _run(self, x, hx, batched):
+    def _run(self, x, hx, batched, weights):
         batch = x.shape[0 if self.batch_first else 1]
         h0 = self._state(hx, batch if batched else None, x, "h0")
         if not batched:
             h0 = h0.unsqueeze(1)
-        out, h_n = _VF.gru(x, h0, self.flat_weights(), self.bias, self.num_layers, 0.0, self.training, False,
+        out, h_n = _VF.gru(x, h0, weights, self.bias, self.num_layers, 0.0, self.training, False,
                            self.batch_first)
         return out, (h_n if batched else h_n.squeeze(1))
 
@@ -179,7 +210,7 @@ class EquivariantLSTM(_EquivariantRNN):
     GATES = 4
     KIND = "lstm"
 
-    def _run(self, x, hx, batched):
+    def _run(self, x, hx, batched, weights):
         batch = x.shape[0 if self.batch_first else 1] if batched else None
         if hx is not None and (not isinstance(hx, (tuple, list)) or len(hx) != 2):
             raise RecurrentError(f"EquivariantLSTM state must be a pair (h0, c0), got {type(hx).__name__}")
@@ -187,6 +218,6 @@ class EquivariantLSTM(_EquivariantRNN):
         h0, c0 = self._state(h0, batch, x, "h0"), self._state(c0, batch, x, "c0")
         if not batched:
             h0, c0 = h0.unsqueeze(1), c0.unsqueeze(1)
-        out, h_n, c_n = _VF.lstm(x, (h0, c0), self.flat_weights(), self.bias, self.num_layers, 0.0, self.training,
+        out, h_n, c_n = _VF.lstm(x, (h0, c0), weights, self.bias, self.num_layers, 0.0, self.training,
                                  False, self.batch_first)
         return out, ((h_n, c_n) if batched else (h_n.squeeze(1), c_n.squeeze(1)))
