@@ -196,7 +196,7 @@ class HeightMapEncoder(nn.Module):
             lead, z = x.shape[:-1], x.reshape(-1, c, nx, ny)
         for conv in self.convs:
             z = torch.relu(conv(z))
-        z = z.mean(dim=(-2, -1))
+        z = F.adaptive_avg_pool2d(z, 1).flatten(-3)  # the mean over the grid (one kernel, backward too)
         if self.readout is not None:
             z = self.readout(z)
         return z.reshape(lead + (z.shape[-1],))
