@@ -37,10 +37,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from dataclasses import dataclass
+
+from .timing import _median_times, rep_of_dim
 
 __all__ = ["LAYERS", "QUICK_LAYERS", "LayerSpec", "rep_of_dim", "bench_layer", "run", "main", "add_arguments"]
 
@@ -85,36 +86,6 @@ def make_group(name: str):
         return (cyclic if key[0] == "C" else dihedral)(int(key[1:]))
     raise ValueError(f"unknown group {name!r}; use C2, K4, C2xC2xC2, C<n> or D<n>")
 
-
-def rep_of_dim(G, dim: int):
-    """regular(G) * (dim // |G|) (+) trivial * (dim % |G|): a rep of dimension ``dim``."""
-    from ..reps import direct_sum, regular, trivial
-
-    k, rest = divmod(int(dim), len(G))
-    parts = ([regular(G) * k] if k else []) + ([trivial(G, rest)] if rest else [])
-    return direct_sum(*parts) if len(parts) > 1 else parts[0]
-
-
-def _median_times(fns: dict, repeats: int, min_seconds: float = 0.3, max_repeats: int = 200) -> dict[str, float]:
-    """Median seconds per call of each function, trials interleaved; fast calls get more trials.
-
-    The trial count is ``repeats``, raised so that each function runs for about ``min_seconds`` in total
-    (at most ``max_repeats`` trials), which keeps sub-millisecond layers robust on a busy machine.
-    """
-    once = {}
-    for k, f in fns.items():  # warm-up, and a first estimate of the cost of one call
-        f()
-        t0 = time.perf_counter()
-        f()
-        once[k] = time.perf_counter() - t0
-    trials = max(repeats, min(max_repeats, int(min_seconds / max(min(once.values()), 1e-6))))
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(trials):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            f()
-            times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 def _train_eval_times(layer, ref, x, repeats: int, device) -> tuple[dict, dict]:
     """Median fwd+bwd and no-grad forward times of ``layer`` and ``ref`` on ``x``, interleaved (keys eq, ref)."""

@@ -9,7 +9,7 @@ Cases of ``morphsym bench layers --cases gru,conv2d``:
 - ``conv2d``: EquivariantConv2d vs nn.Conv2d with the same channels on a height-scan grid (17 x 11, 17 x 17 for
   D4, whose quarter turns need a square grid): train step and eval forward; and the HeightMapEncoder.
 
-Ratios are equivariant / plain, medians of interleaved trials (``layers._median_times``); the load average at
+Ratios are equivariant / plain, medians of interleaved trials (``timing.median_times``); the load average at
 start is printed with them, and on a loaded machine they are upper bounds of the overhead.
 """
 
@@ -60,7 +60,7 @@ def _ratios(layer, ref, inputs, repeats, device) -> dict:
     """Train step (fwd + bwd of the summed first output) and eval forward times of both, interleaved."""
     import torch
 
-    from .layers import _median_times
+    from .timing import _median_times
 
     sync = _sync(device)
 
@@ -100,7 +100,7 @@ def bench_gru(G, n: int, hidden: int, steps: int, batch: int = 256, repeats: int
     from torch import nn
 
     from ..nn import EquivariantGRU
-    from .layers import rep_of_dim
+    from .timing import rep_of_dim
 
     layer = EquivariantGRU(rep_of_dim(G, n), hidden).to(device)
     ref = nn.GRU(n, hidden).to(device)
@@ -134,7 +134,7 @@ def bench_policy(G, n: int, hidden: int, m: int = 12, repeats: int = 9, device: 
     import torch
 
     from ..nn import EquivariantGRU
-    from .layers import _median_times, rep_of_dim
+    from .timing import _median_times, rep_of_dim
 
     eq = EquivariantGRU(rep_of_dim(G, n), hidden, out_rep=rep_of_dim(G, m)).to(device).eval()
     ref = _plain_policy(n, hidden, m).to(device).eval()
@@ -165,7 +165,7 @@ def bench_conv2d(G, c_in: int, c_out: int, batch: int = 256, repeats: int = 9, d
     from torch import nn
 
     from ..nn import EquivariantConv2d
-    from .layers import rep_of_dim
+    from .timing import rep_of_dim
 
     grid = grid_rep_of(G)
     nx, ny = _grid_shape(grid)
@@ -186,7 +186,7 @@ def bench_encoder(G, channels=(8, 32, 32), out: int = 32, batch: int = 256, repe
     from torch import nn
 
     from ..nn import HeightMapEncoder
-    from .layers import rep_of_dim
+    from .timing import rep_of_dim
 
     grid = grid_rep_of(G)
     nx, ny = _grid_shape(grid)
