@@ -49,6 +49,8 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
+CONV2D_TESTS = ("tests/test_nn_conv2d.py",)
+RNN_TESTS = ("tests/test_nn_recurrent.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -237,6 +239,30 @@ MUTANTS: list[Mutant] = [
            "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
            "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
+    Mutant("conv2d_taps_moved_by_A", "morphsym/nn/conv2d.py", "        src = A.T @ s  # A^-1",
+           "        src = A @ s  # A^-1", CONV2D_TESTS,
+           "the kernel taps move by A_g instead of A_g^-1 (right for flips, wrong for quarter turns)"),
+    Mutant("conv2d_nonsquare_swap_accepted", "morphsym/nn/conv2d.py", "        if self._swaps and rows != cols:",
+           "        if False:", CONV2D_TESTS, "a quarter-turn conv accepts a non-square grid"),
+    Mutant("conv2d_offcentre_stride_accepted", "morphsym/nn/conv2d.py",
+           "            if span < 0 or span % self.stride:", "            if span < 0:", CONV2D_TESTS,
+           "a stride whose output grid is not centred is accepted (the flips no longer map it onto itself)"),
+    Mutant("conv2d_bias_not_invariant", "morphsym/nn/conv2d.py", "            B = invariant_basis(out_rep)",
+           "            B = np.eye(out_rep.dim)", CONV2D_TESTS, "the conv bias is free instead of invariant"),
+    Mutant("encoder_pools_one_cell", "morphsym/nn/conv2d.py",
+           "        z = F.adaptive_avg_pool2d(z, 1).flatten(-3)", "        z = z[..., 0, 0]", CONV2D_TESTS,
+           "the height-map encoder reads one corner cell instead of the mean over the grid"),
+    Mutant("rnn_signed_hidden_accepted", "morphsym/nn/recurrent.py", "        if not hidden.is_permutation:",
+           "        if not hidden.is_signed_perm:", RNN_TESTS,
+           "a hidden rep with sign flips is accepted (sigmoid gates do not commute with -1)"),
+    Mutant("rnn_cache_kept_on_apply", "morphsym/nn/recurrent.py",
+           "    def _apply(self, fn, *args, **kwargs):\n        self.clear_cache()\n",
+           "    def _apply(self, fn, *args, **kwargs):\n", RNN_TESTS,
+           "the eval-mode weight cache survives .to() / .double()"),
+    Mutant("rnn_cache_key_without_identity", "morphsym/nn/recurrent.py",
+           "        key = tuple((id(p), p._version) for p in params)",
+           "        key = tuple(p._version for p in params)", RNN_TESTS,
+           "the eval-mode weight cache serves old weights after load_state_dict(assign=True)"),
 ]
 
 

@@ -162,3 +162,17 @@ def test_eval_cache_follows_dtype_and_assigned_parameters():
     y, _ = model(x)
     y.sum().backward()
     assert model.readout.coefficients.grad is not None and model.ih[0].coefficients.grad is not None
+
+
+def test_non_permutation_input_and_output_reps():
+    """A rotation rep (not a signed permutation) in and out goes through the isotypic basis, still exact."""
+    G = groups.cyclic(3)
+    c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+    V = reps.dense(G, {G.names[1]: np.array([[c, -s], [s, c]])})
+    torch.manual_seed(6)
+    model = EquivariantLSTM(V * 2, 6, out_rep=V)
+    x = torch.randn(30, 2, 4)
+    state = (torch.randn(1, 2, 6), torch.randn(1, 2, 6))
+    assert max(_sequence_errors(model, V * 2, V, x, state)) < 1e-5
+    model(x, state)[0].sum().backward()
+    assert model.ih[0].coefficients.grad.abs().sum() > 0

@@ -24,7 +24,7 @@ from torch import nn
 from ..reps import Rep, copies, invariant_basis, regular, tensor, trivial
 from .basis import BasisError
 from .inputs import EquivariantShapeError, check_input
-from .linear import EquivariantLinear, _EquivariantMap, check_positive_int
+from .linear import EquivariantLinear, _EquivariantMap, check_positive_int, signed_gather
 
 __all__ = ["EquivariantConv2d", "HeightMapEncoder", "planar_rep", "height_channel_rep", "kernel_tap_rep"]
 
@@ -99,6 +99,9 @@ class EquivariantConv2d(_EquivariantMap):
         self._kernel_rep = tensor(out_rep, taps)
         super().__init__(in_rep, self._kernel_rep, bias=False, taps=None)
         self.out_rep, self.out_features = out_rep, out_rep.dim
+        if self._signed:  # entries (o, a, b, i) of the (m k^2, n) map reordered to the conv weight's (o, i, a, b)
+            idx = self.basis_index.view(out_rep.dim, k, k, in_rep.dim).permute(0, 3, 1, 2).reshape(-1)
+            self.basis_index = idx.contiguous()
         self.in_channels, self.out_channels = in_rep.dim, out_rep.dim
         self._swaps = bool(np.any(_grid_matrices(grid_rep)[:, 0, 0] == 0))
         if bias:
@@ -114,9 +117,16 @@ class EquivariantConv2d(_EquivariantMap):
         return {"in_rep": self.in_rep, "out_rep": self._kernel_rep}
 
     def _expand_weight(self) -> torch.Tensor:
+        """(m, n, k, k) with standard strides: the orbit index is stored in that order (see __init__).
+
+        Standard strides matter: a permuted view of an (m, 1, k, k) weight looks channels-last to oneDNN, whose
+        channels-last outputs made the following ReLU and its backward about 4x slower.
+        """
+        m, n, k = self.out_features, self.in_features, self.kernel_size
+        if self._signed:
+            return signed_gather(self.coefficients, self.basis_index, *self._layout).view(m, n, k, k)
         w = super()._expand_weight()  # (m k^2, n), row (o, a, b)
-        k = self.kernel_size
-        return w.view(self.out_features, k, k, self.in_features).permute(0, 3, 1, 2).contiguous()
+        return w.view(m, k, k, n).permute(0, 3, 1, 2).clone(memory_format=torch.contiguous_format)
 
     def _expand_bias(self) -> torch.Tensor | None:
         cb = self.bias_coefficients
