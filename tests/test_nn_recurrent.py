@@ -152,8 +152,17 @@ def test_eval_cache_follows_dtype_and_assigned_parameters():
         y64, _ = model(x.double())
     torch.testing.assert_close(y64.float(), y32, atol=1e-6, rtol=1e-5)
     model.float()
-    state = {k: v.clone() for k, v in model.state_dict().items()}
-    state["readout.coefficients"] = state["readout.coefficients"] + 1.0
+    with torch.no_grad():
+        model(x)  # fills the cache
+    state = model.state_dict()
+    params = dict(model.named_parameters())
+    for k, p in params.items():  # fresh tensors with the same version counters as the parameters they replace
+        t = p.detach().clone()
+        if k == "readout.coefficients":
+            t.add_(1.0)
+        while t._version < p._version:
+            t.add_(0.0)
+        state[k] = t
     model.load_state_dict(state, assign=True)  # new Parameter objects: the cache must not serve the old ones
     with torch.no_grad():
         y_new, _ = model(x)
