@@ -185,3 +185,17 @@ def test_non_permutation_input_and_output_reps():
     assert max(_sequence_errors(model, V * 2, V, x, state)) < 1e-5
     model(x, state)[0].sum().backward()
     assert model.ih[0].coefficients.grad.abs().sum() > 0
+
+
+def test_cudnn_compaction_warning_is_silenced_and_others_are_not():
+    import warnings
+
+    from morphsym.nn.recurrent import _quiet_cudnn_compaction
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with _quiet_cudnn_compaction():
+            warnings.warn("RNN module weights are not part of single contiguous chunk of memory.", UserWarning,
+                          stacklevel=1)
+            warnings.warn("another warning", UserWarning, stacklevel=1)
+    assert [str(w.message) for w in seen] == ["another warning"]

@@ -14,14 +14,17 @@ a permutation rep). So one step maps (rho_in(g) x_t, rho_h(g) h_{t-1}) to rho_h(
 sequence is equivariant: f(g.x_1..T, g.h_0) = g.f(x_1..T, h_0). Exactness: the tied weights are gathered from the
 coefficients (equal entries are the same float, no projection or approximation), so the two sides differ only
 by the rounding of the matmul sums (float32: about 1e-7 relative per step). Each forward expands the weights
-once and runs torch's fused GRU / LSTM kernels (``torch._VF.gru`` / ``lstm``, cuDNN on CUDA) on them; in eval
+once and runs torch's fused GRU / LSTM kernels (``torch._VF.gru`` / ``lstm``; on CUDA cuDNN first copies them
+into its flat weight buffer, a copy as large as the expansion, and its warning about that is silenced); in eval
 mode without gradients the expanded weights (readout included) are cached, keyed on the parameters' versions, so
 a batch-1 policy step costs one kernel call and one ``F.linear``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import warnings
 
 import torch
 import torch.nn.functional as F
@@ -56,11 +59,17 @@ def _hidden_rep(in_rep: Rep, hidden) -> Rep:
     return copies(regular(in_rep.group), size // n)
 
 
+@contextlib.contextmanager
+def _quiet_cudnn_compaction():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RNN module weights are not part of single contiguous chunk")
+        yield
+
+
 class _EquivariantRNN(nn.Module):
     """Shared machinery: per layer one EquivariantLinear in -> gates and one hidden -> gates, an optional readout."""
 
     GATES = 0
-    KIND = ""
 
     def __init__(self, in_rep: Rep, hidden_rep, num_layers: int = 1, bias: bool = True, batch_first: bool = False,
                  out_rep: Rep | None = None):
@@ -134,6 +143,12 @@ class _EquivariantRNN(nn.Module):
             self._cache_key = key
         return self._cache
 
+    @staticmethod
+    def _kernel_context(x: torch.Tensor):
+        """On CUDA, cuDNN copies weights that are not one flat buffer (the expanded weights never are) into one at
+        every call, a copy as large as the expansion, and warns each time: the warning is silenced there."""
+        return _quiet_cudnn_compaction() if x.device.type == "cuda" else contextlib.nullcontext()
+
     def _check(self, x) -> bool:
         """Refuse a bad input; True when it is batched (3-D)."""
         check_input(type(self).__name__, x, self.input_size, self.ih[0].coefficients.dtype)
@@ -189,15 +204,15 @@ class EquivariantGRU(_EquivariantRNN):
     """
 
     GATES = 3
-    KIND = "gru"
 
     def _run(self, x, hx, batched, weights):
         batch = x.shape[0 if self.batch_first else 1]
         h0 = self._state(hx, batch if batched else None, x, "h0")
         if not batched:
             h0 = h0.unsqueeze(1)
-        out, h_n = _VF.gru(x, h0, weights, self.bias, self.num_layers, 0.0, self.training, False,
-                           self.batch_first)
+        with self._kernel_context(x):
+            out, h_n = _VF.gru(x, h0, weights, self.bias, self.num_layers, 0.0, self.training, False,
+                               self.batch_first)
         return out, (h_n if batched else h_n.squeeze(1))
 
 
@@ -208,7 +223,6 @@ class EquivariantLSTM(_EquivariantRNN):
     """
 
     GATES = 4
-    KIND = "lstm"
 
     def _run(self, x, hx, batched, weights):
         batch = x.shape[0 if self.batch_first else 1] if batched else None
@@ -218,6 +232,7 @@ class EquivariantLSTM(_EquivariantRNN):
         h0, c0 = self._state(h0, batch, x, "h0"), self._state(c0, batch, x, "c0")
         if not batched:
             h0, c0 = h0.unsqueeze(1), c0.unsqueeze(1)
-        out, h_n, c_n = _VF.lstm(x, (h0, c0), weights, self.bias, self.num_layers, 0.0, self.training,
-                                 False, self.batch_first)
+        with self._kernel_context(x):
+            out, h_n, c_n = _VF.lstm(x, (h0, c0), weights, self.bias, self.num_layers, 0.0, self.training,
+                                     False, self.batch_first)
         return out, ((h_n, c_n) if batched else (h_n.squeeze(1), c_n.squeeze(1)))
