@@ -184,3 +184,33 @@ def _check_layout(enc, lay, sl, out_rep, obs):
         gy = enc(torch.as_tensor(lay.apply(g, obs)[:, sl], dtype=torch.float32))
         Mo = torch.as_tensor(out_rep.matrices()[G.element(g).index], dtype=torch.float32)
         assert float((gy - y @ Mo.T).abs().max()) < 1e-5 * float(y.abs().max())
+
+
+@pytest.mark.light
+def test_conv2d_dense_channel_reps_and_state_dict_fingerprint():
+    """Channel reps that are not signed permutations take the isotypic path; the state dict names the kernel rep."""
+    from morphsym.nn.fingerprint import StateDictMismatchError
+
+    G, E3 = _e3("D4")
+    grid = planar_rep(E3)
+    V = reps.Rep(G, matrices=E3.matrices()[:, :2, :2])  # the planar vector rep, rotated by 30 degrees: dense
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    Q = np.array([[c, -s], [s, c]])
+    Vd = reps.Rep(G, matrices=np.einsum("ij,gjk,lk->gil", Q, V.matrices(), Q))
+    assert not Vd.is_signed_perm
+    torch.manual_seed(2)
+    conv = EquivariantConv2d(Vd, reps.regular(G), 3, grid)
+    x = torch.randn(2, 2, 7, 7)
+    assert max(_errors(conv, Vd, reps.regular(G), grid, x)) < 1e-5
+    conv(x).sum().backward()
+    assert conv.coefficients.grad.abs().sum() > 0
+    R = reps.regular(G)
+    a = EquivariantConv2d(R, R, 3, grid)
+    b = EquivariantConv2d(R, R, 3, grid)
+    b.load_state_dict(a.state_dict())
+    torch.testing.assert_close(a.weight, b.weight)
+    flip = np.diag([1.0, -1])  # conjugated grid action: r acts as r^-1, so the kernel tying differs
+    flipped = reps.Rep(G, matrices=np.einsum("ij,gjk,kl->gil", flip, grid.matrices(), flip))
+    c_other = EquivariantConv2d(R, R, 3, flipped)
+    with pytest.raises(StateDictMismatchError):
+        c_other.load_state_dict(a.state_dict())

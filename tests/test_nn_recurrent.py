@@ -84,6 +84,8 @@ def test_matches_torch_rnn_with_assigned_weights_and_param_ratio(cls, ref_cls):
     y_ref, s_ref = ref(x, state)
     torch.testing.assert_close(y, y_ref, atol=1e-6, rtol=1e-5)
     torch.testing.assert_close(s, s_ref, atol=1e-6, rtol=1e-5)
+    for lin in (*model.ih, *model.hh):  # biases on the invariant subspace: one value per regular copy of the gates
+        assert lin.bias_coefficients.numel() == lin.out_features // len(G)
     dense = sum(p.numel() for p in ref.parameters())
     assert model.num_params * len(G) == dense  # regular copies in and out: exactly 1/|G|
     assert y.sum().backward() is None and all(p.grad is not None for p in model.parameters())
