@@ -11,6 +11,11 @@ Public API
 - :class:`TrainConfig`, :func:`train` (Adam, mini-batches, early stopping on the validation loss, per-epoch
   history, best weights restored), :func:`evaluate`, :func:`predict`, :func:`parameter_count`.
 - :func:`write_run_json`, :func:`read_run_jsons`, :func:`write_results_csv`.
+- Result folders shared by processes: :func:`read_run_file` (cached by the file's stat), :func:`setting_hash`,
+  :func:`claim_run_folder` (the folder lock held while the setting is checked against the run files and the
+  live claims of other processes, then this process's claim), :func:`check_foreign_summary`. Every run file is
+  renamed in under :func:`morphsym.io.folder_lock` of its folder (:func:`write_run_json`), and summaries are
+  rebuilt from the run files under the same lock, so two processes on one folder lose no run.
 - :class:`EpochThreads`: the torch thread count of each epoch, re-read from the spare cores
   (:func:`morphsym.workers.adaptive_threads`) unless the user pinned it.
 - :func:`check_int`, :func:`check_number`: the field checks of every run config (one line naming the field).
@@ -36,10 +41,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import read_regular_text, write_csv, write_json
+from ..io import claim_folder, folder_lock, live_claims, read_json, write_csv, write_json
 from ..observables.equivariance import RandomGroupAugment, act, equivariance_error, orbit
 from ..observables.standardize import EquivariantStandardizer, coordinate_blocks
-from ..workers import adaptive_threads
+from ..workers import adaptive_enabled, adaptive_threads
 
 __all__ = [
     "seed_everything",
@@ -60,6 +65,10 @@ __all__ = [
     "write_run_json",
     "read_run_jsons",
     "write_results_csv",
+    "read_run_file",
+    "setting_hash",
+    "claim_run_folder",
+    "check_foreign_summary",
     "check_int",
     "check_number",
     "LR_SCHEDULES",
@@ -199,6 +208,13 @@ def choose_device(name: str | torch.device | None = "auto") -> torch.device:
     mps = getattr(torch.backends, "mps", None)
     if dev.type == "mps" and not (mps is not None and mps.is_available()):
         raise ValueError(f"device {name!r} requested but MPS is not available")
+    if dev.type not in ("cpu", "cuda", "mps"):  # those three are checked above
+        try:  # xla, vulkan, privateuseone, ...: torch names them, but only a built-in backend can hold a tensor
+            torch.zeros(1, device=dev)
+        except Exception as exc:  # noqa: BLE001 - RuntimeError, ModuleNotFoundError, NotImplementedError, ...
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0].split(". ")[0]
+            first = first if len(first) <= 120 else first[:117] + "..."
+            raise ValueError(f"device {name!r} cannot hold a tensor here ({first}); use cpu, cuda or mps") from None
     return dev
 
 
@@ -264,7 +280,9 @@ class EpochThreads:
     """The torch CPU thread count of each training epoch.
 
     Adaptive (threads = :func:`morphsym.workers.adaptive_threads`, the cores other processes leave free, read
-    afresh per epoch from ``/proc``) unless the user pinned it: ``threads`` given (a flag), ``OMP_NUM_THREADS``
+    afresh per epoch from ``/proc``) only where :func:`morphsym.workers.set_adaptive` turned it on (the ``morphsym``
+    command does, for its own processes; a library caller's torch thread count is left alone) and the user did not
+    pin it: ``threads`` given (a flag), ``OMP_NUM_THREADS``
     set, or ``torch.set_num_threads`` called with a count other than the one torch had at import (or that this
     class last set). A pinned count is applied (``threads``) or left alone. :meth:`next_epoch` returns the count.
     """
@@ -284,7 +302,7 @@ class EpochThreads:
 
     def next_epoch(self) -> int:
         """Set (when adaptive) and return this epoch's thread count."""
-        if self.pinned is None:
+        if self.pinned is None and adaptive_enabled():
             n = adaptive_threads()
             if n != torch.get_num_threads():
                 torch.set_num_threads(n)
@@ -396,10 +414,97 @@ def parameter_count(model: torch.nn.Module) -> int:
 # --------------------------------------------------------------------------- result files
 def write_run_json(path: str | Path, row: Mapping, history: Sequence[Mapping] = (), config: Mapping | None = None,
                    **extra) -> Path:
-    """One run's results file: ``{"result": row, "config": ..., "history": [...], **extra}`` (atomic)."""
+    """One run's results file: ``{"result": row, "config": ..., "history": [...], **extra}`` (atomic, renamed in
+    under the folder's lock, :func:`morphsym.io.folder_lock`)."""
     obj = {"result": dict(row), "config": dict(config or {}), "history": [dict(h) for h in history]}
     obj.update(extra)
-    return write_json(path, obj)
+    with folder_lock(Path(path).parent):
+        return write_json(path, obj)
+
+
+_RUN_CACHE: dict[str, tuple[tuple, object]] = {}
+
+
+def read_run_file(path: str | Path, what: str = "run file"):
+    """The JSON value of a run file, re-read only when its inode, size or mtime changed (summaries rebuilt after
+    every run re-read the folder; a sweep of 1,200 runs would otherwise parse O(n^2) files)."""
+    import os
+
+    path = Path(path)
+    try:
+        st = os.stat(path)
+        sig = (st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:
+        sig = None
+    hit = _RUN_CACHE.get(str(path))
+    if sig is not None and hit is not None and hit[0] == sig:
+        return _copy(hit[1])
+    obj = read_json(path, what=what)
+    if sig is not None:
+        _RUN_CACHE[str(path)] = (sig, obj)
+    return _copy(obj)
+
+
+def _copy(obj):
+    """A deep copy of a parsed JSON value (iterative enough: run files nest a few levels)."""
+    if isinstance(obj, dict):
+        return {k: _copy(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_copy(v) for v in obj]
+    return obj
+
+
+def setting_hash(setting: Mapping) -> str:
+    """Eight hex digits of sha256 over a setting's canonical JSON: the part of a run file's name that keeps runs
+    of different settings from sharing a name."""
+    import hashlib
+
+    text = json.dumps(setting, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+
+
+def _setting_keys(settings: Iterable[Mapping]) -> set[str]:
+    return {json.dumps(s, sort_keys=True, default=str) for s in settings}
+
+
+def claim_run_folder(runs_dir: str | Path, settings: Sequence[Mapping], out: str | Path,
+                     check: Callable[[], None] | None = None):
+    """Under the lock of ``runs_dir``: run ``check()`` (the caller's test of the run files already there), refuse
+    a folder that another live process is filling with another set of settings (its summaries would mix
+    incomparable runs, and ours), then claim the folder for ``settings``. Returns the claim (release it when the
+    sweep ends; it also vanishes with the process)."""
+    import os
+
+    runs_dir = Path(runs_dir)
+    mine = _setting_keys(settings)
+    with folder_lock(runs_dir):
+        if check is not None:
+            check()
+        for other in live_claims(runs_dir):
+            theirs = _setting_keys(other.get("settings") or [])
+            if theirs != mine:
+                diff = _first_difference(other.get("settings") or [{}], settings)
+                raise ValueError(f"{out} is being filled by another running process (pid {other.get('pid', '?')}) "
+                                 f"with runs of another setting ({diff}); wait for it to finish or use another "
+                                 "--out")
+        return claim_folder(runs_dir, {"pid": os.getpid(), "settings": [dict(s) for s in settings]})
+
+
+def _first_difference(theirs: Sequence[Mapping], mine: Sequence[Mapping]) -> str:
+    """Up to three differing fields of the first settings of two lists, for messages."""
+    a, b = dict(theirs[0]) if theirs else {}, dict(mine[0]) if mine else {}
+    diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return ", ".join(f"{k} {a.get(k)!r} there, {b.get(k)!r} here" for k in diff[:3]) or "another grid"
+
+
+def check_foreign_summary(out: str | Path, runs: Mapping, name: str = "results.csv") -> None:
+    """Refuse a summary file ``out/name`` that no run file backs (``runs`` empty): another tool's table, or one an
+    older morphsym wrote without run files; the sweep would replace it."""
+    path = Path(out) / name
+    if not runs and (path.exists() or path.is_symlink()):
+        raise ValueError(f"{path} exists but no run file in {Path(out) / 'runs'} backs it (another tool's table, "
+                         "or one an older morphsym wrote?); this command would replace it: move it away or use "
+                         "another --out")
 
 
 def read_run_jsons(folder: str | Path, pattern: str = "*.json") -> list[dict]:
@@ -410,7 +515,7 @@ def read_run_jsons(folder: str | Path, pattern: str = "*.json") -> list[dict]:
     rows = []
     for p in sorted(folder.glob(pattern)):
         try:
-            obj = json.loads(read_regular_text(p, what="run file"))  # a FIFO named x.json blocked here
+            obj = read_json(p, what="run file")  # a FIFO named x.json blocked here
         except json.JSONDecodeError as exc:
             raise ValueError(f"malformed run file {p}: {exc}") from None
         if isinstance(obj, dict) and "result" in obj:

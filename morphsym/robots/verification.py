@@ -21,7 +21,8 @@ from .matching import MATCH_TOL, joint_mismatches, q0_angles, reference_geometry
 
 __all__ = ["verify", "Verification", "SymmetryError", "dynamics_residuals", "expand_joint_action", "symmetrize",
            "check_sample_count", "check_threshold", "identification_tolerances", "sample_states", "MAX_SAMPLES",
-           "DEFAULT_THRESHOLD", "MAX_VERIFIED_ELEMENTS", "SAMPLED_ELEMENTS"]
+           "DEFAULT_THRESHOLD", "MAX_VERIFIED_ELEMENTS", "SAMPLED_ELEMENTS", "APPROXIMATE_RATIO", "EXACT_RESIDUAL",
+           "approximate_mask"]
 
 #: most random states a check may use (each costs a few Pinocchio evaluations per element)
 MAX_SAMPLES = 1_000_000
@@ -35,6 +36,16 @@ DEFAULT_THRESHOLD = 0.2
 MAX_VERIFIED_ELEMENTS = 64
 #: how many elements of a larger group are verified: the generators, then the longest words
 SAMPLED_ELEMENTS = 16
+#: the accepted elements' residuals, sorted, split at the first gap of more than APPROXIMATE_RATIO whose upper end is
+#: above EXACT_RESIDUAL: the elements above it are *approximate* (:func:`approximate_mask`). In the true groups of the
+#: bundled, example-robot-data and MuJoCo models the elements' residuals lie within a factor 100 of each other
+#: (Kinova 8.9e-5 and 8.9e-3, ANYmal-C 3.5e-4 and 2.1e-2): 1000 leaves a factor 10 above that, while an element
+#: broken by one design asymmetry stands far off exact ones (a wheeled biped whose base CoM sits 11.5 mm behind the
+#: hips: g_t 1.3e-2 against g_s 1.8e-6, 7000). Gaps below EXACT_RESIDUAL are precision, not asymmetry (URDF numbers
+#: carry 3-4 significant digits): Solo8's g_s and g_t at 2.4e-4 against its g_r at 1.7e-15 are exact, and so is an
+#: element whose residual the product of two others cancels. A group of one non-identity element is exact.
+APPROXIMATE_RATIO = 1000.0
+EXACT_RESIDUAL = 1e-3
 
 
 class SymmetryError(ValueError):
@@ -51,7 +62,10 @@ def check_sample_count(n, name: str = "n_samples") -> int:
 
 
 def check_threshold(threshold, name: str = "threshold") -> float:
-    """A finite, positive acceptance threshold on the relative residuals."""
+    """A finite, positive acceptance threshold on the relative residuals (a number: the string "0.2" is refused, as
+    the counts refuse 2.5)."""
+    if isinstance(threshold, (str, bytes)):
+        raise ValueError(f"{name} must be a number, got the string {threshold!r}")
     try:
         t = float(threshold)
     except (TypeError, ValueError):
@@ -61,13 +75,33 @@ def check_threshold(threshold, name: str = "threshold") -> float:
     return t
 
 
-def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True) -> dict:
+def identification_tolerances(threshold: float, n_samples: int, check_limits: bool = True,
+                              include_approximate: bool = False) -> dict:
     """The tolerances and threshold an identification or verification used (the ``tolerances`` JSON object):
-    ``threshold`` on the relative RMS residuals over ``samples`` random states, and the kinematic-tree matching
+    ``threshold`` on the relative RMS residuals over ``samples`` random states, the kinematic-tree matching
     tolerances of :data:`morphsym.robots.matching.MATCH_TOL` (positions and CoMs relative to the robot's size,
-    axes as ``1 - |cos|``, masses, inertias and limit ranges relative)."""
+    axes as ``1 - |cos|``, masses, inertias and limit ranges relative), and the exactness rule of
+    :func:`approximate_mask` (``ratio``, ``floor``) with whether approximate elements were put into G."""
     return {"threshold": float(threshold), "samples": int(n_samples), "check_limits": bool(check_limits),
-            "match": {k: float(v) for k, v in MATCH_TOL.items()}}
+            "match": {k: float(v) for k, v in MATCH_TOL.items()},
+            "exactness": {"ratio": APPROXIMATE_RATIO, "floor": EXACT_RESIDUAL},
+            "include_approximate": bool(include_approximate)}
+
+
+def approximate_mask(residuals) -> np.ndarray:
+    """(|G|,) bool: the approximate elements. With the non-identity residuals r (max over the identities; index 0 is
+    the identity, NaN where not verified and never approximate) sorted, ``r_(1) <= ... <= r_(m)``, the first k with
+    ``r_(k+1) > APPROXIMATE_RATIO * r_(k)`` and ``r_(k+1) > EXACT_RESIDUAL`` splits them: ``r_(k+1), ..., r_(m)``
+    are approximate (none when there is no such gap)."""
+    r = np.asarray(residuals, dtype=np.float64)
+    out = np.zeros(len(r), dtype=bool)
+    idx = np.array([a for a in range(1, len(r)) if r[a] == r[a]], dtype=np.int64)
+    idx = idx[np.argsort(r[idx], kind="stable")]
+    v = r[idx]
+    gap = np.flatnonzero((v[1:] > APPROXIMATE_RATIO * v[:-1]) & (v[1:] > EXACT_RESIDUAL))
+    if gap.size:
+        out[idx[gap[0] + 1:]] = True
+    return out
 
 
 def expand_joint_action(robot, perm: np.ndarray, signs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,6 +140,9 @@ class _Samples:
 def sample_states(robot, n: int, seed) -> _Samples:
     """``n`` random states of the dynamics check from ``seed``: joints within limits (:meth:`.model.Robot.random_q_js`,
     ``random_v_js``) and, for a floating base, a base position in [-1, 1]^3, a uniform orientation and a twist."""
+    if isinstance(seed, (bool, np.bool_, float, np.floating, str)) or (
+            isinstance(seed, (int, np.integer)) and seed < 0):  # NumPy said only "expected non-negative integer"
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng(seed)
     q_js = robot.random_q_js(n, rng)
     v_js = robot.random_v_js(n, rng)
@@ -423,8 +460,8 @@ def _symmetrize_limb_frames(robot, symmetry, m, d0, q, new_oMi, Rs) -> None:
     if symmetry.rep_limbs is None or not symmetry.limb_names:
         return
     pin.updateFramePlacements(robot.model, d0)
-    fids = [robot.model.getFrameId(n) for n in symmetry.limb_names]
-    if any(f >= len(robot.model.frames) for f in fids):
+    fids = [robot.limb_frame_id(n) for n in symmetry.limb_names]  # by frame type: a joint may share the name
+    if any(f is None for f in fids):
         return
     P = np.array([d0.oMf[f].translation for f in fids])
     avg = sum(P[symmetry.rep_limbs.perms[a]] @ R.T for a, R in enumerate(Rs)) / len(Rs)
