@@ -13,7 +13,8 @@ def register(cli) -> None:
                        help="PPO on a MuJoCo quadruped velocity task: plain vs symmetry augmentation vs mirror loss "
                             "vs equivariant actor-critic (needs pip install morphsym[rl])")
     add_list_argument(p, "--methods", default=["plain", "aug", "mirror", "equivariant"], metavar="M",
-                      help="comma list of plain, aug, mirror, equivariant (default all four)")
+                      help="comma list of plain, aug, mirror, equivariant, gru, gru-mirror, equivariant-gru "
+                           "(default the first four)")
     p.add_argument("--seeds", type=int, default=None, help=f"number of seeds 0..N-1 (default {FULL['seeds']}, "
                                                            f"--quick {QUICK['seeds']})")
     p.add_argument("--group", type=canonical_group_name, default="C2", metavar="{C2,K4}",
@@ -30,6 +31,8 @@ def register(cli) -> None:
     p.add_argument("--eval-envs", type=int, default=None, help=f"evaluation environments (default {FULL['eval_envs']})")
     p.add_argument("--eval-steps", type=int, default=None,
                    help=f"evaluation steps, 50 per second (default {FULL['eval_steps']})")
+    p.add_argument("--blind", action="store_true",
+                   help="the policy observes no base_lin_vel (45 instead of 48 inputs; the critic keeps it)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--out", default="runs/rl",
                    help="output folder: results.csv, curves.png, gait_*.png, runs/ (default runs/rl)")
@@ -79,7 +82,7 @@ def run(args) -> int:
     budget = Budget(iterations=pick["iterations"], num_envs=pick["num_envs"], steps_per_env=pick["steps_per_env"],
                     hidden=_positive("hidden", args.hidden), layers=_positive("layers", args.layers),
                     mirror_coeff=args.mirror_coeff, eval_envs=pick["eval_envs"], eval_steps=pick["eval_steps"],
-                    group=group)
+                    group=group, blind=bool(args.blind))
     if budget.hidden % (2 if group == "C2" else 4):
         raise ValueError(f"--hidden {budget.hidden} must be a multiple of |G| = {2 if group == 'C2' else 4}")
     from .args import check_out_dir, check_width_fits

@@ -8,7 +8,9 @@ sampled from a box that every element of the chosen group maps onto itself, and 
 G-invariant, so a mirrored state with its mirrored command is a state of the same task.
 
 Observation groups (TensorDict): ``policy`` (48 = base_lin_vel, base_ang_vel, projected_gravity,
-velocity_command, joint_pos, joint_vel, last_actions) and ``critic`` (policy + foot_contacts).
+velocity_command, joint_pos, joint_vel, last_actions) and ``critic`` (those 48 + foot_contacts). With
+``EnvConfig(blind=True)`` the policy group drops ``base_lin_vel`` (45: the base velocity, which a real robot
+has no sensor for, must be inferred from the history); the critic keeps it.
 """
 
 from __future__ import annotations
@@ -24,11 +26,13 @@ import torch
 from ..extras import needs_extras
 from .layout import Layout, LayoutError, action_layout, command_rep, obs_layout
 
-__all__ = ["EnvConfig", "QuadrupedVelocityEnv", "quadruped_symmetry", "POLICY_TERMS", "CRITIC_TERMS"]
+__all__ = ["EnvConfig", "QuadrupedVelocityEnv", "quadruped_symmetry", "BLIND_POLICY_TERMS", "POLICY_TERMS",
+           "CRITIC_TERMS"]
 
 POLICY_TERMS = ("base_lin_vel", "base_ang_vel", "projected_gravity", "velocity_command", "joint_pos", "joint_vel",
                 "last_actions")
 CRITIC_TERMS = POLICY_TERMS + ("foot_contacts",)
+BLIND_POLICY_TERMS = POLICY_TERMS[1:]  # without base_lin_vel
 #: per-term observation scales (uniform within a term, so they commute with the term's rep)
 OBS_SCALES = {"base_lin_vel": 2.0, "base_ang_vel": 0.25, "joint_vel": 0.05}
 COMMAND_SCALE = np.array([2.0, 2.0, 0.25])
@@ -73,6 +77,7 @@ class EnvConfig:
     stand_height: float = 0.30
     friction: float = 0.8
     threads: int = 1
+    blind: bool = False  # the policy observes no base_lin_vel (the critic still does)
     reward_scales: dict = field(default_factory=lambda: dict(
         tracking_lin_vel=1.0, tracking_ang_vel=0.5, lin_vel_z=-2.0, ang_vel_xy=-0.05, orientation=-1.0,
         torques=-2e-4, action_rate=-0.01, feet_air_time=1.0))
@@ -90,6 +95,8 @@ class EnvConfig:
             raise LayoutError(f"substeps must be a positive integer, got {self.substeps!r}")
         if not isinstance(self.threads, int) or self.threads < 1:
             raise LayoutError(f"threads must be a positive integer, got {self.threads!r}")
+        if not isinstance(self.blind, bool):
+            raise LayoutError(f"blind must be True or False, got {self.blind!r}")
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
@@ -156,7 +163,8 @@ class QuadrupedVelocityEnv:
         self.act_layout: Layout = action_layout(sym, "joint_targets", default_pose=self.q_default,
                                                 scale=cfg.action_scale)
         kw = dict(default_pose=self.q_default, action=self.act_layout)
-        self.obs_layouts = {"policy": obs_layout(sym, list(POLICY_TERMS), **kw),
+        self.policy_terms = BLIND_POLICY_TERMS if cfg.blind else POLICY_TERMS
+        self.obs_layouts = {"policy": obs_layout(sym, list(self.policy_terms), **kw),
                             "critic": obs_layout(sym, list(CRITIC_TERMS), **kw)}
         self._check_scales()
         # --- commands: a box mapped onto itself by every element
@@ -182,7 +190,7 @@ class QuadrupedVelocityEnv:
     # ------------------------------------------------------------------ checks
     def _check_scales(self) -> None:
         for name, lay in self.obs_layouts.items():
-            if lay.dim != {"policy": 48, "critic": 52}[name]:
+            if lay.dim != {"policy": 45 if self.cfg.blind else 48, "critic": 52}[name]:
                 raise LayoutError(f"unexpected {name} layout dim {lay.dim}")
 
     def _check_command_ranges(self, ranges) -> np.ndarray:
@@ -252,8 +260,9 @@ class QuadrupedVelocityEnv:
         parts = [lin_b * OBS_SCALES["base_lin_vel"], ang_b * OBS_SCALES["base_ang_vel"], grav_b,
                  self.commands * COMMAND_SCALE, q[:, self.qadr] - self.q_default,
                  v[:, self.vadr] * OBS_SCALES["joint_vel"], self.last_actions]
-        policy = torch.as_tensor(np.concatenate(parts, axis=1), dtype=torch.float32)
-        critic = torch.cat([policy, torch.as_tensor(self.contacts, dtype=torch.float32)], dim=1)
+        full = torch.as_tensor(np.concatenate(parts, axis=1), dtype=torch.float32)
+        critic = torch.cat([full, torch.as_tensor(self.contacts, dtype=torch.float32)], dim=1)
+        policy = full[:, 3:] if self.cfg.blind else full  # blind: without base_lin_vel (the first 3)
         return TensorDict({"policy": policy.to(self.device), "critic": critic.to(self.device)},
                           batch_size=[self.num_envs], device=self.device)
 

@@ -1,4 +1,5 @@
-"""`morphsym experiment rl`: PPO plain vs augmented vs mirror loss vs equivariant actor-critic, same budget.
+"""`morphsym experiment rl`: PPO plain vs augmented vs mirror loss vs equivariant actor-critic (and the recurrent
+gru, gru-mirror, equivariant-gru), same budget.
 
 Per (method, seed) a JSON under ``out/runs/`` (``<method>_s<seed>-<budget hash>.json``: row + learning curve) and
 the actor's state dict; a rerun with the same budget skips finished runs (resumable; files an older morphsym named
@@ -131,15 +132,16 @@ def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", pro
 @torch.no_grad()
 def gait_pair(alg, budget: Budget, seed: int, device: str = "cpu", steps: int = 100) -> dict:
     """Roll the deterministic policy out from a state s and from g_s.s (one env each); contacts and poses."""
-    from .env import EnvConfig, QuadrupedVelocityEnv
+    from .env import QuadrupedVelocityEnv
 
-    env = QuadrupedVelocityEnv(EnvConfig(num_envs=2, group=budget.group), device=device, seed=20_000 + seed)
+    env = QuadrupedVelocityEnv(budget.env_config(2), device=device, seed=20_000 + seed)
     snap = env.snapshot()
     mir = env.mirror_snapshot("g_s", {k: v[:1] for k, v in snap.items()})
     both = {k: (np.concatenate([snap[k][:1], mir[k]]) if isinstance(v, np.ndarray)
                 else torch.cat([snap[k][:1], mir[k]])) for k, v in snap.items()}
     env.restore(both)
     actor = alg.get_policy() if hasattr(alg, "get_policy") else alg.actor
+    actor.reset()  # a recurrent policy: both runs from the zero state
     obs = env.get_observations()
     sym = env.symmetry
     sag = sym.group.index("g_s")
@@ -152,6 +154,7 @@ def gait_pair(alg, budget: Budget, seed: int, device: str = "cpu", steps: int = 
         contacts.append(env.contacts.copy())
         feet.append(env.feet_pos.copy())
         base.append(env.state[:, 1:4].copy())
+    actor.reset()
     c, f, b = np.array(contacts), np.array(feet), np.array(base)
     perm = sym.rep_limbs.perms[sag]
     # bring the mirrored run back: feet relabelled by the limb permutation, positions reflected by R
@@ -225,12 +228,13 @@ def plot_curves(curves: dict, path) -> Path:
 def summarize(rows: list[dict]) -> str:
     """A text table: per method, mean +- sd over seeds of return, length, symmetry index, asymmetry, wall time."""
     keys = ("return", "episode_length", "symmetry_index", "contact_asymmetry", "wall_s")
-    lines = [f"{'method':<12} {'seeds':>5} " + " ".join(f"{k:>22}" for k in keys)]
+    w = max([12, *(len(str(r["method"])) for r in rows)])
+    lines = [f"{'method':<{w}} {'seeds':>5} " + " ".join(f"{k:>22}" for k in keys)]
     for m in dict.fromkeys(r["method"] for r in rows):
         sel = [r for r in rows if r["method"] == m]
         cells = []
         for k in keys:
             v = np.array([r[k] for r in sel], dtype=float)
             cells.append(f"{v.mean():.4g} +- {sample_sd(v):.2g}")
-        lines.append(f"{m:<12} {len(sel):>5} " + " ".join(f"{c:>22}" for c in cells))
+        lines.append(f"{m:<{w}} {len(sel):>5} " + " ".join(f"{c:>22}" for c in cells))
     return "\n".join(lines)
