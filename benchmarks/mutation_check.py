@@ -53,6 +53,7 @@ APPROX_TESTS = ("tests/test_robots_approximate.py", "tests/test_robots_reference
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
 CONV2D_TESTS = ("tests/test_nn_conv2d.py",)
 RNN_TESTS = ("tests/test_nn_recurrent.py",)
+RL_RNN_TESTS = ("tests/test_rl_recurrent.py",)
 WILD_TESTS = ("tests/test_robots_wild_files.py",)
 RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
 TB_TESTS = ("tests/test_badinput_traceback.py",)
@@ -360,6 +361,17 @@ MUTANTS: list[Mutant] = [
            HOSTILE_TESTS, "act_q drops the imaginary part of a complex q"),
     Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
            TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
+    Mutant("rnn_policy_uncentred", "morphsym/rl/rsl_recurrent.py",
+           "        z = self.obs_normalizer(x) - self.obs_center\n        return self.rnn",
+           "        z = self.obs_normalizer(x)\n        return self.rnn", RL_RNN_TESTS,
+           "the recurrent policy reads o instead of o - c (the affine action is not linear: not equivariant)"),
+    Mutant("rnn_export_head_offset_dropped", "morphsym/rl/rsl_recurrent.py",
+           "        return self.deterministic_output(self.mlp(h) + self.out_offset)",
+           "        return self.deterministic_output(self.mlp(h))", RL_RNN_TESTS,
+           "the exported recurrent policy drops the action offset (differs from the model)"),
+    Mutant("blind_policy_sees_lin_vel", "morphsym/rl/env.py",
+           "        policy = full[:, 3:] if self.cfg.blind else full", "        policy = full", RL_RNN_TESTS,
+           "the blind task still gives the policy base_lin_vel"),
 ]
 
 
