@@ -12,9 +12,8 @@ import rsl_rl  # noqa: F401  (CI installs the rl extra)
 import torch
 
 from morphsym.rl import EnvConfig, LayoutError, QuadrupedVelocityEnv
-from morphsym.rl.rsl_recurrent import (EquivariantRNNModel, attach_recurrent_mirror_loss,
-                                       equivariant_rnn_model_cfgs)
-from morphsym.rl.train import Budget, build_train_cfg, budget_dict, evaluate_policy, train_run
+from morphsym.rl.rsl_recurrent import EquivariantRNNModel, attach_recurrent_mirror_loss, equivariant_rnn_model_cfgs
+from morphsym.rl.train import Budget, budget_dict, build_train_cfg, evaluate_policy, train_run
 
 OBS_GROUPS = {"actor": ["policy"], "critic": ["critic"]}
 
