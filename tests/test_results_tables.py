@@ -56,3 +56,13 @@ def test_bad_markers_are_refused(tmp_path):
         rt.regenerate("<!-- table: rl r.csv -->\nno table\n", tmp_path)
     with pytest.raises(rt.TableError, match="bad table marker"):
         rt.regenerate("<!-- table: bogus r.csv -->\n| a |\n", tmp_path)
+
+
+def test_rl_table_methods_option_picks_and_orders_rows(tmp_path):
+    (tmp_path / "r.csv").write_text("method,seed,return,episode_length,symmetry_index,contact_asymmetry,wall_s\n"
+                                    + "".join(f"{m},{s},{s + 1},{10 * s},0.5,0.1,{s + 2}\n"
+                                              for m in ("gru", "plain") for s in range(2)))
+    table = rt.build("rl r.csv --methods plain,gru", tmp_path)
+    assert [row.split(" | ")[0] for row in table[2:]] == ["| plain", "| gru"]
+    with pytest.raises(rt.TableError, match="no rows for method 'aug'"):
+        rt.build("rl r.csv", tmp_path)

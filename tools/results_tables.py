@@ -4,6 +4,7 @@ A table in a docs page that comes from a CSV carries a marker on the line above 
 
     <!-- table: com docs/results/com-solo-k4-h128.csv --fractions 0.05,0.1,0.25 -->
     <!-- table: rl docs/results/rl_full.csv --eval-steps 500 -->
+    <!-- table: rl docs/results/rl_blind.csv --methods plain,gru,gru-mirror,equivariant-gru -->
 
 and this tool replaces the markdown table that follows each marker with the one computed from the CSV: mean +-
 sample sd (ddof 1, :func:`morphsym.stats.mean_sd`) over the seeds of each cell. ``com``: rows are training
@@ -91,11 +92,11 @@ def com_table(rows: list[dict], fractions: list[str], models: list[str], digits:
     return out
 
 
-def rl_table(rows: list[dict], eval_steps: int) -> list[str]:
-    """Per method: mean +- sd over seeds of each column of :data:`RL_COLUMNS`."""
+def rl_table(rows: list[dict], eval_steps: int, methods=RL_METHODS) -> list[str]:
+    """Per method (``methods`` order): mean +- sd over seeds of each column of :data:`RL_COLUMNS`."""
     heads = [h.format(steps=eval_steps) for _, h in RL_COLUMNS]
     out = ["| method | " + " | ".join(heads) + " |", "|---" * (len(heads) + 1) + "|"]
-    for method in RL_METHODS:
+    for method in methods:
         runs = [r for r in rows if r["method"] == method]
         if not runs:
             raise TableError(f"no rows for method {method!r}")
@@ -113,6 +114,7 @@ def build(spec: str, root: Path) -> list[str]:
     p.add_argument("--models", default="mlp,mlp-aug,emlp")
     p.add_argument("--digits", type=int, default=3)
     p.add_argument("--eval-steps", type=int, default=500)
+    p.add_argument("--methods", default=",".join(RL_METHODS))
     try:
         a = p.parse_args(shlex.split(spec))
     except (argparse.ArgumentError, SystemExit) as exc:
@@ -120,7 +122,7 @@ def build(spec: str, root: Path) -> list[str]:
     rows = read_rows(root / a.csv)
     if a.kind == "com":
         return com_table(rows, a.fractions.split(","), a.models.split(","), a.digits)
-    return rl_table(rows, a.eval_steps)
+    return rl_table(rows, a.eval_steps, a.methods.split(","))
 
 
 def regenerate(text: str, root: Path) -> str:
