@@ -8,7 +8,8 @@ Isaac Lab-style tasks (layouts from observation groups and action joints in the 
 ``symmetry_cfg``): :mod:`morphsym.rl.isaaclab` (no Isaac Lab or rsl_rl import).
 rsl_rl adapters (``EquivariantMLPModel``, ``EquivariantNormalization``, ``OrbitGaussianDistribution``) live in
 :mod:`morphsym.rl.rsl`
-(imports ``rsl_rl``; install with ``pip install morphsym[rl]``).
+(imports ``rsl_rl``; install with ``pip install morphsym[rl]``); the recurrent ones (``EquivariantRNNModel``, a
+sequence mirror loss) in :mod:`morphsym.rl.rsl_recurrent` (rsl-rl-lib 6.x).
 """
 
 from .augmentation import (
