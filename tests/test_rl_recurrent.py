@@ -265,3 +265,23 @@ def test_recurrent_methods_train_and_evaluate(method):
         assert ev["symmetry_index"] > 1e-3
     if method == "gru-mirror":
         assert res["curve"][-1]["loss_symmetry"] > 0
+
+
+def test_cli_blind_recurrent_methods(tmp_path, capsys):
+    """`experiment rl --blind --methods gru,equivariant-gru`: the flag reaches the budget (run files) and the env."""
+    import csv
+    import json
+
+    from morphsym.cli.main import main
+
+    out = tmp_path / "rl"
+    assert main(["experiment", "rl", "--quick", "--blind", "--methods", "gru,equivariant-gru", "--no-plots",
+                 "--no-progress", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [r["method"] for r in rows] == ["gru", "equivariant-gru"]
+    assert float(rows[1]["symmetry_index"]) < 1e-5 < float(rows[0]["symmetry_index"])
+    (run,) = (out / "runs").glob("gru_s0-*.json")
+    assert json.loads(run.read_text())["budget"]["blind"] is True
+    state = torch.load(out / "runs" / "equivariant-gru_s0_actor.pt", weights_only=True)
+    assert state["rnn.rnn.ih.0.coefficients"].shape[-1] > 0  # the equivariant GRU's own parameters
+    assert "equivariant-gru" in capsys.readouterr().out
