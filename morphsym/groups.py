@@ -161,9 +161,9 @@ class FiniteGroup:
             raise GroupError(f"element names must be distinct, got {self.names}")
         self._fingerprint = _structure_fingerprint(table, self.names)
         self.generator_indices = [_integer(g, "generator index", 0) for g in generators]
-        bad = [g for g in self.generator_indices if g >= n]
-        if bad:
-            raise GroupError(f"generator index {bad[0]} out of range for a group of order {n}")
+        out_of_range = [g for g in self.generator_indices if g >= n]
+        if out_of_range:
+            raise GroupError(f"generator index {out_of_range[0]} out of range for a group of order {n}")
         if not self.generator_indices and n > 1:
             self.generator_indices = _greedy_generators(table)
         self._build_words()
@@ -321,13 +321,13 @@ class FiniteGroup:
                         members.append(b)
                         nxt.append(b)
             frontier = nxt
-        members = np.asarray(members, dtype=np.int64)
-        pos = {int(m): i for i, m in enumerate(members)}
+        embedding = np.asarray(members, dtype=np.int64)
+        pos = {m: i for i, m in enumerate(members)}
         sub_table = np.array([[pos[int(self.table[a, b])] for b in members] for a in members], dtype=np.int64)
-        real = self.realization[members] if self.realization is not None else None
+        real = self.realization[embedding] if self.realization is not None else None
         h = FiniteGroup(sub_table, [self.names[m] for m in members], [pos[g] for g in dict.fromkeys(gens)],
                         name=name, realization=real)
-        return h, members
+        return h, embedding
 
     def is_isomorphic_to(self, other: FiniteGroup) -> bool:
         """A cheap structural test (order, abelian, element-order histogram); exact for order < 16."""

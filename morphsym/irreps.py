@@ -304,18 +304,19 @@ class IsotypicDecomposition:
 def _connected_blocks(mats_nonzero: np.ndarray) -> list[np.ndarray]:
     """Connected components of coordinates coupled by any rho(g) (input: (N, d, d) bool)."""
     d = mats_nonzero.shape[1]
-    adj = mats_nonzero.any(axis=0)
+    adj = np.asarray(mats_nonzero.any(axis=0))
     label = -np.ones(d, np.int64)
-    blocks = []
+    blocks: list[np.ndarray] = []
     for s in range(d):
         if label[s] >= 0:
             continue
-        stack, members = [s], []
+        stack: list[int] = [s]
+        members: list[int] = []
         label[s] = len(blocks)
         while stack:
             i = stack.pop()
             members.append(i)
-            for j in np.flatnonzero(adj[i] | adj[:, i]):
+            for j in np.flatnonzero(adj[i] | adj[:, i]).tolist():
                 if label[j] < 0:
                     label[j] = len(blocks)
                     stack.append(j)
@@ -327,7 +328,7 @@ def _signed_perm_orbits(perms: np.ndarray) -> list[np.ndarray]:
     """Coordinate orbits of a signed-permutation rep (sorted index arrays, in order of first coordinate)."""
     d = perms.shape[1]
     label = -np.ones(d, np.int64)
-    out = []
+    out: list[np.ndarray] = []
     for s in range(d):
         if label[s] < 0:
             orb = np.unique(perms[:, s])
@@ -462,7 +463,7 @@ def isotypic_decomposition(rep: Rep) -> IsotypicDecomposition:
     irreps = real_irreps(G)
     cs = _copies_of(rep)
     loc = isotypic_decomposition(cs[0]) if cs is not None else None
-    if loc is not None and loc.local is None:
+    if cs is not None and loc is not None and loc.local is None:
         sigma, kc = cs
         p = sigma.dim
         mult = loc.multiplicities * kc

@@ -129,9 +129,11 @@ class Rep:
         return first, len(self._parts)
 
     @property
-    def _matrices(self) -> np.ndarray | None:
-        """(N, d, d) matrices of a dense rep (built from the parts on first use), None for signed perms."""
-        if self._dense is None and self._parts is not None:
+    def _matrices(self) -> np.ndarray:
+        """(N, d, d) matrices of a dense rep (built from the parts on first use and kept); signed perms keep none."""
+        if self._dense is None:
+            if self._parts is None:
+                raise RepError("a signed-permutation rep keeps no dense matrices (use matrices())")
             n = len(self.group)
             m = np.zeros((n, self.dim, self.dim))
             o = 0
@@ -238,7 +240,7 @@ class Rep:
 
     def matrices(self) -> np.ndarray:
         """All rho(g) stacked, shape (|G|, dim, dim)."""
-        if self._matrices is not None:
+        if not self.is_signed_perm:
             return self._matrices.copy()
         return np.stack([self.matrix(a) for a in range(len(self.group))]) if self.dim else np.zeros(
             (len(self.group), 0, 0))

@@ -10,7 +10,7 @@ non-finite, so it shows in a table; finite values near the float range are summe
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sized
 
 import numpy as np
 
@@ -27,7 +27,7 @@ def _as_values(fn: str, values) -> np.ndarray:
     if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, (Iterable, np.ndarray)):
         raise ValueError(f"{fn} takes a sequence of numbers, not a {type(values).__name__}")
     if not isinstance(values, np.ndarray):
-        if hasattr(values, "__len__"):  # a huge range or list: refuse before numpy copies it
+        if isinstance(values, Sized):  # a huge range or list: refuse before numpy copies it
             check_memory(f"{fn} of {len(values):,} values", len(values) * _BYTES_PER_VALUE,
                          f"{_BYTES_PER_VALUE} B per value", "summarise fewer values")
         values = list(values)

@@ -104,6 +104,13 @@ class ObservationSpecBase:
     so this one names only the base and imports nothing of the spec module."""
 
     __slots__ = ()
+    rep: Rep  #: the observation's rep rho
+    offset: np.ndarray  #: x0, shape (dim,)
+
+    @property
+    def is_affine(self) -> bool:
+        """True when x0 != 0 (the action x -> rho(g) (x - x0) + x0 is affine, not linear)."""
+        raise NotImplementedError
 
 
 def _resolve(rep_or_spec) -> tuple[Rep, np.ndarray | None]:
@@ -274,7 +281,8 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
         bufs = plan.buffers(step)
         for s in starts:
             e = min(n, s + step)
-            if single:
+            gc: int | np.ndarray
+            if idx_flat is None:
                 gc = int(idx)
             else:
                 gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]

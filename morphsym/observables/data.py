@@ -153,9 +153,9 @@ def augment_npz(src, dst, reps: dict, g=None, generator=None, g_key: str = "g_in
     for k in named[1:]:
         _check_groups(first, reps[k])
     rows = {arrays[k].shape[0] if arrays[k].ndim else None for k in named}
-    if len(rows) != 1 or None in rows:
+    n = next(iter(rows)) if len(rows) == 1 else None
+    if n is None:
         raise ObservableError(f"arrays {named} must share their first (row) axis, got lengths {sorted(map(str, rows))}")
-    n = rows.pop()
     group = _target_group(first)
     if g is None:
         g = random_elements(group, n, generator)

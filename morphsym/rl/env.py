@@ -155,9 +155,8 @@ class QuadrupedVelocityEnv:
         self.num_actions = sym.rep_TqQ.dim
         self.act_layout: Layout = action_layout(sym, "joint_targets", default_pose=self.q_default,
                                                 scale=cfg.action_scale)
-        kw = dict(default_pose=self.q_default, action=self.act_layout)
-        self.obs_layouts = {"policy": obs_layout(sym, list(POLICY_TERMS), **kw),
-                            "critic": obs_layout(sym, list(CRITIC_TERMS), **kw)}
+        self.obs_layouts = {name: obs_layout(sym, list(terms), default_pose=self.q_default, action=self.act_layout)
+                            for name, terms in (("policy", POLICY_TERMS), ("critic", CRITIC_TERMS))}
         self._check_scales()
         # --- commands: a box mapped onto itself by every element
         ranges = cfg.command_ranges

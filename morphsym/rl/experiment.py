@@ -48,7 +48,9 @@ def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", pro
     out = Path(out)
     runs = out / "runs"
     bd = budget_dict(budget)
-    rows, curves, films = [], {}, {}
+    rows: list[dict] = []
+    curves: dict[str, list] = {}
+    films: dict[str, dict] = {}
     for method in methods:
         for seed in seeds:
             path = runs / f"{method}_s{seed}.json"

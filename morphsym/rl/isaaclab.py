@@ -415,7 +415,7 @@ def _check_env(aug: SymmetryAugmentation, env) -> None:
     built = aug.act_layout.joint_order
     if joints is not None and built is not None and list(joints) != list(built):
         raise LayoutError(f"the env's action joints are {list(joints)}, the layouts were built for "
-                          f"{list(aug.act_layout.joint_order)}")
+                          f"{list(built)}")
     for group, terms in desc.get("obs_groups", {}).items():
         lay = aug.obs_layouts.get(group)
         size = sum(s for _, s in terms)

@@ -292,7 +292,7 @@ class Layout:
 def _requested(items) -> list[tuple[str, int | None]]:
     if isinstance(items, (str, bytes)) or not isinstance(items, Sequence):
         raise LayoutError(f"terms must be a list of names or (name, size) pairs, got {items!r}")
-    out = []
+    out: list[tuple[str, int | None]] = []
     for it in items:
         if isinstance(it, str):
             out.append((it, None))
@@ -357,7 +357,7 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
             raise LayoutError(f"term {name!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size}")
         if name in ("joint_pos", "joint_vel"):
             joints = sym.joint_names
-        elif name == "last_actions" and joints is None:
+        elif name == "last_actions" and joints is None and action is not None:  # a Layout: checked above
             joints = action.joint_order
         elif name in FOOT_TERMS:
             feet_names = list(feet) if feet is not None else sym.limb_names
@@ -368,7 +368,8 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
         raise LayoutError(str(exc)) from None
 
 
-def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pose=None, scale: float = 1.0,
+def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pose=None,
+                  scale: float | Sequence[float] | np.ndarray = 1.0,
                   size: int | None = None, joint_order=None) -> Layout:
     """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``.
 

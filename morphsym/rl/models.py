@@ -60,7 +60,7 @@ class WidthsEMLP(FingerprintMixin, _Perceptron):
 
 
 def emlp_for(in_layout: Layout, out_rep, hidden_dims: Sequence[int], activation: str = "elu",
-             init: str = "torch") -> nn.Module:
+             init: str = "torch") -> _Perceptron:
     """EMLP from a layout's rep to ``out_rep`` with hidden widths ``hidden_dims`` (multiples of |G|; all equal gives
     an :class:`~morphsym.nn.EMLP`, else a :class:`WidthsEMLP`).
 
@@ -69,12 +69,14 @@ def emlp_for(in_layout: Layout, out_rep, hidden_dims: Sequence[int], activation:
     scale; ``init="emlp"``: the EMLP's own init (supp. D.2).
     """
     copies = _hidden_copies(hidden_dims, len(in_layout.group))
+    net: _Perceptron
     if len(set(copies)) == 1:
         net = EMLP(in_layout.rep, out_rep, copies[0], len(copies), activation=activation)
     else:
         net = WidthsEMLP(in_layout.rep, out_rep, copies, activation)
     if init == "torch":
         for lin in net.layers:
+            assert isinstance(lin, EquivariantLinear)  # every map of an EMLP is one
             lin.reset_parameters(std=float(1.0 / np.sqrt(3.0 * lin.in_features)))
     elif init != "emlp":
         raise LayoutError(f"init must be 'torch' or 'emlp', got {init!r}")
@@ -95,6 +97,9 @@ def anchor(layout: Layout) -> np.ndarray:
 
 
 class _Centered(nn.Module):
+    obs_offset: torch.Tensor  # anchor(obs_layout), a buffer
+    net: _Perceptron
+
     def __init__(self, obs_layout: Layout, joint_order=None, feet_order=None):
         super().__init__()
         if not isinstance(obs_layout, Layout):
@@ -116,6 +121,8 @@ class EquivariantActor(_Centered):
     The joint and foot orders are the layouts' (built with ``joint_order=`` / ``feet_order=``); given here,
     ``joint_order`` / ``feet_order`` are checked against both layouts.
     """
+
+    act_offset: torch.Tensor  # anchor(act_layout), a buffer
 
     def __init__(self, obs_layout: Layout, act_layout: Layout, hidden_dims: Sequence[int] = (128, 128),
                  activation: str = "elu", init: str = "torch", *, joint_order=None, feet_order=None):

@@ -230,11 +230,16 @@ class EquivariantMLPModel(MLPModel):
                               "not G-equivariant; the equivariant network is set by hidden_dims and activation")
         act = _activation(activation)
         actor = output_dim != 1 or obs_set == "actor"
-        if actor and not isinstance(act_layout, Layout):
-            raise LayoutError(f"the {obs_set!r} model (output dim {output_dim}) needs act_layout= (the action Layout)")
-        if actor and output_dim != act_layout.dim:
-            raise LayoutError(f"output_dim {output_dim} is neither the action dim {act_layout.dim} nor 1 (value)")
-        dist = _orbit_gaussian_kwargs(distribution_cfg, act_layout) if actor else None
+        out_layout: Layout | None = None  # the action layout of an actor, None for a critic
+        dist = None
+        if actor:
+            if not isinstance(act_layout, Layout):
+                raise LayoutError(f"the {obs_set!r} model (output dim {output_dim}) needs act_layout= (the action "
+                                  "Layout)")
+            if output_dim != act_layout.dim:
+                raise LayoutError(f"output_dim {output_dim} is neither the action dim {act_layout.dim} nor 1 (value)")
+            out_layout = act_layout
+            dist = _orbit_gaussian_kwargs(distribution_cfg, act_layout)
         if distribution_cfg is not None and not actor:
             raise LayoutError("a distribution_cfg needs the actor (the action layout and output dim); the critic "
                               "outputs one value")
@@ -246,8 +251,8 @@ class EquivariantMLPModel(MLPModel):
             raise LayoutError(f"observation groups {missing} of set {obs_set!r} have no layout")
         for g in groups:  # the simulator's joint / foot order, when given, must be the one the layouts were built in
             check_order(obs_layouts[g], joint_order, feet_order, f"the layout of observation group {g!r}")
-        if actor:
-            check_order(act_layout, joint_order, None, "the action layout")
+        if out_layout is not None:
+            check_order(out_layout, joint_order, None, "the action layout")
         layout = concat_layouts([obs_layouts[g] for g in groups], groups)
         if layout.dim != self.obs_dim:
             raise LayoutError(f"layouts of {groups} have dim {layout.dim}, the observations have {self.obs_dim}")
@@ -257,8 +262,9 @@ class EquivariantMLPModel(MLPModel):
             self.obs_normalizer = EquivariantNormalization(layout)
             layout = _linear_layout(layout)
         hidden = _hidden(hidden_dims, layout.dim)
-        if actor:
-            self.mlp = EquivariantActor(layout, act_layout, hidden, "identity")
+        self.mlp: EquivariantActor | InvariantCritic
+        if out_layout is not None:
+            self.mlp = EquivariantActor(layout, out_layout, hidden, "identity")
         else:
             self.mlp = InvariantCritic(layout, hidden, "identity")
         emlp = self.mlp.net  # built with identity activations, now rsl_rl's module (the same function as MLPModel's)
@@ -281,7 +287,10 @@ class EquivariantMLPModel(MLPModel):
 class _DenseHead(nn.Module):
     """net(x - c_obs) + c_act with the EMLP expanded into nn.Linear layers (the actor's / critic's forward)."""
 
-    def __init__(self, mlp: nn.Module):
+    obs_offset: torch.Tensor
+    act_offset: torch.Tensor
+
+    def __init__(self, mlp: EquivariantActor | InvariantCritic):
         from ..nn.export import to_dense
 
         super().__init__()
@@ -323,8 +332,8 @@ class _JitPolicy(nn.Module):
         from ..nn.export import ExportError
 
         p = next(model.parameters())
-        x = model.obs_layout.offset + np.random.default_rng(0).standard_normal((4, model.obs_dim))
-        x = torch.as_tensor(x, dtype=p.dtype, device=p.device)
+        x0 = model.obs_layout.offset + np.random.default_rng(0).standard_normal((4, model.obs_dim))
+        x = torch.as_tensor(x0, dtype=p.dtype, device=p.device)
         with torch.no_grad():
             want = model.mlp(model.obs_normalizer(x))
             want = want if model.distribution is None else model.distribution.deterministic_output(want)

@@ -7,16 +7,18 @@ continuous joints), ``v_js`` has ``nv_j = model.nv - 6`` (for a fixed base, ``nq
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 #: ``morphsym.observables.observation``, set by morphsym.observables on import (the layer above registers itself)
-observation_hook = None
+observation_hook: Callable[..., Any] | None = None
 #: ``identify(robot)`` with default settings, behind :attr:`Robot.symmetry`: set by :mod:`.identification` on
 #: import (it builds on this module; ``morphsym.robots`` imports it, so it is set whenever a Robot exists)
-identify_hook = None
+identify_hook: Callable[..., Any] | None = None
 
 __all__ = ["Robot", "URDFError", "DEFAULT_VELOCITY_LIMIT", "DEFAULT_POSITION_RANGE"]
 
