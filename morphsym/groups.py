@@ -236,9 +236,6 @@ class FiniteGroup:
     def index(self, key) -> int:
         return self.element(key).index
 
-    def mul(self, a, b) -> int:
-        return int(self.table[self.index(a), self.index(b)])
-
     def inv(self, a) -> int:
         return int(self.inverse_index[self.index(a)])
 

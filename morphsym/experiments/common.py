@@ -30,7 +30,7 @@ import os
 import random
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -424,8 +424,3 @@ def write_results_csv(path: str | Path, rows: Sequence[Mapping], columns: Sequen
     """CSV with ``columns`` first, in that order, then any extra keys of the rows (first-seen order)."""
     extra = [k for k in dict.fromkeys(k for r in rows for k in r) if k not in columns]
     return write_csv(path, rows, fieldnames=list(columns) + extra)
-
-
-def config_dict(config) -> dict:
-    """A dataclass config as a plain dict (for result files)."""
-    return asdict(config)

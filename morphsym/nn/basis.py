@@ -234,13 +234,6 @@ def dense_hom_basis(in_rep: Rep, out_rep: Rep, max_entries: int = DENSE_FALLBACK
     return vt[rank:].T.copy()
 
 
-def dense_invariant_basis(rep: Rep) -> np.ndarray:
-    """Orthonormal basis (dim, k) of the invariant vectors of any rep (bias fallback)."""
-    from ..reps import invariant_basis
-
-    return invariant_basis(rep)
-
-
 def copy_blocks(rep: Rep) -> tuple[Rep, int] | None:
     """``(rho, k)`` when a signed-permutation rep is k copies rho (+) ... (+) rho in copy-major order.
 

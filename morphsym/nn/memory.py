@@ -19,10 +19,6 @@ class LayerMemoryError(BasisError):
     """Raised when a layer would need more memory than is available."""
 
 
-def _parse_bytes(text: str) -> int | None:
-    return _base.parse_bytes(text, LayerMemoryError)
-
-
 def available_memory() -> int | None:
     """Bytes available for new allocations (see :mod:`morphsym.memory`); None when unknown or unlimited."""
     return _base.available_memory(LayerMemoryError)

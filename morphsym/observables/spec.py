@@ -163,7 +163,6 @@ class ObservationSpec(ObservationSpecBase):
                                       f"group {group.name}: element indices would mean other elements")
         self.group = group
         self.robot_name = robot_name
-        self._fields = list(fields)
         self.fields = names
         self.field_reps = {f.name: f.rep for f in fields}
         self.slices: dict[str, slice] = {}

@@ -97,9 +97,6 @@ def anchor(layout: Layout) -> np.ndarray:
 
 
 class _Centered(nn.Module):
-    obs_offset: torch.Tensor  # anchor(obs_layout), a buffer
-    net: _Perceptron
-
     def __init__(self, obs_layout: Layout, joint_order=None, feet_order=None):
         super().__init__()
         if not isinstance(obs_layout, Layout):
@@ -108,6 +105,7 @@ class _Centered(nn.Module):
         self.obs_layout = obs_layout
         self.register_buffer("obs_offset", torch.as_tensor(anchor(obs_layout), dtype=torch.get_default_dtype()),
                              persistent=False)
+        self.obs_offset: torch.Tensor
 
     def _check(self, x: torch.Tensor) -> None:
         if x.dim() < 1 or x.shape[-1] != self.obs_layout.dim:
@@ -122,8 +120,6 @@ class EquivariantActor(_Centered):
     ``joint_order`` / ``feet_order`` are checked against both layouts.
     """
 
-    act_offset: torch.Tensor  # anchor(act_layout), a buffer
-
     def __init__(self, obs_layout: Layout, act_layout: Layout, hidden_dims: Sequence[int] = (128, 128),
                  activation: str = "elu", init: str = "torch", *, joint_order=None, feet_order=None):
         super().__init__(obs_layout, joint_order, feet_order)
@@ -136,6 +132,7 @@ class EquivariantActor(_Centered):
         self.net = emlp_for(obs_layout, act_layout.rep, hidden_dims, activation, init)
         self.register_buffer("act_offset", torch.as_tensor(anchor(act_layout), dtype=torch.get_default_dtype()),
                              persistent=False)
+        self.act_offset: torch.Tensor
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)

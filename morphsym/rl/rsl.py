@@ -287,9 +287,6 @@ class EquivariantMLPModel(MLPModel):
 class _DenseHead(nn.Module):
     """net(x - c_obs) + c_act with the EMLP expanded into nn.Linear layers (the actor's / critic's forward)."""
 
-    obs_offset: torch.Tensor
-    act_offset: torch.Tensor
-
     def __init__(self, mlp: EquivariantActor | InvariantCritic):
         from ..nn.export import to_dense
 
@@ -298,6 +295,8 @@ class _DenseHead(nn.Module):
         self.register_buffer("obs_offset", mlp.obs_offset.detach().clone())
         out = getattr(mlp, "act_offset", None)
         self.register_buffer("act_offset", torch.zeros(1) if out is None else out.detach().clone())
+        self.obs_offset: torch.Tensor
+        self.act_offset: torch.Tensor
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x - self.obs_offset) + self.act_offset

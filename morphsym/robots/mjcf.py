@@ -91,7 +91,6 @@ def load_mjcf(path, *, floating_base: bool | None = None, name: str | None = Non
     model_name = _model_name(text, path)
     robot = robot_from_mjmodel(mj, floating_base=floating_base, name=name or model_name or path.stem)
     robot.urdf_path = path.resolve()  # the model's source file (spec files refer to the robot by it)
-    robot.mjcf_path = robot.urdf_path
     robot.load_notes = load_notes + robot.load_notes
     return robot
 
