@@ -166,7 +166,7 @@ def orbit_basis_direct(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
     po = out_rep.perms.astype(dtype) * dtype(n)
     pi = in_rep.perms.astype(dtype)
     so, si = out_rep.signs, in_rep.signs
-    best = np.empty((m, n), dtype)
+    best: np.ndarray = np.empty((m, n), dtype)
     best_sign = np.empty((m, n), np.int8)
     conflict = np.zeros((m, n), bool)
     rows = max(1, _CHUNK_ENTRIES // max(n, 1))

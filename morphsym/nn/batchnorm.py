@@ -50,6 +50,12 @@ class EquivariantBatchNorm(nn.Module):
         self._trivial = [ir.is_trivial for ir in self.coords.irreps]
         self.num_copies = sum(self.coords.multiplicities)
         self.num_trivial = sum(K for t, K in zip(self._trivial, self.coords.multiplicities) if t)
+        # None unless affine / track_running_stats (as torch.nn.BatchNorm1d)
+        self.weight: nn.Parameter | None
+        self.bias: nn.Parameter | None
+        self.running_mean: torch.Tensor | None
+        self.running_var: torch.Tensor | None
+        self.num_batches_tracked: torch.Tensor | None
         if self.affine:
             self.weight = nn.Parameter(torch.ones(self.num_copies))
             self.bias = nn.Parameter(torch.zeros(self.num_trivial))
@@ -67,6 +73,8 @@ class EquivariantBatchNorm(nn.Module):
 
     def reset_running_stats(self) -> None:
         if self.track_running_stats:
+            assert self.running_mean is not None and self.running_var is not None
+            assert self.num_batches_tracked is not None
             self.running_mean.zero_()
             self.running_var.fill_(1.0)
             self.num_batches_tracked.zero_()
@@ -92,15 +100,16 @@ class EquivariantBatchNorm(nn.Module):
                 zc = z - mu if triv else z
                 var = zc.pow(2).mean(dim=red).sum(dim=0) / d  # (K,)
                 if self.training and self.track_running_stats:
-                    if triv:
+                    if mu is not None:  # trivial
                         new_mean.append(mu[0].detach())
                     new_var.append(var.detach() * (n / (n - 1)))
             else:
+                assert self.running_mean is not None and self.running_var is not None  # tracked: not use_batch
                 mu = self.running_mean[ti:ti + K][None] if triv else None
                 zc = z - mu if triv else z
                 var = self.running_var[ci:ci + K]
             y = zc * torch.rsqrt(var + self.eps)
-            if self.affine:
+            if self.weight is not None and self.bias is not None:  # affine
                 y = y * self.weight[ci:ci + K]
                 if triv:
                     y = y + self.bias[ti:ti + K]
@@ -108,12 +117,15 @@ class EquivariantBatchNorm(nn.Module):
             ci += K
             ti += K if triv else 0
         if new_var:
+            assert self.running_mean is not None
             self._update_running(torch.cat(new_mean) if new_mean else self.running_mean[:0], torch.cat(new_var))
         y = self.coords.inverse(out)
         return y.transpose(1, 2) if seq else y
 
     @torch.no_grad()
     def _update_running(self, mean: torch.Tensor, var: torch.Tensor) -> None:
+        assert self.running_mean is not None and self.running_var is not None
+        assert self.num_batches_tracked is not None
         self.num_batches_tracked += 1
         m = 1.0 / float(self.num_batches_tracked) if self.momentum is None else float(self.momentum)
         self.running_mean.mul_(1 - m).add_(mean.to(self.running_mean.dtype), alpha=m)

@@ -86,13 +86,13 @@ def block_lift_plan(in_rep: Rep, out_rep: Rep) -> BlockLiftPlan | None:
         start, q = int(orbits[0]), int(orbits.size)
         in_slab = (t >= start) & (t < start + q)
         rows = np.flatnonzero(in_slab.any(axis=1))
-        entries = [[[] for _ in range(q)] for _ in rows]  # (j, sign) of each (row, orbit) pair
+        entries: list[list[list[tuple[int, float]]]] = [[[] for _ in range(q)] for _ in rows]  # (j, sign) per pair
         for hi, h in enumerate(rows):
-            for j in np.flatnonzero(in_slab[h]):
+            for j in np.flatnonzero(in_slab[h]).tolist():
                 entries[hi][t[h, j] - start].append((j, -1.0 if neg[h, j] else 1.0))
         c = max(len(e) for row in entries for e in row)
-        cols = np.full((c, rows.size, q), d_in, np.int64)
-        sgn = np.zeros((c, rows.size, q), np.float32)
+        cols: np.ndarray = np.full((c, rows.size, q), d_in, np.int64)
+        sgn: np.ndarray = np.zeros((c, rows.size, q), np.float32)
         for hi in range(rows.size):
             for tt in range(q):
                 for ci, (j, sj) in enumerate(entries[hi][tt]):

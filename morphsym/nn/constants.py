@@ -8,13 +8,20 @@ and re-casts it from that source whenever the module's floating buffers change d
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
 __all__ = ["ExactConstantsMixin"]
 
+if TYPE_CHECKING:  # the mixin is only ever combined with nn.Module (its register_buffer, _apply, _buffers)
+    from torch.nn import Module as _MixinBase
+else:
+    _MixinBase = object
 
-class ExactConstantsMixin:
+
+class ExactConstantsMixin(_MixinBase):
     """Mixin for an ``nn.Module`` (list it before ``nn.Module``): :meth:`register_constant` adds a non-persistent
     buffer in the default dtype whose values are re-cast from their float64 source after every ``_apply``
     (``.to``, ``.double``, ``.half``, ``.cuda`` ...)."""
@@ -23,7 +30,7 @@ class ExactConstantsMixin:
         """Register ``value`` (array-like, real) as the non-persistent buffer ``name`` with a float64 source."""
         src = np.asarray(value, dtype=np.float64)
         if "_exact_constants" not in self.__dict__:
-            self._exact_constants = {}
+            self._exact_constants: dict[str, np.ndarray] = {}
         self._exact_constants[name] = src
         self.register_buffer(name, torch.as_tensor(src, dtype=torch.get_default_dtype()), persistent=False)
 

@@ -65,6 +65,7 @@ def _convert(m: nn.Module) -> nn.Module | None:
                             bias=b is not None, device=w.device, dtype=w.dtype)
             out.weight.copy_(w)
             if b is not None:
+                assert out.bias is not None  # built with bias=True
                 out.bias.copy_(b)
             return out
         if isinstance(m, EquivariantLinear):
@@ -75,9 +76,11 @@ def _convert(m: nn.Module) -> nn.Module | None:
             return _linear(w.to(p.device, p.dtype), None if b is None else b.to(p.device, p.dtype))
         if isinstance(m, IsotypicEMLP):
             mods: list[nn.Module] = []
-            for k, lin in enumerate(m.linears):
-                mods.append(_convert(lin))
-                if k < len(m.linears) - 1:
+            for k, lin in enumerate(m.layers):
+                dense = _convert(lin)
+                assert dense is not None  # an IsotypicLinear always converts
+                mods.append(dense)
+                if k < len(m.layers) - 1:
                     mods.append(make_activation(m.activation_name))
             return nn.Sequential(*mods)
         if isinstance(m, _Perceptron):
@@ -254,8 +257,11 @@ def load_model(path, map_location="cpu") -> nn.Module:
         raise ModelFileError(f"{path} is not a morphsym model file (no format {FORMAT!r})")
     if payload.get("version") != VERSION:
         raise ModelFileError(f"{path}: unsupported model file version {payload.get('version')!r} (expected {VERSION})")
+    raw = payload.get("spec")
     try:
-        spec = json.loads(payload.get("spec"))
+        if not isinstance(raw, (str, bytes, bytearray)):
+            raise TypeError(f"the spec is {type(raw).__name__}, not text")
+        spec = json.loads(raw)
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f"{path}: the model spec is not valid JSON ({exc})") from None
     state = payload.get("state_dict")
@@ -293,7 +299,8 @@ def load_model(path, map_location="cpu") -> nn.Module:
 # ------------------------------------------------------------------ ONNX / TorchScript
 def example_input(model: nn.Module, batch: int = 2) -> torch.Tensor:
     """A random input of the right width for a model with ``in_rep`` / ``in_dim`` (else give one explicitly)."""
-    dim = model.in_rep.dim if hasattr(model, "in_rep") else getattr(model, "in_dim", None)
+    in_rep = getattr(model, "in_rep", None)
+    dim = in_rep.dim if in_rep is not None else getattr(model, "in_dim", None)
     if dim is None:
         first = next((m for m in model.modules() if isinstance(m, (nn.Linear, _EquivariantMap, IsotypicLinear))),
                      None)
@@ -328,8 +335,8 @@ def _check_example(model: nn.Module, x) -> torch.Tensor:
     return x
 
 
-def _check_close(name: str, got: np.ndarray, want: torch.Tensor, tol: float) -> float:
-    want = want.detach().cpu().numpy()
+def _check_close(name: str, got: np.ndarray, expected: torch.Tensor, tol: float) -> float:
+    want = expected.detach().cpu().numpy()
     if got.shape != want.shape:
         raise ExportError(f"{name} output has shape {got.shape}, the model's {want.shape}")
     err = float(np.max(np.abs(got - want))) if want.size else 0.0
@@ -364,6 +371,8 @@ def export_onnx(model: nn.Module, path, example: torch.Tensor | None = None, *, 
                                      dynamic_shapes=({0: batch},), opset_version=opset, verbose=False)
     finally:
         log.setLevel(level)
+    if prog is None:  # dynamo=True returns the program
+        raise ExportError("torch.onnx.export returned no ONNX program")
     data = prog.model_proto.SerializeToString()
     atomic_write_bytes(path, data)
     if not check:

@@ -20,11 +20,17 @@ from __future__ import annotations
 import hashlib
 import json
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from ..reps import Rep
+
+if TYPE_CHECKING:  # the mixins are only ever combined with nn.Module (its load_state_dict, state_dict)
+    from torch.nn import Module as _MixinBase
+else:
+    _MixinBase = object
 
 __all__ = ["FORMAT", "StateDictMismatchError", "StateDictValueError", "FingerprintWarning",
            "rep_fingerprint", "CheckedLoadMixin", "FingerprintMixin"]
@@ -101,7 +107,7 @@ def _keys(keys, limit: int = 3) -> str:
     return ", ".join(repr(k) for k in keys[:limit]) + (f" and {len(keys) - limit} more" if len(keys) > limit else "")
 
 
-class CheckedLoadMixin:
+class CheckedLoadMixin(_MixinBase):
     """``load_state_dict`` that refuses, in one line and before copying anything, a state dict of another module
     kind, group or representation, with missing or unexpected keys (``strict``) or entries of another shape."""
 
@@ -123,7 +129,7 @@ def _check_state_dict(module, state_dict, strict: bool) -> None:
     reshaped = [k for k, h in mine.items() if isinstance(h, torch.Tensor)
                 and isinstance(state_dict.get(k), torch.Tensor) and tuple(state_dict[k].shape) != tuple(h.shape)]
     # a subclass may load its parent's state dict (and the reverse) when everything else fits
-    if isinstance(saved, str) and saved not in {c.__name__ for c in type(module).__mro__} and (
+    if root is not None and isinstance(saved, str) and saved not in {c.__name__ for c in type(module).__mro__} and (
             (strict and (missing or unexpected)) or reshaped
             or (isinstance(module, FingerprintMixin) and not _same(root, module.fingerprint()))):
         raise StateDictMismatchError(f"{name}: the state dict was saved from {_a(saved)} ({_describe(root)}), not "

@@ -28,10 +28,11 @@ class IsotypicCoordinates(nn.Module):
         dec = isotypic_decomposition(rep)
         self.rep, self.dim = rep, rep.dim
         self.copies = dec.local is not None
-        loc = dec.local if self.copies else dec
+        loc = dec.local if dec.local is not None else dec
         self.k, self.p = dec.n_copies, dec.period
         # float64 (cast to the input's dtype on use), so .double() modules are exact to float64 round-off
         self.register_buffer("Q", torch.as_tensor(loc.local_Q, dtype=torch.float64), persistent=False)
+        self.Q: torch.Tensor
         # per irrep present: (irrep, d, multiplicity in sigma (or in rep when dense), multiplicity K in rep)
         present = [int(K) for K in dec.multiplicities if K]
         self.slabs: list[tuple[RealIrrep, int, int, int]] = [

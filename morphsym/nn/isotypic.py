@@ -20,6 +20,7 @@ a contiguous matmul / bmm; the layout is converted back to (batch, n) only at th
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import torch
@@ -277,7 +278,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     @property
     def layers(self) -> list[IsotypicLinear]:
-        return list(self.linears)
+        """The linear maps in order (hidden layers then the output layer)."""
+        return cast(list[IsotypicLinear], list(self.linears))
 
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "hidden_rep": self.hidden_rep, "out_rep": self.out_rep}
@@ -288,18 +290,19 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def reset_parameters(self, mode: str = "fan_in", std: float | None = None) -> None:
         """As :meth:`EMLP.reset_parameters`: gamma of the nonlinearity feeding each layer (1 for the first)."""
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.layers):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
+        linears = self.layers
+        check_input("IsotypicEMLP", x, self.in_rep.dim, linears[0]._param_dtype())
         lead = x.shape[:-1]
-        first, last = self.linears[0], self.linears[-1]
+        first, last = linears[0], linears[-1]
         h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(linears):
             h = lin.forward_internal(h)
-            if k < len(self.linears) - 1:
+            if k < len(linears) - 1:
                 h = self.act(h)
         return last.lout.to_api(h).reshape(*lead, self.out_rep.dim)
 
@@ -308,7 +311,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         """An IsotypicEMLP computing exactly the same function as an orbit-basis EMLP."""
         out = cls(emlp.in_rep, emlp.out_rep, emlp.hidden_copies, emlp.num_layers, emlp.activation_name)
         with torch.no_grad():
-            for src, dst in zip(emlp.layers, out.linears):
+            for src, dst in zip(emlp.layers, out.layers):
+                assert isinstance(src, EquivariantLinear)  # every map of an EMLP is one
                 w, b = src.expanded()
                 dst.load_dense(w, b)
         return out

@@ -26,7 +26,7 @@ from ..reps import Rep, hom_dim
 from ..workers import adaptive_enabled, adaptive_threads, worker_pool
 from . import init as _init
 from .basis import BasisError, check_same_group, coordinate_orbit_basis, copy_blocks, lift_plan, orbit_basis
-from .blocklift import block_lift_buffers, block_lift_plan, block_lifted_linear, register_block_lift
+from .blocklift import BlockLiftPlan, block_lift_buffers, block_lift_plan, block_lifted_linear, register_block_lift
 from .blocklift import transpose_add as _transpose_add
 from .fingerprint import FingerprintMixin
 from .inputs import EquivariantInputError, EquivariantShapeError, check_input
@@ -244,8 +244,9 @@ def estimate_bytes(in_rep: Rep, out_rep: Rep, taps: int = 1) -> tuple[int, str, 
         need = max(build, mn * (4 + 8 * taps))
         return need, (f"int32 orbit index {format_bytes(4 * mn)}, float32 weight and gradient "
                       f"{format_bytes(8 * mn * taps)}"), iso_hint
-    p_in = _copies_of(in_rep)[0].dim if _copies_of(in_rep) is not None else n
-    p_out = _copies_of(out_rep)[0].dim if _copies_of(out_rep) is not None else m
+    cs_in, cs_out = _copies_of(in_rep), _copies_of(out_rep)
+    p_in = cs_in[0].dim if cs_in is not None else n
+    p_out = cs_out[0].dim if cs_out is not None else m
     need = 8 * r * taps + 12 * (p_in ** 2 + p_out ** 2) + 4 * mn * taps
     return need, (f"{r} coefficients and gradients {format_bytes(8 * r * taps)}, changes of basis "
                   f"{format_bytes(12 * (p_in ** 2 + p_out ** 2))}, eval-mode weight {format_bytes(4 * mn * taps)}"), \
@@ -271,7 +272,13 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
         if m * n * k >= MEMORY_CHECK_MIN_ENTRIES:  # taps count: a huge kernel of a small conv is as large
             need, detail, hint = estimate_bytes(in_rep, out_rep, k)
             check_fits(f"{type(self).__name__} {n} -> {m} ({in_rep.group.name})", need, detail, hint)
-        self.basis_matrix = self.bias_matrix = None  # no dense basis is ever built
+        self.basis_matrix: torch.Tensor | None = None  # no dense basis is ever built
+        self.bias_matrix: torch.Tensor | None = None
+        # signed-permutation reps: orbit index buffers, schur None; other reps: the isotypic SchurMap
+        self.schur: SchurMap | None
+        self.basis_index: torch.Tensor | None
+        self.bias_index: torch.Tensor | None
+        self.bias_coefficients: nn.Parameter | None
         if self._signed:
             ob = orbit_basis(in_rep, out_rep)
             r, lam = ob.num_params, ob.lambda_B
@@ -294,6 +301,7 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
                 self._bias_layout = (bb.has_negative, bb.has_zero)
                 self.register_buffer("bias_index", torch.from_numpy(bb.index), persistent=False)
             else:
+                assert self.schur is not None  # not signed
                 rb = self.schur.bias_size
                 self.bias_index = None
             self.bias_coefficients = nn.Parameter(torch.zeros(rb))
@@ -301,8 +309,8 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
             self.register_parameter("bias_coefficients", None)
             self.bias_index = None
         self.num_bias_params = 0 if self.bias_coefficients is None else int(self.bias_coefficients.numel())
-        self._cache = None
-        self._cache_key = None
+        self._cache: tuple[torch.Tensor, torch.Tensor | None] | None = None
+        self._cache_key: tuple | None = None
         self._shape = (m, n) if taps is None else (m, n, k)
         self.reset_parameters()
 
@@ -325,11 +333,12 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
         return {"in_rep": self.in_rep, "out_rep": self.out_rep}
 
     def _expand_weight(self) -> torch.Tensor:
-        c = self.coefficients
-        if not self._signed:
+        c: torch.Tensor = self.coefficients
+        if self.schur is not None:  # not signed
             if self.taps is None:
                 return self.schur.dense(c)
             return torch.stack([self.schur.dense(c[t]) for t in range(c.shape[0])], dim=-1)
+        assert self.basis_index is not None  # signed: the orbit basis
         if self.taps is not None:
             c = c.t()  # (r, k): one row per orbit
         w = signed_gather(c, self.basis_index, *self._layout)
@@ -341,6 +350,7 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
             return None
         if self.bias_index is not None:
             return signed_gather(cb, self.bias_index, *self._bias_layout)
+        assert self.schur is not None  # not signed
         return self.schur.bias_vector(cb)
 
     def _key(self) -> tuple:
@@ -402,8 +412,9 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
                                                       "out_back", "out_sigma", "out_sigma_back"))):
             if b is not None:
                 total += b.numel() * b.element_size()
-        if getattr(self, "_block", None) is not None:
-            total += sum(b.numel() * b.element_size() for b in block_lift_buffers(self, self._block))
+        block = getattr(self, "_block", None)  # EquivariantLinear's block-lift plan
+        if block is not None:
+            total += sum(b.numel() * b.element_size() for b in block_lift_buffers(self, block))
         return total + (self.schur.stored_bytes() if self.schur is not None else 0)
 
     @property
@@ -428,7 +439,7 @@ class EquivariantLinear(_EquivariantMap):
         super().__init__(in_rep, out_rep, bias=bias, taps=None)
         big = in_rep.dim * out_rep.dim >= LIFT_MIN_ENTRIES
         plan = lift_plan(in_rep, out_rep) if self._signed and big else None
-        self._lift = None if plan is None else (plan.d_out, plan.k_out)
+        self._lift: tuple[int, int] | None = None if plan is None else (plan.d_out, plan.k_out)
         self._out_lift = None if plan is None or plan.out_gather is None else (plan.d_in, plan.r, plan.k_in,
                                                                                 plan.k_out)
         for name, arr in (("lift_index", None if plan is None else plan.lift_index),
@@ -439,7 +450,8 @@ class EquivariantLinear(_EquivariantMap):
                           ("out_sigma", None if plan is None else plan.out_sigma),
                           ("out_sigma_back", None if plan is None else plan.out_sigma_back)):
             self.register_buffer(name, None if arr is None else torch.from_numpy(arr.copy()), persistent=False)
-        self._block = block_lift_plan(in_rep, out_rep) if self._signed and big and plan is None else None
+        self._block: BlockLiftPlan | None = (block_lift_plan(in_rep, out_rep) if self._signed and big and plan is None
+                                             else None)
         if self._block is not None:
             register_block_lift(self, self._block)
 
@@ -461,7 +473,7 @@ class EquivariantLinear(_EquivariantMap):
         costs = {"lift": rows * n * self._lift[0], "gather": LIFT_ROWS_FACTOR * m * n}
         if self._out_lift is not None:
             costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * self._out_lift[0])
-        return min(costs, key=costs.get)
+        return min(costs, key=costs.__getitem__)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         check_input("EquivariantLinear", x, self.in_features, self.coefficients.dtype)
@@ -479,8 +491,10 @@ class EquivariantLinear(_EquivariantMap):
             c, b = self.coefficients, self._expand_bias()
             x2 = x.reshape(rows, self.in_features)
             if path == "block":
+                assert self._block is not None  # the block path needs the plan
                 y = block_lifted_linear(x2, c, b, self._block, self)
             elif path == "lift":
+                assert self._lift is not None  # the lift path needs the plan
                 y = _LiftedLinear.apply(x2, c, b, self.lift_index, self.fold_index, self.lift_sigma, *self._lift)
             else:
                 y = _OutputLiftedLinear.apply(x2, c, b, self.out_gather, self.out_back, self.out_sigma,

@@ -8,7 +8,7 @@ with a trivial out_rep the output is invariant. ``MLP`` has the same layout with
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import nn
@@ -61,7 +61,7 @@ def _check_layers(num_layers) -> int:
 class _Perceptron(CheckedLoadMixin, nn.Module):
     """Common layout: linear maps interleaved with one activation; init per supp. D.2."""
 
-    def _finish(self, linears: list[nn.Module], activation: str) -> None:
+    def _finish(self, linears: Sequence[EquivariantLinear | nn.Linear], activation: str) -> None:
         self.activation_name = str(activation).lower()
         make_activation(self.activation_name)  # validate early
         mods: list[nn.Module] = []
@@ -70,11 +70,11 @@ class _Perceptron(CheckedLoadMixin, nn.Module):
             if k < len(linears) - 1:
                 mods.append(make_activation(self.activation_name))
         self.net = nn.Sequential(*mods)
-        self.linears = linears
+        self.linears: list[EquivariantLinear | nn.Linear] = list(linears)
         self.reset_parameters()
 
     @property
-    def layers(self) -> list[nn.Module]:
+    def layers(self) -> list[EquivariantLinear | nn.Linear]:
         """The linear maps in order (hidden layers then the output layer)."""
         return list(self.linears)
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -171,17 +172,18 @@ class RPPMLP(nn.Module):
 
     @property
     def layers(self) -> list[RPPLinear]:
-        return list(self.linears)
+        """The linear maps in order (hidden layers then the output layer)."""
+        return cast(list[RPPLinear], list(self.linears))
 
     @property
     def prior(self) -> float:
-        return self.linears[0].prior
+        return self.layers[0].prior
 
     def set_prior(self, prior: float, eq_prior: float | None = None) -> None:
         """Set the L2 strengths of every layer (e.g. ``c / n_train`` for the MAP of a summed loss)."""
         prior = _check_strength("prior", prior)
         eq_prior = None if eq_prior is None else _check_strength("eq_prior", eq_prior)
-        for lin in self.linears:
+        for lin in self.layers:
             lin.prior = prior
             if eq_prior is not None:
                 lin.eq_prior = eq_prior
@@ -190,7 +192,7 @@ class RPPMLP(nn.Module):
         """Equivariant paths initialized like :class:`~morphsym.nn.EMLP` (supp. D.2), free paths at their init."""
         from . import init as _init
 
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.layers):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
@@ -199,15 +201,15 @@ class RPPMLP(nn.Module):
 
     def prior_penalty(self) -> torch.Tensor:
         """Sum of the layers' penalties (add it to the per-sample mean loss while training)."""
-        return sum(lin.prior_penalty() for lin in self.linears)
+        return cast(torch.Tensor, sum(lin.prior_penalty() for lin in self.layers))  # >= 1 layer: never the 0
 
     @torch.no_grad()
     def symmetry_gap(self) -> dict:
         """Per-layer gaps and, over all layers, ``gap`` = sqrt(sum ||W - Pi W||^2 / sum ||W||^2) and
         ``free_to_equivariant`` = sqrt(sum ||W_free||^2 / sum ||W_eq||^2)."""
-        per = [lin.symmetry_gap() for lin in self.linears]
+        per = [lin.symmetry_gap() for lin in self.layers]
         num = den = free = eq = 0.0
-        for lin, p in zip(self.linears, per):
+        for lin, p in zip(self.layers, per):
             nrm2 = float(torch.linalg.norm(lin.total_weight())) ** 2
             num += (p["gap"] ** 2) * nrm2
             den += nrm2

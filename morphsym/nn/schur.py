@@ -37,10 +37,11 @@ class _Layout(ExactConstantsMixin, nn.Module):
         dec = isotypic_decomposition(rep)
         self.rep, self.dim = rep, rep.dim
         self.copies = dec.local is not None
-        loc = dec.local if self.copies else dec
+        loc = dec.local if dec.local is not None else dec
         self.k = dec.n_copies
         self.p = dec.period
         self.register_constant("Q", loc.local_Q)
+        self.Q: torch.Tensor
         self.slabs = [(ir.index, ir.dim, int(m), int(o), int(K)) for (ir, m, o), K in
                       zip(loc.components(), [K for K in dec.multiplicities if K])]
         self.decomposition = dec
