@@ -178,6 +178,17 @@ def real_irreps(G: FiniteGroup) -> tuple[RealIrrep, ...]:
     """All real irreps of G (trivial first, then by dimension), computed once per group and cached.
 
     Checks sum_psi dim(psi)^2 / T_psi = |G| (the regular rep contains psi dim/T times).
+
+    Args:
+        G: the group.
+
+    Returns:
+        The irreps, each with its matrices, character, type index T and endomorphism basis.
+
+    Example:
+        >>> from morphsym.groups import dihedral
+        >>> [(psi.name, psi.dim) for psi in real_irreps(dihedral(4))]
+        [('trivial', 1), ('A1', 1), ('A2', 1), ('A3', 1), ('E1', 2)]
     """
     if not isinstance(G, FiniteGroup):
         raise IrrepError(f"expected a FiniteGroup, got {type(G).__name__}")
@@ -450,7 +461,28 @@ def _rep_key(rep: Rep) -> tuple:
 
 
 def isotypic_decomposition(rep: Rep) -> IsotypicDecomposition:
-    """The isotypic decomposition of ``rep`` (cached per rep content); see the module docstring."""
+    """The isotypic decomposition of ``rep`` (cached per rep content); see the module docstring.
+
+    Args:
+        rep: an orthogonal rep (signed-permutation or dense) of dimension >= 1.
+
+    Returns:
+        The decomposition rho = (+)_psi psi (x) R^{k_psi}: ``irreps``, ``multiplicities`` and the orthogonal change
+        of basis ``Q`` (rho(g) = Q blockdiag(psi(g) (x) I_k) Q^T).
+
+    Raises:
+        IrrepError: for a zero-dimensional rep.
+
+    Example:
+        >>> import numpy as np
+        >>> from morphsym.groups import dihedral
+        >>> from morphsym.reps import regular
+        >>> dec = isotypic_decomposition(regular(dihedral(4)))
+        >>> [psi.name for psi in dec.irreps], dec.multiplicities.tolist()
+        (['trivial', 'A1', 'A2', 'A3', 'E1'], [1, 1, 1, 1, 2])
+        >>> bool(np.allclose(dec.Q.T @ dec.Q, np.eye(8)))
+        True
+    """
     if not isinstance(rep, Rep):
         raise IrrepError(f"expected a morphsym.reps.Rep, got {type(rep).__name__}")
     if rep.dim == 0:

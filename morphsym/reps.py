@@ -47,7 +47,30 @@ class Rep:
 
     Build with :func:`signed_perm`, :func:`dense`, :func:`regular`, :func:`trivial`, :func:`direct_sum`,
     or directly from full arrays ``Rep(G, perms=..., signs=...)`` / ``Rep(G, matrices=...)``.
-    Construction checks the homomorphism property rho(a b) = rho(a) rho(b) for all pairs.
+    Construction checks the homomorphism property rho(a b) = rho(a) rho(b) (on the generators, which suffices)
+    and that every rho(g) is orthogonal. ``rep + other`` is the direct sum, ``rep * k`` k copies.
+
+    Args:
+        group: the group G.
+        perms: (|G|, dim) integer array, row g the permutation of rho(g): ``(rho(g) x)[i] = signs[g, i] *
+            x[perms[g, i]]``.
+        signs: (|G|, dim) array of +1 / -1 (default all +1); only with ``perms``.
+        matrices: (|G|, dim, dim) orthogonal matrices (stored as signed permutations when they are ones).
+        name: a display name.
+        check: check the homomorphism property (turn off only for arrays built by a checked construction).
+        atol: tolerance of the checks on matrices.
+
+    Raises:
+        RepError: for arrays of the wrong shape, non-permutations, signs other than +-1, non-finite or
+            non-orthogonal matrices, or arrays that are not a homomorphism of ``group``.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> import numpy as np
+        >>> G = cyclic(2)
+        >>> rho = Rep(G, perms=[[0, 1], [1, 0]], signs=[[1, 1], [-1, -1]], name="swap-negate")
+        >>> rho, rho.apply("r", np.array([1.0, 2.0]))
+        (Rep 'swap-negate'(C2, dim=2, signed-perm), array([-2., -1.]))
     """
 
     def __init__(self, group: FiniteGroup, *, perms=None, signs=None, matrices=None, name: str | None = None,
@@ -355,6 +378,25 @@ def signed_perm(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep
     """A signed-permutation rep from generator images ``{g: (perm, signs)}`` (or ``{g: perm}``).
 
     ``(rho(g) x)[i] = signs[i] * x[perm[i]]``; extended to all of G by products and checked.
+
+    Args:
+        G: the group.
+        images: the image of each generator (by element, index or name), as ``(perm, signs)`` or ``perm``.
+        name: a display name.
+
+    Returns:
+        The rep on R^dim, dim = len(perm).
+
+    Raises:
+        RepError: when the images do not extend to a homomorphism (or a generator is missing).
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> rho = signed_perm(cyclic(2), {"r": ([1, 0, 2], [1, 1, -1])})   # swap x0, x1; negate x2
+        >>> rho.matrix("r")
+        array([[ 0.,  1.,  0.],
+               [ 1.,  0.,  0.],
+               [ 0.,  0., -1.]])
     """
     norm = {}
     dims = set()
@@ -385,12 +427,42 @@ def signed_perm(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep
 
 
 def permutation(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
-    """An (unsigned) permutation rep from generator images ``{g: perm}``."""
+    """An (unsigned) permutation rep from generator images ``{g: perm}``.
+
+    Args:
+        G: the group.
+        images: the permutation of each generator (by element, index or name).
+        name: a display name.
+
+    Returns:
+        The rep ``(rho(g) x)[i] = x[perm[i]]``.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> permutation(cyclic(3), {"r": [1, 2, 0]}).is_permutation
+        True
+    """
     return signed_perm(G, {k: np.asarray(v) for k, v in images.items()}, name=name)
 
 
 def dense(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
-    """A rep from generator matrices ``{g: matrix}``; stored as signed permutations when they are."""
+    """A rep from generator matrices ``{g: matrix}``; stored as signed permutations when they are.
+
+    Args:
+        G: the group.
+        images: an orthogonal (d, d) matrix per generator (by element, index or name).
+        name: a display name.
+
+    Returns:
+        The rep, extended to all of G by products and checked to be a homomorphism.
+
+    Example:
+        >>> import numpy as np
+        >>> from morphsym.groups import cyclic
+        >>> c, s = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)
+        >>> dense(cyclic(3), {"r": [[c, -s], [s, c]]})        # rotations by 120 degrees
+        Rep(C3, dim=2, dense)
+    """
     mats = {}
     dims = set()
     for key, m in images.items():
@@ -407,7 +479,19 @@ def dense(G: FiniteGroup, images: Mapping, name: str | None = None) -> Rep:
 
 
 def regular(G: FiniteGroup) -> Rep:
-    """The regular rep: rho(g) e_h = e_{g h}, i.e. (rho(g) x)[i] = x[g^-1 i]."""
+    """The regular rep: rho(g) e_h = e_{g h}, i.e. (rho(g) x)[i] = x[g^-1 i].
+
+    Args:
+        G: the group.
+
+    Returns:
+        A permutation rep of dimension |G| (the hidden layers' rep in an EMLP).
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> regular(klein4())
+        Rep 'regular'(K4, dim=4, perm)
+    """
     perms = G.table[G.inverse_index]  # perms[g, i] = table[g^-1, i]
     return Rep(G, perms=perms, name="regular", check=False)
 
@@ -433,7 +517,20 @@ def _check_rep_fits(G: FiniteGroup, dim: int, what: str) -> None:
 
 
 def trivial(G: FiniteGroup, dim: int = 1) -> Rep:
-    """The trivial rep on R^dim."""
+    """The trivial rep on R^dim: rho(g) = I for every g (invariant quantities).
+
+    Args:
+        G: the group.
+        dim: the dimension (>= 1).
+
+    Returns:
+        The identity action on R^dim.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> trivial(cyclic(3), 2).dim
+        2
+    """
     n = len(G)
     dim = _count(dim, "trivial rep dim", minimum=0)
     _check_rep_fits(G, dim, "trivial rep")
@@ -453,7 +550,21 @@ def _same_group(reps) -> FiniteGroup:
 
 
 def direct_sum(*reps: Rep, name: str | None = None) -> Rep:
-    """rho_1 (+) rho_2 (+) ...: block-diagonal, coordinates concatenated in order."""
+    """rho_1 (+) rho_2 (+) ...: block-diagonal, coordinates concatenated in order (also ``rho_1 + rho_2``).
+
+    Args:
+        *reps: reps of one group.
+        name: a display name.
+
+    Returns:
+        The direct sum, of dimension sum of the dims.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> G = klein4()
+        >>> direct_sum(regular(G), trivial(G)).dim
+        5
+    """
     G = _same_group(list(reps))
     if all(r.is_signed_perm for r in reps):
         offsets = np.cumsum([0] + [r.dim for r in reps])
@@ -467,8 +578,21 @@ def direct_sum(*reps: Rep, name: str | None = None) -> Rep:
 
 
 def copies(rep: Rep, k: int) -> Rep:
-    """k copies rho (+) ... (+) rho; ``k`` an integer >= 1 (2.5 is refused, not truncated), the result checked
-    against the available memory before it is built."""
+    """k copies rho (+) ... (+) rho (also ``rep * k``), copy-major: copy c holds coordinates c dim .. (c + 1) dim.
+
+    Args:
+        rep: the rep rho.
+        k: an integer >= 1 (2.5 is refused, not truncated); the result is checked against the available memory
+            before it is built.
+
+    Returns:
+        The rep of dimension k rho.dim.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> copies(regular(klein4()), 16).dim
+        64
+    """
     if not isinstance(rep, Rep):
         raise RepError(f"copies needs a Rep, got {type(rep).__name__}")
     k = _count(k, "number of copies")
@@ -483,7 +607,22 @@ def copies(rep: Rep, k: int) -> Rep:
 
 
 def tensor(a: Rep, b: Rep, name: str | None = None) -> Rep:
-    """rho_a (x) rho_b, coordinate (i, j) at index i * b.dim + j."""
+    """rho_a (x) rho_b, coordinate (i, j) at index i * b.dim + j.
+
+    Args:
+        a: the first factor.
+        b: the second factor, a rep of the same group.
+        name: a display name.
+
+    Returns:
+        The tensor product, of dimension a.dim b.dim.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> G = cyclic(2)
+        >>> tensor(regular(G), regular(G)).dim
+        4
+    """
     G = _same_group([a, b])
     if a.is_signed_perm and b.is_signed_perm:
         perms = a.perms[:, :, None] * b.dim + b.perms[:, None, :]
@@ -496,7 +635,22 @@ def tensor(a: Rep, b: Rep, name: str | None = None) -> Rep:
 
 
 def hom_dim(in_rep: Rep, out_rep: Rep) -> int:
-    """dim Hom_G(in, out) = (1/|G|) sum_g chi_in(g^-1) chi_out(g): the number of free parameters."""
+    """dim Hom_G(in, out) = (1/|G|) sum_g chi_in(g^-1) chi_out(g): the number of free parameters.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep, of the same group.
+
+    Returns:
+        The dimension of the space of equivariant linear maps W (W rho_in(g) = rho_out(g) W): an
+        ``EquivariantLinear(in_rep, out_rep)``'s ``num_params``.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> R = regular(klein4())
+        >>> hom_dim(R * 16, R * 8)                   # nn.Linear(64, 32) has 2048
+        512
+    """
     G = _same_group([in_rep, out_rep])
     ci, co = in_rep.characters(), out_rep.characters()
     val = float(np.dot(ci[G.inverse_index], co)) / len(G)

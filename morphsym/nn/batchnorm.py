@@ -32,6 +32,26 @@ class EquivariantBatchNorm(nn.Module):
     Like ``nn.BatchNorm1d``: ``momentum`` (None: cumulative average), ``eps``, ``affine`` (``weight``: one
     scale per irrep copy; ``bias``: one shift per trivial copy), ``track_running_stats`` (``running_mean`` on
     the trivial copies, ``running_var`` per copy; the running variance uses the unbiased batch estimate).
+
+    Args:
+        rep: the rep of the features.
+        eps: added to the variance.
+        momentum: the running statistics' update factor; None for a cumulative average.
+        affine: learn a scale per irrep copy and a shift per trivial copy.
+        track_running_stats: keep running statistics for eval mode.
+
+    Shape:
+        input (batch, rep.dim) or (batch, rep.dim, time); output: the same.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import dihedral
+        >>> from morphsym.reps import regular
+        >>> R = regular(dihedral(4)) * 8
+        >>> bn = EquivariantBatchNorm(R)
+        >>> x, g = torch.randn(32, R.dim), torch.as_tensor(R.matrix(5), dtype=torch.float32)
+        >>> torch.allclose(bn(x @ g.T), bn(x) @ g.T, atol=1e-5)
+        True
     """
 
     def __init__(self, rep: Rep, eps: float = 1e-5, momentum: float | None = 0.1, affine: bool = True,

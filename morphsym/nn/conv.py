@@ -22,6 +22,26 @@ class EquivariantConv1d(_EquivariantMap):
     ``coefficients`` has shape (kernel_size, r) with r = dim Hom_G(in, out) = ``num_params``; the bias lies
     in the invariant subspace of out_rep. ``lambda_B`` sums over all taps, so the init rule matches
     Kaiming's fan_in = n * kernel_size for an unconstrained layer.
+
+    Args:
+        in_rep: the rep on the input channels.
+        out_rep: the rep on the output channels, of the same group.
+        kernel_size: taps of the kernel.
+        stride: as ``nn.Conv1d``.
+        padding: as ``nn.Conv1d``.
+        bias: learn an invariant bias.
+
+    Shape:
+        input (batch, in_rep.dim, time); output (batch, out_rep.dim, time_out), time_out as ``nn.Conv1d``'s.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> conv = EquivariantConv1d(R * 4, R * 8, kernel_size=3, padding=1)
+        >>> conv(torch.randn(2, 16, 50)).shape
+        torch.Size([2, 32, 50])
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, kernel_size: int, stride: int = 1, padding: int = 0,

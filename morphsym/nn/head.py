@@ -30,6 +30,25 @@ class InvariantHead(nn.Module):
     ``num_features`` = number of irrep copies in ``in_rep`` (sum of the multiplicities). With ``out_dim``,
     a final ``nn.Linear(num_features, out_dim)`` (invariant, since its input is). ``eps`` smooths the norm
     at zero (its gradient is 0 there instead of undefined).
+
+    Args:
+        in_rep: the input rep.
+        out_dim: width of the final linear map; None returns the invariant features.
+        bias: bias of the final linear map.
+        eps: the norm's smoothing, sqrt(||z||^2 + eps).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_dim or num_features).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import dihedral
+        >>> from morphsym.reps import regular
+        >>> R = regular(dihedral(4)) * 8
+        >>> head = InvariantHead(R, out_dim=3)
+        >>> x, g = torch.randn(4, R.dim), torch.as_tensor(R.matrix(5), dtype=torch.float32)
+        >>> torch.allclose(head(x @ g.T), head(x), atol=1e-5)
+        True
     """
 
     def __init__(self, in_rep: Rep, out_dim: int | None = None, bias: bool = True, eps: float = 1e-12):

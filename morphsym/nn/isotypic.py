@@ -71,6 +71,14 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
     weights plus the invariant bias); acts on the last dimension like ``nn.Linear``. Parameters: ``blocks``
     (one stacked (|G|, k_out, k_in) tensor in the uniform case, else ``block_<i>`` of shape (T, k_out, k_in)
     for irrep i) and ``bias`` (k_out of the trivial irrep).
+
+    Args:
+        in_rep: the input rep (any orthogonal rep).
+        out_rep: the output rep, of the same group.
+        bias: learn an invariant bias.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
@@ -383,7 +391,29 @@ def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, ac
               basis: str = "auto", device=None, batch: int | None = None, threads: int | None = None) -> nn.Module:
     """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto"
     (:func:`choose_basis`, given the training ``batch`` and torch ``threads``); both compute the same function
-    class with the same parameter count."""
+    class with the same parameter count.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        basis: ``"orbit"``, ``"isotypic"`` or ``"auto"``.
+        device: the training device, for ``"auto"``.
+        batch: the training batch size, for ``"auto"``.
+        threads: torch's thread count, for ``"auto"``.
+
+    Returns:
+        An :class:`EMLP` or an :class:`IsotypicEMLP`.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> type(make_emlp(R * 4, R, hidden_copies=8, num_layers=2, basis="isotypic")).__name__
+        'IsotypicEMLP'
+    """
     if basis == "auto":
         basis = choose_basis(in_rep, hidden_copies, out_rep, device=device, batch=batch, threads=threads)
     if basis == "isotypic":

@@ -431,8 +431,31 @@ class _EquivariantMap(FingerprintMixin, nn.Module):
 class EquivariantLinear(_EquivariantMap):
     """y = W x + b with W rho_in(g) = rho_out(g) W and rho_out(g) b = b for every g in G.
 
-    Parameters: ``in_rep``, ``out_rep`` (reps of the same group) and ``bias``. Acts on the last dimension of
-    the input like ``nn.Linear``. ``num_params`` = dim Hom_G(in, out) = (1/|G|) sum_g chi_in(g^-1) chi_out(g).
+    Acts on the last dimension of the input like ``nn.Linear``. ``num_params`` = dim Hom_G(in, out) =
+    (1/|G|) sum_g chi_in(g^-1) chi_out(g); ``weight`` / ``bias`` are the expanded (out, in) weight and (out,)
+    bias (cached in eval mode). Signed-permutation reps use the orbit basis (one int32 signed index per weight
+    entry), any other orthogonal reps the isotypic basis.
+
+    Args:
+        in_rep: the input rep rho_in.
+        out_rep: the output rep rho_out, of the same group.
+        bias: learn an invariant bias (rho_out(g) b = b).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> layer = EquivariantLinear(R * 16, R * 8)          # a drop-in for nn.Linear(64, 32)
+        >>> layer.num_params, layer(torch.randn(10, 64)).shape
+        (512, torch.Size([10, 32]))
+        >>> x, g = torch.randn(3, 64), torch.as_tensor((R * 16).matrix("a"), dtype=torch.float32)
+        >>> g_out = torch.as_tensor((R * 8).matrix("a"), dtype=torch.float32)
+        >>> torch.allclose(layer(x @ g.T), layer(x) @ g_out.T, atol=1e-5)
+        True
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):

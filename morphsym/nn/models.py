@@ -114,7 +114,27 @@ class EMLP(FingerprintMixin, _Perceptron):
 
     ``num_layers`` is the number of hidden layers (0 gives a single equivariant linear map). The same network
     computed block-diagonally in the isotypic basis is :class:`~morphsym.nn.isotypic.IsotypicEMLP`
-    (``make_emlp(..., basis="isotypic" | "auto")``).
+    (``make_emlp(..., basis="isotypic" | "auto")``). f(rho_in(g) x) = rho_out(g) f(x) for every weight.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep (trivial for an invariant output), of the same group.
+        hidden_copies: copies of the regular rep per hidden layer (width hidden_copies |G|).
+        num_layers: the number of hidden layers (>= 0).
+        activation: a pointwise activation (``"relu"``, ``"elu"``, ``"tanh"``, ``"silu"``, ...).
+        basis: ``"orbit"`` only (use :func:`~morphsym.nn.make_emlp` for the isotypic basis).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular, trivial
+        >>> G = klein4()
+        >>> model = EMLP(regular(G) * 4, trivial(G), hidden_copies=16, num_layers=2)   # a G-invariant scalar
+        >>> model(torch.randn(5, 16)).shape
+        torch.Size([5, 1])
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
@@ -140,7 +160,18 @@ class EMLP(FingerprintMixin, _Perceptron):
 
 
 class MLP(_Perceptron):
-    """Plain MLP: in_dim -> (hidden, sigma) x num_layers -> out_dim, initialized like EMLP (Kaiming normal)."""
+    """Plain MLP: in_dim -> (hidden, sigma) x num_layers -> out_dim, initialized like EMLP (Kaiming normal).
+
+    Args:
+        in_dim: input width.
+        out_dim: output width.
+        hidden: hidden width.
+        num_layers: the number of hidden layers (>= 0).
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_dim); output (..., out_dim).
+    """
 
     def __init__(self, in_dim: int, out_dim: int, hidden: int, num_layers: int, activation: str = "relu"):
         super().__init__()
@@ -192,6 +223,25 @@ def build_model(name: str, in_rep, out_rep, hidden: int, num_layers: int, activa
     """Build a registered model: "mlp" (hidden neurons) or "emlp" (hidden // |G| regular copies).
 
     "emlp" takes ``basis="orbit"`` (default), ``"isotypic"`` or ``"auto"`` (the faster one for the width).
+
+    Args:
+        name: a registered model name (``"mlp"``, ``"emlp"``, ``"imlp"``, ``"rpp"``, ...).
+        in_rep: the input rep (an MLP uses only its dim).
+        out_rep: the output rep.
+        hidden: the hidden width in neurons (a multiple of |G| for the equivariant models).
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        **kwargs: passed to the model's builder.
+
+    Returns:
+        The model; an MLP and an EMLP built with the same arguments have the same width.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> type(build_model("emlp", R * 4, R, hidden=256, num_layers=3)).__name__
+        'EMLP'
     """
     try:
         builder = MODEL_REGISTRY[str(name).lower()]

@@ -199,9 +199,32 @@ def _real_data(x):
 def augment(x, rep_or_spec, g, out=None):
     """rho(g) (x - x0) + x0 along the last axis of ``x`` (torch tensor or NumPy array of real numbers).
 
-    ``g``: one element, or integer indices of shape a prefix of ``x.shape[:-1]`` (one element per sample).
-    ``out``: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path; ``out=x``
-    augments in place. Complex, bool, object and string data are refused (:func:`_real_data`).
+    Signed-permutation reps run as one gather and one sign multiply (chunked on CPU), dense reps as one stacked
+    matmul; gradients flow through the torch path.
+
+    Args:
+        x: the data, (..., dim): a torch tensor (any device) or a NumPy array (also a memory map). Complex,
+            bool, object and string data are refused.
+        rep_or_spec: a :class:`~morphsym.reps.Rep` (x0 = 0) or an :class:`~.spec.ObservationSpec`.
+        g: one element (name, index or GroupElement), or integer indices whose shape is a prefix of
+            ``x.shape[:-1]`` (one element per sample).
+        out: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path; ``out=x``
+            augments in place.
+
+    Returns:
+        rho(g) (x - x0) + x0, on x's device and in x's dtype (a tensor for a tensor, an array for an array).
+
+    Shape:
+        x: (..., dim); g: () or a prefix of x.shape[:-1]; output: like x.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> rho = signed_perm(cyclic(2), {"r": ([1, 0], [-1, -1])})
+        >>> augment(torch.tensor([[1.0, 2.0], [3.0, 4.0]]), rho, torch.tensor([0, 1]))
+        tensor([[ 1.,  2.],
+                [-4., -3.]])
     """
     tab = _tables(rep_or_spec)
     x = _real_data(x)
@@ -389,8 +412,24 @@ def random_elements(group, n, generator=None, device=None):
 def augment_random(x, rep_or_spec, generator=None):
     """Augment each sample (first axis) with an independent uniformly random g; returns ``(x_aug, g_indices)``.
 
-    ``generator``: a ``torch.Generator`` for tensors, a ``np.random.Generator`` or seed for arrays.
-    A 1-D ``x`` is one sample. For ``(batch, time, dim)`` one g per batch row is shared over time.
+    Args:
+        x: the data (batch, ..., dim), a torch tensor or NumPy array; a 1-D ``x`` is one sample. For
+            ``(batch, time, dim)`` one g per batch row is shared over time.
+        rep_or_spec: a :class:`~morphsym.reps.Rep` or an :class:`~.spec.ObservationSpec`.
+        generator: a ``torch.Generator`` for tensors, a ``np.random.Generator`` or seed for arrays.
+
+    Returns:
+        ``(x_aug, g)``: the augmented data and the (batch,) element indices, to apply to the targets with
+        :func:`augment`.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular
+        >>> rho = regular(cyclic(3))
+        >>> x_aug, g = augment_random(torch.randn(5, 3), rho, generator=torch.Generator().manual_seed(0))
+        >>> x_aug.shape, g.shape
+        (torch.Size([5, 3]), torch.Size([5]))
     """
     rep, _ = _resolve(rep_or_spec)
     x = _real_data(x)

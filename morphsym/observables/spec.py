@@ -23,7 +23,13 @@ __all__ = ["Field", "ObservationSpec", "observation", "FIELD_NAMES", "field_rep"
 
 @dataclass(frozen=True)
 class Field:
-    """One named block of an observation: its rep and its affine offset (``None`` for a linear field)."""
+    """One named block of an observation: its rep and its affine offset (``None`` for a linear field).
+
+    Args:
+        name: the field's name (unique within an observation).
+        rep: how the group acts on the block.
+        offset: x0 of the affine action x -> rho(g) (x - x0) + x0, shape (rep.dim,); None for x0 = 0.
+    """
 
     name: str
     rep: Rep
@@ -146,6 +152,16 @@ class ObservationSpec(ObservationSpecBase):
 
     Attributes: ``rep`` (direct sum), ``dim``, ``fields`` (names, in order), ``slices`` (name -> slice),
     ``offset`` (x0, shape (dim,)), ``field_reps`` (name -> Rep), ``group``, ``robot_name``.
+    Usually built by :func:`observation` (or ``robot.observation(...)``).
+
+    Args:
+        fields: the fields, in order (distinct names, reps of ``group``).
+        group: the group they are reps of.
+        robot_name: the robot the fields describe, if any.
+
+    Raises:
+        ObservableError: for no fields, duplicate names, reps of another group, or offsets of the wrong shape or
+            with non-finite entries.
     """
 
     def __init__(self, fields: Sequence[Field], group: FiniteGroup, robot_name: str | None = None):
@@ -240,8 +256,27 @@ class ObservationSpec(ObservationSpecBase):
 def observation(robot_or_symmetry, fields: Sequence) -> ObservationSpec:
     """The observation spec of ``fields`` (built-in names from :data:`FIELD_NAMES` or user fields).
 
-    A user field is ``(name, rep)``, ``(name, rep, offset)`` or a :class:`Field`, with ``rep`` a rep of the
-    robot's group. ``robot_or_symmetry`` is a Robot, a RobotSymmetry, or a FiniteGroup (user fields only).
+    Args:
+        robot_or_symmetry: a Robot, a RobotSymmetry (also one read by ``morphsym.load_symmetry``), or a
+            FiniteGroup (user fields only).
+        fields: built-in names (``q_js``, ``v_js``, ``base_lin_vel``, ``base_ang_vel``, ``gravity``, ``feet_pos``,
+            ``contact_state``, ... :data:`FIELD_NAMES`) or user fields ``(name, rep)``, ``(name, rep, offset)`` or
+            :class:`Field`, with ``rep`` a rep of the robot's group.
+
+    Returns:
+        The spec: x transforms as rho(g) (x - x0) + x0 with rho the direct sum of the fields' reps.
+
+    Raises:
+        ObservableError: for an unknown name (the message lists the known ones), a field a fixed-base robot
+            lacks, or a user field of another group.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular, trivial
+        >>> G = cyclic(2)
+        >>> spec = observation(G, [("pair", regular(G)), ("height", trivial(G), [0.3])])
+        >>> spec, spec.slices["height"], spec.is_affine
+        (ObservationSpec(C2, dim=3, [pair:2, height:1]), slice(2, 3, None), True)
     """
     sym, G = _symmetry_of(robot_or_symmetry)
     if isinstance(fields, (str, bytes)) or not isinstance(fields, Sequence):

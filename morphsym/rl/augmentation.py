@@ -104,10 +104,34 @@ def symmetry_augmentation(robot_or_symmetry, obs_layout, act_layout, *, elements
                           group_name: str = "policy", joint_order=None, feet_order=None) -> SymmetryAugmentation:
     """rsl_rl's ``data_augmentation_func`` for a robot's layouts.
 
-    ``obs_layout`` is one Layout (the observation group ``group_name``) or a mapping group name -> Layout, or
-    term lists in their place (built with :func:`~morphsym.rl.layout.obs_layout`); ``act_layout`` a Layout or
-    an action kind (``"joint_targets"``). ``joint_order`` / ``feet_order``: the simulator's joint and foot names;
-    term lists are built in these orders, Layouts given must have been built in them (else LayoutError).
+    The callable takes ``(env=None, obs=None, actions=None)``, ``obs`` a TensorDict of observation groups or one
+    tensor, and returns ``(obs_aug, actions_aug)`` stacked element-major ``[x; g_1 x; ...]`` (batch |G| B), None
+    where the input was None, as rsl_rl's PPO expects.
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        obs_layout: one Layout (the observation group ``group_name``) or a mapping group name -> Layout, or term
+            lists in their place (built with :func:`~morphsym.rl.layout.obs_layout`).
+        act_layout: a Layout or an action kind (``"joint_targets"``).
+        elements: the group elements to stack (default all, identity first).
+        group_name: the observation group of a single ``obs_layout``.
+        joint_order: the simulator's joint names; term lists are built in this order, Layouts given must have
+            been built in it (else LayoutError).
+        feet_order: the simulator's foot names, likewise.
+
+    Returns:
+        The ``data_augmentation_func`` (a :class:`SymmetryAugmentation`).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.rl import action_layout, obs_layout, quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs = obs_layout(sym, ["base_ang_vel", "projected_gravity", "joint_pos", "joint_vel"])
+        >>> aug = symmetry_augmentation(sym, obs, act)
+        >>> obs_aug, act_aug = aug(obs=torch.randn(4, obs.dim), actions=torch.randn(4, act.dim))
+        >>> obs_aug.shape, act_aug.shape
+        (torch.Size([8, 30]), torch.Size([8, 12]))
     """
     sym = in_order(robot_or_symmetry, joint_order, feet_order)
     if isinstance(act_layout, str):

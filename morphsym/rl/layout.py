@@ -311,11 +311,34 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
                feet_order=None) -> Layout:
     """The observation layout of ``terms`` (names from :data:`OBS_TERMS` or ``(name, size)`` pairs).
 
-    ``joint_order``: the simulator's joint names in its order (default the model's, ``joint_names``);
-    ``feet_order``: its foot names in its order (default the model's ``limb_names``); ``default_pose`` (nq,):
-    the pose joint_pos is relative to, in ``joint_order`` (default q0); ``action``: the action layout (needed
-    for ``last_actions``); ``height_scan``: ``{"shape": (nx, ny), "spacing": d, "ordering": "yx" | "xy"}``;
-    ``feet``: a subset of the limbs for the foot terms, in its own order (instead of ``feet_order``).
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry (also one read by ``morphsym.load_symmetry``).
+        terms: term names (``base_lin_vel``, ``base_ang_vel``, ``projected_gravity``, ``velocity_command``,
+            ``joint_pos``, ``joint_vel``, ``last_actions``, ``height_scan``, ``foot_contacts``, ``gait_phase``,
+            ``clock``) or ``(name, size)`` pairs, whose sizes are checked.
+        default_pose: (nq,) the pose joint_pos is relative to, in ``joint_order`` (default q0).
+        action: the action layout (needed for ``last_actions``).
+        height_scan: ``{"shape": (nx, ny), "spacing": d, "ordering": "yx" | "xy"}`` for ``height_scan``.
+        feet: a subset of the limbs for the foot terms, in its own order (instead of ``feet_order``).
+        joint_pos_scale: the factor joint_pos is multiplied by.
+        joint_order: the simulator's joint names in its order (default the model's, ``joint_names``).
+        feet_order: its foot names in its order (default the model's ``limb_names``).
+
+    Returns:
+        The layout: ``dim``, ``slices``, ``rep`` and ``offset`` x0 (x -> rho(g) (x - x0) + x0).
+
+    Raises:
+        LayoutError: for an unknown term, a size that does not match the robot, a term a fixed-base robot lacks,
+            or an order that is not a permutation of the model's names.
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])          # the bundled quadruped's sagittal C2
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs_layout(sym, ["base_ang_vel", "projected_gravity", ("joint_pos", 12), "joint_vel", "last_actions"],
+        ...            action=act)
+        Layout(observation, C2, dim=42, [base_ang_vel:3, projected_gravity:3, joint_pos:12, joint_vel:12,
+               last_actions:12])
     """
     if feet is not None and feet_order is not None:
         raise LayoutError("give feet (a subset of limbs) or feet_order (all limbs in the simulator's order), not both")
@@ -373,9 +396,26 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
                   size: int | None = None, joint_order=None) -> Layout:
     """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``.
 
-    ``joint_order``: the simulator's joint names in the action's order (default the model's); ``default_pose``
-    and a per-joint ``scale`` (one number per joint, equal on joints the group maps onto each other) are read
-    in that order.
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        kind: ``"joint_targets"`` (transforms like joint positions about the default pose) or
+            ``"joint_torques"``.
+        default_pose: (nq,) q_default, in ``joint_order`` (default q0).
+        scale: the action scale, one number or one per joint (equal on joints the group maps onto each other),
+            in ``joint_order``.
+        size: the expected size, checked.
+        joint_order: the simulator's joint names in the action's order (default the model's).
+
+    Returns:
+        The action layout (one term, ``kind``).
+
+    Raises:
+        LayoutError: for an unknown kind, a wrong size, or per-joint scales the group does not preserve.
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> action_layout(quadruped_symmetry(["g_s"]), "joint_targets", scale=0.25)
+        Layout(action, C2, dim=12, [joint_targets:12])
     """
     sym = in_order(robot_or_symmetry, joint_order)
     if kind == "joint_targets":

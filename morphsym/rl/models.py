@@ -116,8 +116,35 @@ class _Centered(nn.Module):
 class EquivariantActor(_Centered):
     """o (..., obs dim) -> action mean (..., action dim), G-equivariant (see module docstring).
 
-    The joint and foot orders are the layouts' (built with ``joint_order=`` / ``feet_order=``); given here,
-    ``joint_order`` / ``feet_order`` are checked against both layouts.
+    pi(o) = EMLP(o - c_obs) + c_act with c the layouts' orbit-constant anchors, so pi(g.o) = g.pi(o) for the
+    affine actions x -> rho(g) (x - x0) + x0 of both layouts. The joint and foot orders are the layouts' (built
+    with ``joint_order=`` / ``feet_order=``); given here, ``joint_order`` / ``feet_order`` are checked against
+    both layouts.
+
+    Args:
+        obs_layout: the observation layout.
+        act_layout: the action layout, of the same group object.
+        hidden_dims: hidden widths, each a multiple of |G| (all equal: an EMLP; else one width per layer).
+        activation: a pointwise activation name (``"elu"``, ``"relu"``, ``"tanh"``, ...).
+        init: ``"torch"`` (nn.Linear's variance, as rsl_rl's MLP) or ``"emlp"`` (the paper's init).
+        joint_order: the simulator's joint order, checked against the layouts.
+        feet_order: the simulator's foot order, checked against the observation layout.
+
+    Shape:
+        input (..., obs_layout.dim); output (..., act_layout.dim).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.rl import action_layout, is_equivariant, obs_layout, quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs = obs_layout(sym, ["base_ang_vel", "projected_gravity", "joint_pos", "joint_vel", "last_actions"],
+        ...                  action=act)
+        >>> actor = EquivariantActor(obs, act, [64, 64])
+        >>> actor(torch.randn(2, obs.dim)).shape
+        torch.Size([2, 12])
+        >>> max(is_equivariant(actor, obs, act).max_error.values()) < 1e-5
+        True
     """
 
     def __init__(self, obs_layout: Layout, act_layout: Layout, hidden_dims: Sequence[int] = (128, 128),
@@ -140,7 +167,19 @@ class EquivariantActor(_Centered):
 
 
 class InvariantCritic(_Centered):
-    """o (..., obs dim) -> value (..., 1), invariant: V(g.o) = V(o)."""
+    """o (..., obs dim) -> value (..., 1), invariant: V(g.o) = V(o).
+
+    Args:
+        obs_layout: the observation layout.
+        hidden_dims: hidden widths, each a multiple of |G|.
+        activation: a pointwise activation name.
+        init: ``"torch"`` or ``"emlp"`` (as :class:`EquivariantActor`).
+        joint_order: the simulator's joint order, checked against the layout.
+        feet_order: the simulator's foot order, checked against the layout.
+
+    Shape:
+        input (..., obs_layout.dim); output (..., 1).
+    """
 
     def __init__(self, obs_layout: Layout, hidden_dims: Sequence[int] = (128, 128), activation: str = "elu",
                  init: str = "torch", *, joint_order=None, feet_order=None):
