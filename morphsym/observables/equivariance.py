@@ -52,8 +52,12 @@ def orbit(rep: Rep | ObservationSpec, x: torch.Tensor) -> torch.Tensor:
 class RandomGroupAugment:
     """Data augmentation with a fresh uniformly random g per sample: ``(x, y) -> (rho_in(g) x, rho_out(g) y)``.
 
-    ``out`` is a :class:`Rep` on the targets, ``None`` for invariant targets, or an integer array
-    ``(|G|, C)`` mapping class labels (``y' = out[g, y]``). Called as ``augment(x, y, generator)``.
+    Called as ``augment(x, y, generator)``; features on axis 1.
+
+    Args:
+        in_rep: the inputs' rep.
+        out: a :class:`Rep` on the targets, ``None`` for invariant targets, or an integer array ``(|G|, C)``
+            mapping class labels (``y' = out[g, y]``).
     """
 
     def __init__(self, in_rep: Rep, out: Rep | np.ndarray | None = None):
@@ -104,6 +108,25 @@ def equivariance_error(model: torch.nn.Module, x: torch.Tensor, in_rep: Rep | Ob
     About 1e-7 (float32 round-off) for an exactly equivariant model; of order 1 for an unconstrained one; ``inf``
     when f(x) = 0 but some f(g x) is not, NaN when the model outputs NaN. The model is evaluated in eval mode (its
     mode is restored afterwards).
+
+    Args:
+        model: the network f, features on axis 1.
+        x: inputs (N, in dim) or (N, in dim, T, ...).
+        in_rep: the inputs' rep or spec.
+        out_rep: the outputs' rep or spec.
+        batch_size: samples per forward pass.
+
+    Returns:
+        The relative error over all g and samples.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> from morphsym.nn import EMLP
+        >>> R = regular(klein4())
+        >>> equivariance_error(EMLP(R * 2, R, hidden_copies=8, num_layers=1), torch.randn(64, 8), R * 2, R) < 1e-5
+        True
     """
     if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")

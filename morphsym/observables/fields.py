@@ -64,14 +64,35 @@ def _from_matrices(group, mats: np.ndarray, name: str) -> Rep:
 
 
 def vector_rep(rep_E3: Rep) -> Rep:
-    """Points and (polar) vectors: x -> R x with R = rho_E3(g) (positions, linear velocities, forces)."""
+    """Points and (polar) vectors: x -> R x with R = rho_E3(g) (positions, linear velocities, forces).
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The rep on R^3.
+    """
     _check_e3(rep_E3)
     return Rep(rep_E3.group, perms=rep_E3.perms, signs=rep_E3.signs, name="vector", check=False) \
         if rep_E3.is_signed_perm else _from_matrices(rep_E3.group, rep_E3.matrices(), "vector")
 
 
 def pseudovector_rep(rep_E3: Rep) -> Rep:
-    """Pseudo-vectors (angular velocity, angular momentum, torques): k -> det(R) R k."""
+    """Pseudo-vectors (angular velocity, angular momentum, torques): k -> det(R) R k.
+
+    Args:
+        rep_E3: the group's action on R^3.
+
+    Returns:
+        The rep on R^3; for a reflection R (det -1) it is -R.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> E3 = signed_perm(cyclic(2), {"r": ([0, 1, 2], [1, -1, 1])})     # the sagittal reflection y -> -y
+        >>> vector_rep(E3).signs[1], pseudovector_rep(E3).signs[1]
+        (array([ 1, -1,  1], dtype=int8), array([-1,  1, -1], dtype=int8))
+    """
     _check_e3(rep_E3)
     mats = rep_E3.matrices()
     dets = np.round(np.linalg.det(mats))
@@ -165,6 +186,18 @@ def contact_state_rep(leg_rep: Rep) -> Rep:
 
     State s has contacts c(s) with s = sum_k 2^(L-1-k) c_k. g maps the one-hot e_s to e_{s'} with
     c(s') = rho_legs(g) c(s); hence perm[g, s'] = s (``(rho(g) y)[i] = y[perm[i]]``).
+
+    Args:
+        leg_rep: a permutation rep on the L legs (a RobotSymmetry's ``rep_limbs``).
+
+    Returns:
+        The permutation rep of dimension 2^L.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import permutation
+        >>> contact_state_rep(permutation(cyclic(2), {"r": [1, 0]})).perms[1]     # states 01 and 10 swap
+        array([0, 2, 1, 3])
     """
     if not isinstance(leg_rep, Rep):
         raise ObservableError(f"expected a Rep on the legs, got {type(leg_rep).__name__}")

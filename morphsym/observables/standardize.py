@@ -10,8 +10,8 @@ For an affine field (an :class:`~morphsym.observables.ObservationSpec` with offs
 q0 != 0) ``mu - x0`` is projected instead, so that ``g.mu = mu`` and the standardized data transform
 *linearly*: ``z(rho(g) (x - x0) + x0) = rho(g) z(x)``, the input an equivariant network expects.
 
->>> sx = EquivariantStandardizer(x_spec).fit(x_train)     # x_spec: a Rep or an ObservationSpec
->>> z = sx.transform(x)                                   # NumPy or torch, features on axis 1
+``EquivariantStandardizer(x_spec).fit(x_train).transform(x)`` with ``x_spec`` a Rep or an ObservationSpec, on
+NumPy arrays or torch tensors with the features on axis 1 (the class docstring has a runnable example).
 """
 
 from __future__ import annotations
@@ -80,6 +80,26 @@ class EquivariantStandardizer:
     deviation from ``mu`` over the block, so ``s`` acts as a scalar on each rho-invariant block. Constant
     blocks keep scale 1. Features sit on axis 1 (``(N, d)`` or ``(N, d, T, ...)``); statistics reduce over all
     other axes.
+
+    Args:
+        rep_or_spec: the features' rep or observation spec.
+        mean: a saved mean (d,), to rebuild a fitted standardizer (checked to be G-fixed).
+        scale: a saved scale (d,), likewise (checked constant on each block).
+
+    Shape:
+        ``fit`` / ``transform`` / ``inverse_transform``: x (N, d) or (N, d, T, ...); output like x.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> from morphsym.observables import augment
+        >>> rho = signed_perm(cyclic(2), {"r": ([1, 0, 2], [1, 1, -1])})
+        >>> x = torch.randn(256, 3) * torch.tensor([1.0, 30.0, 5.0]) + 2.0
+        >>> sx = EquivariantStandardizer(rho).fit(x)
+        >>> z = sx.transform(x)
+        >>> bool((sx.transform(augment(x, rho, "r")) - augment(z, rho, "r")).abs().max() < 1e-5)
+        True
     """
 
     def __init__(self, rep_or_spec: Rep | ObservationSpec, mean=None, scale=None):
