@@ -267,6 +267,17 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     """The EMLP of :class:`~morphsym.nn.EMLP` (in_rep -> (regular(G) * hidden_copies, sigma) x num_layers ->
     out_rep) with every map an :class:`IsotypicLinear`; hidden activations stay in the internal
     (|G|, batch, copies) layout, where the pointwise sigma is applied in the permutation basis.
+    :meth:`from_emlp` copies an orbit-basis EMLP's function exactly.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu"):
@@ -360,6 +371,17 @@ def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, de
     width |G| * hidden_copies at least ``ISOTYPIC_MIN_WIDTH`` for the device ("cpu" with one torch thread,
     "cpu-threads" with more; ``threads`` defaults to ``torch.get_num_threads()``), times 3 unless every irrep of G
     is real and 1-d.
+
+    Args:
+        in_rep: the input rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        out_rep: the output rep (only its kind matters).
+        device: the training device (default CPU).
+        batch: the training batch size.
+        threads: torch's thread count.
+
+    Returns:
+        ``"isotypic"`` or ``"orbit"``.
     """
     if not isinstance(in_rep, Rep):
         raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")

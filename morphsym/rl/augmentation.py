@@ -38,8 +38,14 @@ def stack_orbit(x: torch.Tensor, layout: Layout, elements: torch.Tensor | np.nda
 class SymmetryAugmentation:
     """The callable rsl_rl takes as ``symmetry_cfg["data_augmentation_func"]``.
 
-    ``obs_layouts``: observation group name -> Layout (e.g. ``{"policy": L, "critic": Lc}``); ``act_layout``:
-    the action Layout; ``elements``: group element indices to stack, identity first (default all of G).
+    Args:
+        obs_layouts: observation group name -> Layout (e.g. ``{"policy": L, "critic": Lc}``).
+        act_layout: the action Layout.
+        elements: group element indices to stack, identity first (default all of G).
+
+    Shape:
+        called with ``obs`` (a TensorDict of groups with batch size [B], or one (B, dim) tensor) and ``actions``
+        (B, na); returns both stacked element-major, batch len(elements) B.
     """
 
     def __init__(self, obs_layouts: Mapping[str, Layout], act_layout: Layout, elements=None):
@@ -173,7 +179,17 @@ def _check_output(y, rows: int, dim: int) -> None:
 
 
 def mirror_loss(policy: Callable, obs: torch.Tensor, obs_layout: Layout, act_layout: Layout) -> torch.Tensor:
-    """mean_g ||pi(g.o) - g.pi(o)||^2 / na over the non-identity elements (target g.pi(o) detached)."""
+    """mean_g ||pi(g.o) - g.pi(o)||^2 / na over the non-identity elements (target g.pi(o) detached).
+
+    Args:
+        policy: a callable o (B, obs dim) -> (B, na).
+        obs: observations (B, obs dim).
+        obs_layout: the observation layout.
+        act_layout: the action layout.
+
+    Returns:
+        The scalar loss, differentiable in ``policy``'s parameters (add it to the PPO loss with a coefficient).
+    """
     _check_pair(obs_layout, act_layout, "act_layout")
     G = obs_layout.group
     els = np.arange(len(G))
@@ -212,8 +228,18 @@ def is_equivariant(policy: Callable, obs_layout: Layout, out_layout: Layout, obs
                    n: int = 64, atol: float = 1e-5, seed: int = 0) -> EquivarianceReport:
     """Check pi(g.o) = g.pi(o) on ``obs`` (default ``n`` standard-normal observations), per element.
 
-    ``out_layout`` may be an action Layout or an invariant one (a critic: ``trivial`` rep) built with
-    :func:`value_layout`.
+    Args:
+        policy: a callable o (B, obs dim) -> (B, out dim), e.g. an actor or a critic.
+        obs_layout: the observation layout.
+        out_layout: an action Layout or an invariant one (a critic: ``trivial`` rep) built with
+            :func:`~morphsym.rl.layout.value_layout`.
+        obs: observations to check on (B, obs dim).
+        n: the number of standard-normal observations when ``obs`` is None.
+        atol: the absolute tolerance the report's ``ok`` uses.
+        seed: seed of the random observations.
+
+    Returns:
+        An :class:`EquivarianceReport`: per element, the max and mean error and the relative mean error.
     """
     _check_pair(obs_layout, out_layout, "out_layout")
     if obs is None:

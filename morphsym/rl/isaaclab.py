@@ -165,10 +165,28 @@ def isaaclab_layouts(robot_or_symmetry, obs_groups: Mapping, action_joints: Sequ
                      aliases=None) -> TaskLayouts:
     """Layouts from an Isaac Lab-style description (see the module docstring).
 
-    ``action_joints``: the action term's joint names in its order; ``joint_order``: the joint order of the
-    joint observations (default ``action_joints``); ``action_scale`` and ``default_pose``: a number, a sequence
-    in ``action_joints`` order, or a mapping of joint names / regular expressions; ``aliases`` adds to
-    :data:`ALIASES`.
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry (e.g. from ``morphsym.load_symmetry``).
+        obs_groups: observation group name -> list of ``(term, size)`` pairs (or names), in the env's order.
+        action_joints: the action term's joint names in its order.
+        action: the action kind (``"joint_targets"`` or ``"joint_torques"``).
+        action_scale: a number, a sequence in ``action_joints`` order, or a mapping of joint names / regular
+            expressions.
+        default_pose: likewise.
+        joint_order: the joint order of the joint observations (default ``action_joints``).
+        feet_order: the foot order of the foot terms.
+        height_scan: the height scan's grid (``GridPatternCfg``-style ``size`` / ``resolution`` or ``shape``).
+        invariant_terms: env terms declared invariant (g x = x).
+        term_reps: env terms with a declared rep (``{name: Rep}`` or ``{name: (Rep, offset)}``).
+        invariant_groups: observation groups passed through unchanged.
+        aliases: env term name -> layout term, added to :data:`ALIASES`.
+
+    Returns:
+        The :class:`TaskLayouts` (observation layouts, action layout, the symmetry in the simulator's order).
+
+    Raises:
+        LayoutError: for an unknown term (not declared), a size that does not match the robot, or joint names
+            that are not the robot's.
     """
     sym = symmetry_of(robot_or_symmetry)
     G = sym.group
@@ -431,6 +449,19 @@ def rsl_symmetry_cfg(source, *, use_data_augmentation: bool = True, use_mirror_l
     ``source`` and ``description`` (the keyword arguments of :func:`isaaclab_layouts`) as for
     :class:`LazySymmetryFunction`; a Robot with ``obs_groups`` and ``action_joints`` is built now, so a bad
     description fails here. ``mirror_loss_coeff`` defaults to 1.0 with the mirror loss, else 0.0.
+
+    Args:
+        source: TaskLayouts, a SymmetryAugmentation, a Robot / RobotSymmetry, a callable taking ``env=`` that
+            returns one of these, or ``"module:function"`` naming one (resolved on the first call).
+        use_data_augmentation: rsl_rl's flag.
+        use_mirror_loss: rsl_rl's flag.
+        mirror_loss_coeff: rsl_rl's coefficient (default as above).
+        elements: group element indices to stack (default all of G).
+        **description: the keyword arguments of :func:`isaaclab_layouts` (read from the env on the first call
+            where left out, :func:`describe_env`).
+
+    Returns:
+        The dict to put under ``algorithm["symmetry_cfg"]``.
     """
     unknown = sorted(set(description) - set(DESCRIPTION_KEYS))
     if unknown:

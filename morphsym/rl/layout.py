@@ -125,6 +125,25 @@ def in_order(robot_or_symmetry, joint_order=None, feet_order=None):
 
     rep_Q, rep_TqQ (and rep_limbs) are conjugated by the permutation from the model order to the given one,
     q0 is permuted with them; ``None`` keeps the model's order. The group object stays the same.
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        joint_order: the simulator's joint names, a permutation of the model's ``joint_names``.
+        feet_order: the simulator's foot names, a permutation of the model's ``limb_names``.
+
+    Returns:
+        The RobotSymmetry in those orders.
+
+    Raises:
+        LayoutError: for names that are not a permutation of the model's (the message names the missing and
+            unknown ones).
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> sim = in_order(sym, list(reversed(sym.joint_names)))
+        >>> sim.joint_names == list(reversed(sym.joint_names)), sim.group is sym.group
+        (True, True)
     """
     sym = symmetry_of(robot_or_symmetry)
     changes = {}
@@ -449,7 +468,15 @@ def value_layout(group_or_robot, *, joint_order=None, feet_order=None) -> Layout
 
 
 def concat_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None) -> Layout:
-    """The layout of several layouts concatenated (e.g. observation groups), terms named ``name.term``."""
+    """The layout of several layouts concatenated (e.g. observation groups), terms named ``name.term``.
+
+    Args:
+        layouts: layouts of one group object.
+        names: a prefix per layout (default ``0``, ``1``, ...).
+
+    Returns:
+        The concatenated layout (rep the direct sum, offsets concatenated).
+    """
     if not layouts:
         raise LayoutError("concat_layouts needs at least one layout")
     G = layouts[0].group
