@@ -88,7 +88,18 @@ class InvariantHead(nn.Module):
 
 class InvariantMLP(nn.Module):
     """f(x) = MLP_head(InvariantHead(sigma(EMLP body(x)))): an equivariant body of ``num_layers`` hidden layers
-    of ``regular(G) * hidden_copies``, norm pooling, then one linear map to ``out_dim`` invariant outputs."""
+    of ``regular(G) * hidden_copies``, norm pooling, then one linear map to ``out_dim`` invariant outputs.
+
+    Args:
+        in_rep: the input rep.
+        out_dim: the number of invariant outputs.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers of the body.
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_dim).
+    """
 
     def __init__(self, in_rep: Rep, out_dim: int, hidden_copies: int, num_layers: int, activation: str = "relu"):
         super().__init__()

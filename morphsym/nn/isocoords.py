@@ -19,7 +19,15 @@ __all__ = ["IsotypicCoordinates"]
 
 
 class IsotypicCoordinates(nn.Module):
-    """x (..., dim) <-> [Z_psi (..., d_psi, K_psi) for each irrep psi present], an orthogonal change of basis."""
+    """x (..., dim) <-> [Z_psi (..., d_psi, K_psi) for each irrep psi present], an orthogonal change of basis.
+
+    Args:
+        rep: the rep of x.
+
+    Shape:
+        forward: x (..., rep.dim) -> one (..., d_psi, K_psi) tensor per irrep present (``irreps``,
+        ``multiplicities``); :meth:`inverse` maps them back.
+    """
 
     def __init__(self, rep: Rep):
         super().__init__()

@@ -60,7 +60,16 @@ def _act(rep: Rep, g: int, W: torch.Tensor, axis: int) -> torch.Tensor:
 
 
 def equivariant_projection(W: torch.Tensor, in_rep: Rep, out_rep: Rep) -> torch.Tensor:
-    """Pi_G W = (1/|G|) sum_g rho_out(g) W rho_in(g)^T: the orthogonal projection onto Hom_G(in, out)."""
+    """Pi_G W = (1/|G|) sum_g rho_out(g) W rho_in(g)^T: the orthogonal projection onto Hom_G(in, out).
+
+    Args:
+        W: a weight (out_rep.dim, in_rep.dim).
+        in_rep: the input rep.
+        out_rep: the output rep.
+
+    Returns:
+        Pi_G W, the same shape, dtype and device (differentiable).
+    """
     check_same_group(in_rep, out_rep)
     if W.shape != (out_rep.dim, in_rep.dim):
         raise ModelError(f"weight of shape {tuple(W.shape)} does not map {in_rep.dim} -> {out_rep.dim}")
@@ -73,8 +82,19 @@ def equivariant_projection(W: torch.Tensor, in_rep: Rep, out_rep: Rep) -> torch.
 class RPPLinear(nn.Module):
     """y = W_eq x + b_eq + W_free x + b_free: an :class:`EquivariantLinear` with an ``nn.Linear`` residual path.
 
-    ``prior`` / ``eq_prior``: L2 strengths on the free / equivariant path (:meth:`prior_penalty`). The free
-    path is initialized at zero (``free_std`` > 0 samples it from N(0, free_std^2) instead).
+    The equivariant path carries the weaker penalty (``eq_prior`` << ``prior``), so the layer stays
+    equivariant unless the data pay for the free path.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        bias: biases on both paths.
+        prior: L2 strength on the free path (:meth:`prior_penalty`).
+        eq_prior: L2 strength on the equivariant path.
+        free_std: the free path's init std (0: it starts at zero).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True, prior: float = DEFAULT_PRIOR,
@@ -145,7 +165,21 @@ class RPPLinear(nn.Module):
 
 class RPPMLP(nn.Module):
     """An EMLP whose every linear map is an :class:`RPPLinear`: in_rep -> (regular(G) * hidden_copies, sigma)
-    x num_layers -> out_rep. With the free paths at zero it computes exactly the EMLP of the same layout."""
+    x num_layers -> out_rep. With the free paths at zero it computes exactly the EMLP of the same layout.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        prior: L2 strength on every free path.
+        eq_prior: L2 strength on every equivariant path.
+        free_std: the free paths' init std.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
+    """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
                  prior: float = DEFAULT_PRIOR, eq_prior: float = DEFAULT_EQ_PRIOR, free_std: float = 0.0):
@@ -226,7 +260,15 @@ class RPPMLP(nn.Module):
 
 def with_prior(loss_fn: Callable, model: nn.Module) -> Callable:
     """``loss_fn(pred, y) + model.prior_penalty()`` while the model is in training mode, ``loss_fn`` in eval mode
-    (so validation and test losses stay comparable across models)."""
+    (so validation and test losses stay comparable across models).
+
+    Args:
+        loss_fn: the data loss ``loss_fn(pred, y)``.
+        model: a model with ``prior_penalty()`` (an :class:`RPPMLP`).
+
+    Returns:
+        The combined loss function.
+    """
     if not callable(getattr(model, "prior_penalty", None)):
         raise ModelError(f"{type(model).__name__} has no prior_penalty()")
 
