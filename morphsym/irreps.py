@@ -52,6 +52,7 @@ class RealIrrep:
 
     ``matrices[g]`` is psi(g) (d, d); ``character[g]`` = trace psi(g); ``type_index`` T = <chi, chi>;
     ``endomorphisms`` (T, d, d): orthogonal matrices spanning End_G(psi), E_0 = I, <E_s, E_t>_F = d delta_st.
+    Made by :func:`real_irreps`; T = 1 (real type), 2 (complex type) or 4 (quaternionic type).
     """
 
     group: FiniteGroup
@@ -87,12 +88,29 @@ class RealIrrep:
 
 
 def character_inner(G: FiniteGroup, chi_a: np.ndarray, chi_b: np.ndarray) -> float:
-    """<chi_a, chi_b> = (1/|G|) sum_g chi_a(g^-1) chi_b(g) for real characters."""
+    """<chi_a, chi_b> = (1/|G|) sum_g chi_a(g^-1) chi_b(g) for real characters.
+
+    Args:
+        G: the group.
+        chi_a: a character (|G|,), e.g. ``rep.characters()``.
+        chi_b: another.
+
+    Returns:
+        The inner product (the multiplicity of an absolutely irreducible psi in rho is <chi_psi, chi_rho>).
+    """
     return float(np.dot(np.asarray(chi_a)[G.inverse_index], np.asarray(chi_b))) / len(G)
 
 
 def isotypic_projector(rep: Rep, irrep: RealIrrep) -> np.ndarray:
-    """P_psi = dim(psi) / (|G| T_psi) sum_g chi_psi(g) rho(g): the orthogonal projector onto the psi-isotypic part."""
+    """P_psi = dim(psi) / (|G| T_psi) sum_g chi_psi(g) rho(g): the orthogonal projector onto the psi-isotypic part.
+
+    Args:
+        rep: the rep rho.
+        irrep: an irrep of rho's group (from :func:`real_irreps`).
+
+    Returns:
+        P_psi (dim, dim), symmetric and idempotent; the projectors of all irreps sum to I.
+    """
     if not isinstance(rep, Rep) or not isinstance(irrep, RealIrrep):
         raise IrrepError("isotypic_projector needs a Rep and a RealIrrep")
     if irrep.group != rep.group:

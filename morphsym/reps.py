@@ -664,6 +664,13 @@ def fixed_point_count(in_rep: Rep, out_rep: Rep) -> float:
     """The paper's supp. eq. 13: (1/|G|) sum_g chi1_in(g^-1) chi1_out(g), chi1 = #diagonal entries = +1.
 
     Exact for unsigned permutation reps only; with signs it miscounts (see :func:`hom_dim`).
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+
+    Returns:
+        The count (a float: it need not be an integer for signed reps).
     """
     G = _same_group([in_rep, out_rep])
     fi = np.array([in_rep.fixed_points(int(G.inverse_index[g])) for g in range(len(G))])
@@ -677,6 +684,18 @@ def coordinate_orbits(rep: Rep) -> tuple[np.ndarray, np.ndarray]:
     Returns ``(rep_index, sign)``: for each coordinate i, the smallest index r in its orbit and the sign s
     with invariant vectors satisfying x[i] = s * x[r]; s = 0 where the orbit is forced to zero (some g maps
     a coordinate to its own negative). Vectorized over coordinates, one pass per group element.
+
+    Args:
+        rep: a signed-permutation rep.
+
+    Returns:
+        ``(rep_index, sign)``, two (dim,) integer arrays.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> rep_index, sign = coordinate_orbits(signed_perm(cyclic(2), {"r": ([1, 0, 2], [1, 1, -1])}))
+        >>> rep_index.tolist(), sign.tolist()                  # x2 -> -x2 forces x2 = 0
+        ([0, 0, 2], [1, 1, 0])
     """
     if not rep.is_signed_perm:
         raise RepError("coordinate orbits need a signed-permutation rep")
@@ -707,7 +726,20 @@ def orbit_representatives(targets: np.ndarray, signs: np.ndarray) -> tuple[np.nd
 
 
 def invariant_basis(rep: Rep, atol: float = 1e-8) -> np.ndarray:
-    """An orthonormal basis (dim, k) of the invariant subspace {x : rho(g) x = x for all g}."""
+    """An orthonormal basis (dim, k) of the invariant subspace {x : rho(g) x = x for all g}.
+
+    Args:
+        rep: any rep.
+        atol: tolerance of the nullspace (dense reps).
+
+    Returns:
+        B (dim, k) with B^T B = I and rho(g) B = B; k = 0 columns when only 0 is invariant.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> invariant_basis(regular(cyclic(2))).round(4).tolist()
+        [[0.7071], [0.7071]]
+    """
     if rep.is_signed_perm:
         best, sign = coordinate_orbits(rep)
         reps_ = np.flatnonzero((best == np.arange(rep.dim)) & (sign != 0))
