@@ -48,9 +48,15 @@ BASIS_TESTS = ("tests/test_nn_dense_basis.py", "tests/test_nn_basis.py", "tests/
 ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.py", "tests/test_robots_bundled.py",
             "tests/test_robots_spec_cli.py")
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
+FREE_TESTS = ("tests/test_robots_free_origins.py",) + ID_TESTS
+APPROX_TESTS = ("tests/test_robots_approximate.py", "tests/test_robots_reference.py") + ID_TESTS
 RT3_TESTS = ("tests/test_badinput_redteam3.py",)
 WILD_TESTS = ("tests/test_robots_wild_files.py",)
 RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
+TB_TESTS = ("tests/test_badinput_traceback.py",)
+HOSTILE_TESTS = ("tests/test_badinput_hostile.py",)
+CONV2D_TESTS = ("tests/test_nn_conv2d.py",)
+RNN_TESTS = ("tests/test_nn_recurrent.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
 
 ORBIT_CONFLICTS_ARE_LOCAL = (
@@ -171,6 +177,18 @@ MUTANTS: list[Mutant] = [
     Mutant("identify_no_limits_check", "morphsym/robots/matching.py",
            'fin_bad = fin & (np.maximum(np.abs(a - lo), np.abs(b - hi)) / np.where(fin, rng, 1.0) > tol["limits"])',
            "fin_bad = fin & False", ID_TESTS, "joint limits are not required to map onto joint limits"),
+    Mutant("identify_no_free_origins", "morphsym/robots/matching.py",
+           "    if perm is None:  # free origins", "    if False:  # free origins", FREE_TESTS,
+           "a hinge whose origin sits elsewhere on its axis line matches no joint"),
+    Mutant("approximate_no_floor", "morphsym/robots/verification.py",
+           "(v[1:] > APPROXIMATE_RATIO * v[:-1]) & (v[1:] > EXACT_RESIDUAL)",
+           "(v[1:] > APPROXIMATE_RATIO * v[:-1])", APPROX_TESTS,
+           "a gap that ends at precision level (Solo8's 2.4e-4 over 1.7e-15) makes elements approximate"),
+    Mutant("approximate_always_included", "morphsym/robots/identification.py", "    if include:\n        return sym",
+           "    if True:\n        return sym", APPROX_TESTS, "approximate elements join G without approximate=True"),
+    Mutant("approximate_subgroup_keeps_them", "morphsym/robots/identification.py",
+           "        if not bad[emb].any():", "        if True:", APPROX_TESTS,
+           "the exact subgroup is grown without checking that it avoids the approximate elements"),
     # ---------------------------------------------------------------- augmentation
     Mutant("augment_dense_stacking_cpu", "morphsym/observables/augmentation.py",
            "self.stacked = np.transpose(tab.mats, (2, 0, 1))", "self.stacked = np.transpose(tab.mats, (1, 0, 2))",
@@ -259,7 +277,7 @@ MUTANTS: list[Mutant] = [
            "    if False:", RT3_TESTS,
            "coincident joints build n^2 candidate pairs per action (minutes, GBs)"),
     Mutant("runs_folder_read_text", "morphsym/experiments/com/sweep.py",
-           'obj = json.loads(read_regular_text(p, what="run file"))', "obj = json.loads(p.read_text())",
+           "obj = common.read_run_file(p)", "obj = json.loads(p.read_text())",
            RT3_TESTS, "the CoM runs-folder reader blocks on a FIFO named x.json"),
     Mutant("equivariance_error_nan_is_zero", "morphsym/observables/equivariance.py",
            "    if math.isnan(num) or math.isnan(den):", "    if False:", RT3_TESTS,
@@ -292,6 +310,56 @@ MUTANTS: list[Mutant] = [
            "--up-axis y leaves the y-up world as it is"),
     Mutant("world_floating_kept", "morphsym/robots/load_checks.py", '    if not floating:\n        return None',
            '    if True:\n        return None', WILD_TESTS, "a world link's floating joint to the base is refused"),
+    Mutant("device_backend_not_probed", "morphsym/experiments/common.py", "            torch.zeros(1, device=dev)",
+           "            pass", TB_TESTS, "--device xla passes the check and fails at the first tensor move"),
+    Mutant("viewer_markdown_unescaped", "morphsym/viz/viewer.py",
+           'gui.add_markdown(f"**{markdown_text(self.symmetry.robot_name)}** — G = "',
+           'gui.add_markdown(f"**{self.symmetry.robot_name}** — G = "', ("tests/test_viz_viewer.py",),
+           "the URDF's robot name reaches viser's markdown (raw HTML) unescaped: a script runs in the page"),
+    Mutant("io_no_nesting_bound", "morphsym/io.py", "    if deepest > max_depth:\n        raise NestingError",
+           "    if False:\n        raise NestingError", ("tests/test_io_nesting.py",),
+           "deeply nested JSON/YAML reaches the recursive parsers (a raw RecursionError)"),
+    Mutant("claims_ignore_other_settings", "morphsym/experiments/common.py", "            if theirs != mine:",
+           "            if False:", ("tests/test_results_concurrency.py",),
+           "two sweeps of different settings into one empty folder both run and overwrite each other's files"),
+    Mutant("foreign_summary_replaced", "morphsym/experiments/common.py",
+           "    if not runs and (path.exists() or path.is_symlink()):", "    if False:",
+           ("tests/test_results_concurrency.py",), "a results.csv no run file backs is silently replaced"),
+    Mutant("mat_unbounded", "morphsym/experiments/contact/loader.py", "    if total > max_bytes:", "    if False:",
+           TB_TESTS, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
+    Mutant("width_not_multiple_truncated", "morphsym/nn/models.py", "    if hidden % order:  # 7 with |G| = 4",
+           "    if False:  # 7 with |G| = 4", HOSTILE_TESTS,
+           "emlp at --hidden 7 and |G| = 4 silently builds 4 neurons"),
+    Mutant("spec_names_unprintable", "morphsym/robots/spec_input.py", "        if not x.isprintable():",
+           "        if False:", HOSTILE_TESTS, "a spec element name prints terminal escape sequences"),
+    Mutant("act_q_complex_dropped", "morphsym/robots/symmetry.py", '    if a.dtype.kind == "c":', "    if False:",
+           HOSTILE_TESTS, "act_q drops the imaginary part of a complex q"),
+    Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
+           TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
+    Mutant("conv2d_taps_moved_by_A", "morphsym/nn/conv2d.py", "        src = A.T @ s  # A^-1",
+           "        src = A @ s  # A^-1", CONV2D_TESTS,
+           "the kernel taps move by A_g instead of A_g^-1 (right for flips, wrong for quarter turns)"),
+    Mutant("conv2d_nonsquare_swap_accepted", "morphsym/nn/conv2d.py", "        if self._swaps and rows != cols:",
+           "        if False:", CONV2D_TESTS, "a quarter-turn conv accepts a non-square grid"),
+    Mutant("conv2d_offcentre_stride_accepted", "morphsym/nn/conv2d.py",
+           "            if span < 0 or span % self.stride:", "            if span < 0:", CONV2D_TESTS,
+           "a stride whose output grid is not centred is accepted (the flips no longer map it onto itself)"),
+    Mutant("conv2d_bias_not_invariant", "morphsym/nn/conv2d.py", "            B = invariant_basis(out_rep)",
+           "            B = np.eye(out_rep.dim)", CONV2D_TESTS, "the conv bias is free instead of invariant"),
+    Mutant("encoder_pools_one_cell", "morphsym/nn/conv2d.py",
+           "        z = F.adaptive_avg_pool2d(z, 1).flatten(-3)", "        z = z[..., 0, 0]", CONV2D_TESTS,
+           "the height-map encoder reads one corner cell instead of the mean over the grid"),
+    Mutant("rnn_signed_hidden_accepted", "morphsym/nn/recurrent.py", "        if not hidden.is_permutation:",
+           "        if not hidden.is_signed_perm:", RNN_TESTS,
+           "a hidden rep with sign flips is accepted (sigmoid gates do not commute with -1)"),
+    Mutant("rnn_cache_kept_on_apply", "morphsym/nn/recurrent.py",
+           "    def _apply(self, fn, *args, **kwargs):\n        self.clear_cache()\n",
+           "    def _apply(self, fn, *args, **kwargs):\n", RNN_TESTS,
+           "the eval-mode weight cache survives .to() / .double()"),
+    Mutant("rnn_cache_key_without_identity", "morphsym/nn/recurrent.py",
+           "        key = tuple((id(p), p._version) for p in params)",
+           "        key = tuple(p._version for p in params)", RNN_TESTS,
+           "the eval-mode weight cache serves old weights after load_state_dict(assign=True)"),
 ]
 
 

@@ -23,8 +23,13 @@ EMLP basis case (``--cases emlp``): the measurements behind ``make_emlp(..., bas
 (:mod:`morphsym.bench.emlp_basis`): orbit vs isotypic EMLP vs MLP across ``--widths``, ``--batches`` and
 ``--threads``, with the basis the rule picks and its cost against the faster one.
 
+Recurrent and height-map cases (``--cases gru,conv2d``, :mod:`morphsym.bench.rnn_conv2d`): EquivariantGRU vs
+nn.GRU (train step over a 24-step sequence, eval forward), a recurrent policy's batch-1 step latency
+(EquivariantGRU with an action readout vs nn.GRU + nn.Linear), EquivariantConv2d vs nn.Conv2d on a 17 x 11
+height-scan grid (17 x 17 for D4) and the HeightMapEncoder vs the same plain conv stack.
+
     python benchmarks/layers.py [--quick] [--json] [--groups C2,K4] [--batch 256] [--repeats 9] [--threads N]
-                                [--cases perm,nonperm,emlp|all] [--widths 128,512] [--batches 1,256]
+                                [--cases perm,nonperm,emlp,gru,conv2d|all] [--widths 128,512] [--batches 1,256]
     morphsym bench layers [...]
 """
 
@@ -32,10 +37,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from dataclasses import dataclass
+
+from .timing import _median_times, rep_of_dim
 
 __all__ = ["LAYERS", "QUICK_LAYERS", "LayerSpec", "rep_of_dim", "bench_layer", "run", "main", "add_arguments"]
 
@@ -80,36 +86,6 @@ def make_group(name: str):
         return (cyclic if key[0] == "C" else dihedral)(int(key[1:]))
     raise ValueError(f"unknown group {name!r}; use C2, K4, C2xC2xC2, C<n> or D<n>")
 
-
-def rep_of_dim(G, dim: int):
-    """regular(G) * (dim // |G|) (+) trivial * (dim % |G|): a rep of dimension ``dim``."""
-    from ..reps import direct_sum, regular, trivial
-
-    k, rest = divmod(int(dim), len(G))
-    parts = ([regular(G) * k] if k else []) + ([trivial(G, rest)] if rest else [])
-    return direct_sum(*parts) if len(parts) > 1 else parts[0]
-
-
-def _median_times(fns: dict, repeats: int, min_seconds: float = 0.3, max_repeats: int = 200) -> dict[str, float]:
-    """Median seconds per call of each function, trials interleaved; fast calls get more trials.
-
-    The trial count is ``repeats``, raised so that each function runs for about ``min_seconds`` in total
-    (at most ``max_repeats`` trials), which keeps sub-millisecond layers robust on a busy machine.
-    """
-    once = {}
-    for k, f in fns.items():  # warm-up, and a first estimate of the cost of one call
-        f()
-        t0 = time.perf_counter()
-        f()
-        once[k] = time.perf_counter() - t0
-    trials = max(repeats, min(max_repeats, int(min_seconds / max(min(once.values()), 1e-6))))
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(trials):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            f()
-            times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 def _train_eval_times(layer, ref, x, repeats: int, device) -> tuple[dict, dict]:
     """Median fwd+bwd and no-grad forward times of ``layer`` and ``ref`` on ``x``, interleaved (keys eq, ref)."""
@@ -297,7 +273,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="comma-separated cases, any case: perm (signed-permutation layers, supp. table 1 sizes), "
                            "nonperm (2100 x 2100 vector layers, C3, D3, D4), emlp (orbit vs isotypic vs MLP CoM "
                            "models across widths, batches and threads: the measurements behind "
-                           "make_emlp(basis='auto')); all = perm,nonperm (default)")
+                           "make_emlp(basis='auto')), gru (EquivariantGRU vs nn.GRU train step, and a recurrent "
+                           "policy's batch-1 step latency), conv2d (EquivariantConv2d and HeightMapEncoder vs "
+                           "nn.Conv2d on a height-scan grid; groups C2, K4, D4); all = perm,nonperm (default)")
     add_list_argument(p, "--widths", item=positive_int, default=None, metavar="W",
                       help="emlp case: comma-separated hidden widths (default 64,128,256,512,1024,2048; --quick "
                            "128,512)")
@@ -307,7 +285,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 
-CASES = ("perm", "nonperm", "emlp")
+CASES = ("perm", "nonperm", "emlp", "gru", "conv2d")
 
 
 def _cases(text) -> list[str]:
@@ -387,6 +365,53 @@ def _run_emlp(args, group_names: list[str], threads: list[int] | None) -> None:
     if not args.json:
         print()
 
+def _loadavg() -> float | None:
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return None
+
+
+def _run_rnn_conv2d(args, cases: list[str], groups: list, batch: int, repeats: int, device: str) -> None:
+    """The gru and conv2d cases: one row per layer and group, ratios to torch.nn measured side by side."""
+    import torch
+
+    from . import rnn_conv2d as rc
+
+    load0 = _loadavg()
+    gru_sizes = ((48, 64, 8),) if args.quick else rc.GRU_SIZES
+    conv_sizes = rc.CONV2D_SIZES[:1] if args.quick else rc.CONV2D_SIZES
+    timing = not args.no_timing
+    rows = []
+    for G in groups:
+        jobs = []
+        if "gru" in cases:
+            for n, h, t in gru_sizes:
+                jobs.append(lambda G=G, n=n, h=h, t=t: rc.bench_gru(G, n, h, t, batch, repeats, device, timing))
+                jobs.append(lambda G=G, n=n, h=h: rc.bench_policy(G, n, h, repeats=repeats, device=device,
+                                                                   timing=timing))
+        if "conv2d" in cases:
+            for c_in, c_out in conv_sizes:
+                jobs.append(lambda G=G, a=c_in, b=c_out: rc.bench_conv2d(G, a, b, batch, repeats, device, timing))
+            jobs.append(lambda G=G: rc.bench_encoder(G, batch=batch, repeats=repeats, device=device, timing=timing))
+        for job in jobs:
+            row = job()
+            row["loadavg"] = _loadavg()
+            rows.append(row)
+            if args.json:
+                print(json.dumps(row), flush=True)
+    if rows and not args.json:
+        load = ["unknown" if v is None else f"{v:.1f}" for v in (load0, _loadavg())]
+        print(f"recurrent and height-map layers vs torch.nn (same run), device {device}, batch {batch} (policy "
+              f"rows: 1, one step per call), {torch.get_num_threads()} torch threads, median of >= {repeats} "
+              f"interleaved trials; ratios = equivariant / nn; load average {load[0]} at start, {load[1]} at end "
+              "(on a loaded machine the ratios are upper bounds)")
+        rc.print_rows(rows)
+        print()
+
+
 def run(args) -> int:
     import torch
     from tqdm import tqdm
@@ -421,6 +446,8 @@ def run(args) -> int:
               f"{torch.get_num_threads()} torch threads, median of >= {repeats} interleaved trials "
               f"(more for fast layers); ratios = equivariant / nn")
         _print_table(rows)
+    if "gru" in cases or "conv2d" in cases:
+        _run_rnn_conv2d(args, cases, groups, batch, repeats, device)
     if "nonperm" in cases:
         copies = 100 if args.quick else 700
         nrows = []

@@ -221,8 +221,8 @@ def join_signed_values(argv: Sequence[str]) -> list[str]:
 def add_identify_arguments(p, progress_help: str | None = None) -> None:
     """The identification flags of every command that identifies a robot (``identify``, ``show``, ``view``): the
     base flags, ``--up-axis``, ``--spec``, ``--subgroup``, ``--threshold``, ``--samples``, ``--ignore-limits``,
-    ``--q0``, ``--no-q0-search``, ``--kinetic`` and ``--no-progress``; the same names and meanings everywhere, so
-    a group found with flags is found again by any of these commands with the same flags."""
+    ``--q0``, ``--no-q0-search``, ``--kinetic``, ``--approximate`` and ``--no-progress``; the same names and meanings
+    everywhere, so a group found with flags is found again by any of these commands with the same flags."""
     add_base_arguments(p)
     p.add_argument("--up-axis", type=str.lower, choices=UP_AXES, default="z",
                    help="the world axis that points up (against gravity) in the robot's file: the model is rotated "
@@ -245,6 +245,9 @@ def add_identify_arguments(p, progress_help: str | None = None) -> None:
     p.add_argument("--kinetic", action="store_true",
                    help="put kinetic-energy-only symmetries (those that flip gravity) into the group, for data "
                    "without gravity")
+    p.add_argument("--approximate", action="store_true",
+                   help="put approximately symmetric elements into the group (under the threshold, but their "
+                   "residuals over 1e-3 and 1000 times those of the others); by default they are listed apart")
     add_progress_argument(p, help=progress_help or "no phase lines on stderr while a large robot is being "
                           "identified")
 

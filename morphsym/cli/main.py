@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -66,8 +67,6 @@ def build_parser() -> argparse.ArgumentParser:
 def _reopen_closed_std_streams() -> None:
     """Put /dev/null on a closed stdin/stdout/stderr (``2>&-``): the next file opened would take that descriptor
     (C libraries' messages landing in it), and ``sys.stderr`` is None then (``sys.stderr.flush()`` failed)."""
-    import os
-
     for fd, name, mode in ((0, "stdin", "r"), (1, "stdout", "w"), (2, "stderr", "w")):
         try:
             os.fstat(fd)
@@ -84,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     from morphsym.workers import configure_openmp, set_adaptive
 
     configure_openmp()  # the CLI owns its process: OpenMP threads sleep, not spin (before torch loads; docs/nn.md)
-    set_adaptive(True)  # and may size its thread use by the machine's load (results do not depend on it)
+    # load-adaptive threads only when asked: torch's own CPU kernels round differently at another thread count, so a
+    # thread count read from the load would make results depend on the machine's load
+    set_adaptive(os.environ.get("MORPHSYM_ADAPTIVE_THREADS") == "1")
     _reopen_closed_std_streams()
     from .args import join_signed_values
 
@@ -94,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _check_device(args)
         rc = args.func(args)
     except ModuleNotFoundError as exc:  # an optional dependency: one line naming the extra that installs it
         from morphsym.extras import missing_extra
@@ -113,16 +115,38 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print(f"morphsym: interrupted; {_interrupted_note(args)}", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as exc:  # permissions, read-only or full file system, ...: one line naming the path
         print(f"morphsym: error: {_os_error_line(exc)}", file=sys.stderr)
         return 2
     return int(rc or 0)
+
+
+def _check_device(args) -> None:
+    """A ``--device`` that names no usable backend (xla, vulkan, a CUDA device on a machine without one) is refused
+    before the command does any work (it used to fail at the first tensor move, after the data set was built)."""
+    device = getattr(args, "device", None)
+    if isinstance(device, str) and device not in ("", "auto"):
+        from morphsym.experiments.common import choose_device
+
+        choose_device(device)
+
+
+def _interrupted_note(args) -> str:
+    """What an interrupted command kept and how to resume: the run folder of an experiment (``args.resume_note``
+    set by the command, else ``--out``); files are written atomically, so no file is left half-written."""
+    note = getattr(args, "resume_note", None)
+    if note:
+        return note
+    out = getattr(args, "out", None)
+    if getattr(args, "command", None) == "experiment" and out:
+        return (f"the runs that finished are kept in {out}/runs; run the same command again to resume (finished "
+                "runs are not repeated)")
+    return "every file is written atomically, so none is left half-written; run the command again to redo it"
 
 
 def _os_error_line(exc: OSError) -> str:

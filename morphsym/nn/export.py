@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from ..groups import FiniteGroup
-from ..io import atomic_write_bytes, read_regular_file
+from ..io import atomic_write_bytes, parse_json, read_regular_file
 from ..reps import Rep
 from .conv import EquivariantConv1d
 from .isotypic import IsotypicEMLP, IsotypicLinear
@@ -261,7 +261,7 @@ def load_model(path, map_location="cpu") -> nn.Module:
     try:
         if not isinstance(raw, (str, bytes, bytearray)):
             raise TypeError(f"the spec is {type(raw).__name__}, not text")
-        spec = json.loads(raw)
+        spec = parse_json(raw, what="the model spec")
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f"{path}: the model spec is not valid JSON ({exc})") from None
     state = payload.get("state_dict")

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from ..io import parse_json
 from ..reps import Rep
 
 if TYPE_CHECKING:  # the mixins are only ever combined with nn.Module (its load_state_dict, state_dict)
@@ -82,7 +83,7 @@ def _decode(state) -> dict | None:
     if isinstance(state, torch.Tensor) and state.dtype == torch.uint8 and state.dim() == 1 \
             and state.numel() <= _MAX_BYTES:
         try:
-            state = json.loads(bytes(state.cpu().tolist()).decode("utf-8"))
+            state = parse_json(bytes(state.cpu().tolist()).decode("utf-8"), what="a layer fingerprint")
         except (UnicodeDecodeError, ValueError):
             return None
     return state if isinstance(state, dict) and state.get("format") == FORMAT else None

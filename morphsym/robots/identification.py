@@ -29,6 +29,12 @@ bound is weakest), ``SAMPLED_ELEMENTS`` in all, and the others are reported as N
 Candidates that flip the vertical axis preserve the kinetic energy but not the potential energy in gravity;
 they are reported in ``RobotSymmetry.kinetic_only`` and put into G only with ``include_kinetic=True`` (for data
 without gravity). Reference configurations: see :func:`reference_configurations`.
+
+Approximate elements: of the accepted group, the elements whose residuals stand off the others' by a gap of
+more than a factor 1000 (:func:`.verification.approximate_mask`) are kept out of G, which is then the largest
+subgroup found greedily (best elements first) without them; they are listed in ``RobotSymmetry.approximate``
+with their residuals, and ``RobotSymmetry.approximate_symmetry`` is the group with them. ``approximate=True``
+returns that group instead.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ from .verification import (
     DEFAULT_THRESHOLD,
     MAX_VERIFIED_ELEMENTS,
     SAMPLED_ELEMENTS,
+    approximate_mask,
     check_sample_count,
     check_threshold,
     dynamics_residuals,
@@ -150,19 +157,30 @@ def _split_sorted(values: np.ndarray, members: np.ndarray, tol: float, relative:
     return np.split(m, cuts)
 
 
-def _rings(geo: Geometry, axis: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Joints off the axis grouped by (radius, height, mass): per group (members, angles, radii). A rotation about
-    the axis that maps the tree onto itself permutes each group, freely (off-axis points have full orbits)."""
+_Ring = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _rings(geo: Geometry, axis: int, points: np.ndarray | None = None) -> list[_Ring]:
+    """Joints off the axis grouped by (radius, height, mass) of their ``points`` (default the origins): per group
+    (members, angles, radii). A rotation about the axis that maps the tree onto itself permutes each group, freely
+    (off-axis points have full orbits)."""
+    pts = geo.pos if points is None else points
     i, j = _PLANE[axis]
-    rho = np.hypot(geo.pos[:, i], geo.pos[:, j])
+    rho = np.hypot(pts[:, i], pts[:, j])
     tol = MATCH_TOL["position"] * geo.scale / 2
     off = np.flatnonzero(rho > 2 * tol)
     out = []
     for g1 in _split_sorted(rho, off, tol) if off.size else []:
-        for g2 in _split_sorted(geo.pos[:, axis], g1, tol):
+        for g2 in _split_sorted(pts[:, axis], g1, tol):
             for g3 in _split_sorted(geo.mass / geo.mass_scale, g2, MATCH_TOL["mass"] / 2, relative=True):
-                out.append((g3, np.arctan2(geo.pos[g3, j], geo.pos[g3, i]) % (2 * np.pi), rho[g3]))
+                out.append((g3, np.arctan2(pts[g3, j], pts[g3, i]) % (2 * np.pi), rho[g3]))
     return out
+
+
+def _point_sets(geo: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """The joint origins, and the points the free-origin matching maps (:attr:`.matching.Geometry.anchor`: a
+    hinge's foot on its axis line): candidate rotations and mirrors come from either."""
+    return geo.pos, geo.anchor
 
 
 def _angles_invariant(rings, fn, tol: float) -> bool:
@@ -183,36 +201,48 @@ def _divisors(n: int) -> list[int]:
 
 
 def rotation_orders(geo: Geometry, axis: int) -> list[int]:
-    """The rotation orders m > 1 about a base axis that the joint origins allow: m divides the size of every ring
-    (:func:`_rings`) and the rotation by 360/m maps every ring's angles onto themselves."""
-    rings = _rings(geo, axis)
-    if not rings:
-        return []
-    g = 0
-    for members, _, _ in rings:
-        g = gcd(g, len(members))
-    tol = MATCH_TOL["position"] * geo.scale
-    return [m for m in _divisors(g) if 1 < m <= MAX_GROUP_ORDER // 2
-            and _angles_invariant(rings, lambda a, m=m: a + 2 * np.pi / m, tol)]
+    """The rotation orders m > 1 about a base axis that the joint origins (or the free-origin anchors, see
+    :func:`_point_sets`) allow: m divides the size of every ring (:func:`_rings`) and the rotation by 360/m maps
+    every ring's angles onto themselves."""
+    out: set[int] = set()
+    for pts in _point_sets(geo):
+        rings = _rings(geo, axis, pts)
+        if not rings:
+            continue
+        g = 0
+        for members, _, _ in rings:
+            g = gcd(g, len(members))
+        tol = MATCH_TOL["position"] * geo.scale
+        out |= {m for m in _divisors(g) if 1 < m <= MAX_GROUP_ORDER // 2
+                and _angles_invariant(rings, lambda a, m=m: a + 2 * np.pi / m, tol)}
+    return sorted(out)
 
 
 def mirror_angles(geo: Geometry, period: int = 1) -> list[float]:
-    """Angles psi of the vertical mirror planes (through z) that the joint origins allow: planes mapping the first
-    joint of the smallest ring (about z) onto a joint of that ring and every ring onto itself, one per class
-    modulo 180/period degrees (the mirrors of a coset of a rotation group C_period are equivalent)."""
-    rings = _rings(geo, 2)
-    if not rings:
-        return []
-    _, ang, _ = min(rings, key=lambda r: len(r[0]))
+    """Angles psi of the vertical mirror planes (through z) that the joint origins (or the free-origin anchors, see
+    :func:`_point_sets`) allow: planes mapping the first joint of the smallest ring (about z) onto a joint of that
+    ring and every ring onto itself, one per class modulo 180/period degrees (the mirrors of a coset of a rotation
+    group C_period are equivalent)."""
     step = np.pi / max(int(period), 1)
     tol = MATCH_TOL["position"] * geo.scale
     out: list[float] = []
-    for a in ang:
-        psi = ((ang[0] + a) / 2) % step
-        if any(min(abs(psi - x), step - abs(psi - x)) < 1e-9 for x in out):
+    for k, pts in enumerate(_point_sets(geo)):
+        rings = _rings(geo, 2, pts)
+        if not rings:
             continue
-        if _angles_invariant(rings, lambda t, psi=psi: 2 * psi - t, tol):
-            out.append(float(psi))
+        _, ang, _ = min(rings, key=lambda r: len(r[0]))
+        # the anchors' planes add only planes the origins' (and the base planes, psi = 0 and 90 deg) do not
+        # already give within the matching tolerance: a plane a hair off another matches the same tree, and the
+        # two would close into a rotation by twice that hair (a group of thousands of elements)
+        near = 1e-9 if k == 0 else tol / max(max(float(r.max()) for _, _, r in rings), tol)
+        known = out + ([0.0, np.pi / 2 % step] if k else [])
+        for a in ang:
+            psi = ((ang[0] + a) / 2) % step
+            if any(min(abs(psi - x), step - abs(psi - x)) < near for x in known):
+                continue
+            if _angles_invariant(rings, lambda t, psi=psi: 2 * psi - t, tol):
+                out.append(float(psi))
+                known.append(float(psi))
     return out
 
 
@@ -520,7 +550,7 @@ def _accept(robot, cands, q0_vec, samples, threshold, include_kinetic: bool, geo
 
 def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=None, n_samples: int = 16,
              seed=0, check_limits: bool = True, allow_trivial: bool = False, search_q0: bool = True,
-             include_kinetic: bool = False, progress=None) -> RobotSymmetry:
+             include_kinetic: bool = False, approximate: bool = False, progress=None) -> RobotSymmetry:
     """The DMS group of ``robot`` (a Robot, bundled name or URDF path) with its representations.
 
     A candidate is accepted when its kinematic tree matches and its relative dynamics residual (max of the
@@ -532,6 +562,9 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     ``include_kinetic``: put the accepted actions that flip gravity (kinetic-energy symmetries) into G, for data
     without gravity; they are always listed in ``RobotSymmetry.kinetic_only``, with the reference configuration
     where they hold when that is not q0.
+    ``approximate``: put the approximately symmetric elements (accepted under ``threshold`` but far worse than the
+    others, see :func:`.verification.approximate_mask`) into G; by default G is the largest subgroup
+    without them, and they are listed in ``RobotSymmetry.approximate`` either way.
     ``subgroup``: element names generating the subgroup to return (e.g. ``["g_s"]``).
     ``progress``: None, or a callable taking a one-line message at the start of each phase (reference screening,
     each candidate, each closure): the CLI prints them on stderr for robots that take more than a moment.
@@ -552,13 +585,13 @@ def identify(robot, *, threshold: float = DEFAULT_THRESHOLD, subgroup=None, q0=N
     try:
         return _identify(robot, threshold=threshold, subgroup=subgroup, q0=q0, n_samples=n_samples, seed=seed,
                          check_limits=check_limits, allow_trivial=allow_trivial, search_q0=search_q0,
-                         include_kinetic=include_kinetic)
+                         include_kinetic=include_kinetic, approximate=bool(approximate))
     finally:
         _PROGRESS.reset(token)
 
 
 def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, allow_trivial, search_q0,
-              include_kinetic) -> RobotSymmetry:
+              include_kinetic, approximate) -> RobotSymmetry:
     from .robot import load_robot
 
     n_samples = check_sample_count(n_samples, "n_samples")
@@ -631,14 +664,66 @@ def _identify(robot, *, threshold, subgroup, q0, n_samples, seed, check_limits, 
                         kinetic_only=[c.summary() for c in kinetic], candidates=[c.summary() for c in cands],
                         threshold=float(threshold), robot_source=_source_of(robot), reference=label,
                         verified_elements=verified)
-    sym.up_axis = robot.up_axis
     sym = restrict_to_mimic(robot, sym)  # <mimic> joints: only the elements that map mimic pairs onto mimic pairs
     if len(sym.group) == 1 and len(G) > 1 and not allow_trivial:
         why = next((c["reason"] for c in sym.candidates if "mimic relation" in c.get("reason", "")), "")
         raise NoSymmetryError(f"{robot.name}: no morphological symmetry found (every element of {G.name} {why})")
+    sym = _set_approximate(sym, approximate)
+    for s in (sym, sym.approximate_symmetry):
+        if s is not None:
+            s.up_axis = robot.up_axis
     if subgroup is not None:
+        missing = [g for g in subgroup if isinstance(g, str) and g not in sym.group.names
+                   and g in [a["name"] for a in sym.approximate]]
+        if missing:
+            what = "is an approximate symmetry" if len(missing) == 1 else "are approximate symmetries"
+            raise ValueError(f"{robot.name}: {', '.join(missing)} {what} (not in G): identify(..., approximate=True) "
+                             "(`--approximate`) puts them into G")
         sym = sym.subgroup(subgroup)
     return sym
+
+
+def _set_approximate(sym: RobotSymmetry, include: bool) -> RobotSymmetry:
+    """``sym`` with its approximate elements (:func:`.verification.approximate_mask`) listed; unless ``include``,
+    restricted to the largest subgroup found without them (greedily, best residual first), with
+    ``approximate_symmetry`` the unrestricted one and the candidates' reasons saying why they are not in G."""
+    G = sym.group
+    r = np.fmax(np.asarray(sym.residuals["centroidal_momentum"]), np.asarray(sym.residuals["mass_matrix"]))
+    bad = approximate_mask(r)
+    if not bad.any():
+        return sym
+    # the ratio is reported to the worst exact element: the lower end of the gap that the rule found
+    below = np.array([a for a in range(1, len(G)) if not bad[a] and r[a] == r[a]])
+    ref = int(below[np.argmax(r[below])])
+    members, gens = {0}, []
+    for a in sorted((a for a in range(1, len(G)) if not bad[a] and r[a] == r[a]), key=lambda a: (r[a], a)):
+        if a in members:
+            continue
+        _, emb = G.subgroup(gens + [a])
+        if not bad[emb].any():
+            members, gens = set(int(x) for x in emb), gens + [a]
+    listed = []
+    for a in np.flatnonzero(bad):
+        g = G.elements[int(a)]
+        listed.append({"name": g.name, "base_matrix": np.round(sym.base_matrix(g), 12).tolist(),
+                       "joint_perm": [int(x) for x in sym.rep_TqQ.perms[g.index]],
+                       "joint_signs": [int(x) for x in sym.rep_TqQ.signs[g.index]],
+                       "residuals": {k: float(v[int(a)]) for k, v in sym.residuals.items()},
+                       "ratio": float(r[a] / max(r[ref], np.finfo(float).tiny)), "relative_to": G.names[ref],
+                       "in_group": True})
+    sym.approximate = listed
+    if include:
+        return sym
+    out = sym.subgroup([G.names[a] for a in gens] or ["e"])
+    out.approximate_symmetry = sym
+    out.candidates = [dict(c) for c in sym.candidates]
+    for c in out.candidates:
+        R = np.asarray(c["base_matrix"], dtype=np.float64)
+        hit = next((x for x in listed if c.get("matched") and np.allclose(R, x["base_matrix"], atol=1e-6)), None)
+        if hit is not None:
+            c["reason"] = (f"approximate: residual {max(hit['residuals'].values()):.2e}, {hit['ratio']:.3g} x that "
+                           f"of {hit['relative_to']} (--approximate / approximate=True puts it into G)")
+    return out
 
 
 def _identify_at(robot, q0_vec, samples, threshold, include_kinetic, check_limits):
