@@ -124,7 +124,7 @@ def check_nesting(text: str, kind: str = "json", what: str = "input", max_depth:
                            "morphsym's inputs; a malformed or hostile file?)")
 
 
-def parse_json(text: str | bytes, what: str = "JSON input", max_depth: int = MAX_NESTING, **kwargs):
+def parse_json(text: str | bytes | bytearray, what: str = "JSON input", max_depth: int = MAX_NESTING, **kwargs):
     """``json.loads(text, **kwargs)`` after :func:`check_nesting` (a RecursionError becomes NestingError too)."""
     if isinstance(text, (bytes, bytearray)):
         text = bytes(text).decode("utf-8")
@@ -500,6 +500,7 @@ class FolderClaim:
         import secrets
 
         self.path = Path(folder) / f".claim-{os.getpid()}-{secrets.token_hex(6)}"
+        self.fd: int | None
         try:
             self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
         except OSError as exc:

@@ -99,7 +99,9 @@ class EquivariantConv2d(_EquivariantMap):
         self._kernel_rep = tensor(out_rep, taps)
         super().__init__(in_rep, self._kernel_rep, bias=False, taps=None)
         self.out_rep, self.out_features = out_rep, out_rep.dim
+        self.bias_basis: torch.Tensor | None
         if self._signed:  # entries (o, a, b, i) of the (m k^2, n) map reordered to the conv weight's (o, i, a, b)
+            assert self.basis_index is not None  # signed: the orbit index
             idx = self.basis_index.view(out_rep.dim, k, k, in_rep.dim).permute(0, 3, 1, 2).reshape(-1)
             self.basis_index = idx.contiguous()
         self.in_channels, self.out_channels = in_rep.dim, out_rep.dim
@@ -124,13 +126,14 @@ class EquivariantConv2d(_EquivariantMap):
         """
         m, n, k = self.out_features, self.in_features, self.kernel_size
         if self._signed:
+            assert self.basis_index is not None  # signed: the orbit index
             return signed_gather(self.coefficients, self.basis_index, *self._layout).view(m, n, k, k)
         w = super()._expand_weight()  # (m k^2, n), row (o, a, b)
         return w.view(m, k, k, n).permute(0, 3, 1, 2).clone(memory_format=torch.contiguous_format)
 
     def _expand_bias(self) -> torch.Tensor | None:
-        cb = self.bias_coefficients
-        return None if cb is None else self.bias_basis.to(cb.dtype) @ cb
+        cb, basis = self.bias_coefficients, self.bias_basis
+        return None if cb is None or basis is None else basis.to(cb.dtype) @ cb  # both or neither (bias=)
 
     def _check_grid(self, x: torch.Tensor) -> None:
         rows, cols = x.shape[-2], x.shape[-1]

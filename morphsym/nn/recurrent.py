@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import math
 import warnings
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -87,7 +88,8 @@ class _EquivariantRNN(nn.Module):
         self.hh = nn.ModuleList(EquivariantLinear(self.hidden_rep, gates, bias=bias) for _ in range(self.num_layers))
         self.out_rep = out_rep
         self.readout = None if out_rep is None else EquivariantLinear(self.hidden_rep, out_rep)
-        self._cache = self._cache_key = None
+        self._cache: tuple[list[torch.Tensor], tuple | None] | None = None
+        self._cache_key: tuple | None = None
         self._linears = (*self.ih, *self.hh) + (() if self.readout is None else (self.readout,))
         self.reset_parameters()
 
@@ -97,7 +99,8 @@ class _EquivariantRNN(nn.Module):
         Each entry of an orbit-basis weight is +-one coefficient, so the coefficients get that std.
         """
         std = 1.0 / math.sqrt(3 * self.hidden_size)
-        for lin in (*self.ih, *self.hh):
+        maps = self._gate_maps()
+        for lin in [ih for ih, _ in maps] + [hh for _, hh in maps]:  # all ih then all hh: the init's RNG order
             lin.reset_parameters(std=std)
             if lin.bias_coefficients is not None:
                 with torch.no_grad():
@@ -122,12 +125,18 @@ class _EquivariantRNN(nn.Module):
         """Trainable parameters (coefficients and bias coefficients), readout included."""
         return sum(p.numel() for p in self.parameters())
 
+    def _gate_maps(self) -> list[tuple[EquivariantLinear, EquivariantLinear]]:
+        """The (input-to-hidden, hidden-to-hidden) gate maps of each layer."""
+        return cast(list[tuple[EquivariantLinear, EquivariantLinear]], list(zip(self.ih, self.hh)))
+
     def flat_weights(self) -> list[torch.Tensor]:
         """[W_ih, W_hh, b_ih, b_hh] per layer, expanded, in torch.nn.GRU / LSTM's ``_flat_weights`` order."""
         out = []
-        for ih, hh in zip(self.ih, self.hh):
+        for ih, hh in self._gate_maps():
             (w_ih, b_ih), (w_hh, b_hh) = ih.expanded(), hh.expanded()
-            out += [w_ih, w_hh] + ([b_ih, b_hh] if self.bias else [])
+            out += [w_ih, w_hh]
+            if b_ih is not None and b_hh is not None:  # bias=True
+                out += [b_ih, b_hh]
         return out
 
     def _weights(self) -> tuple[list[torch.Tensor], tuple | None]:
