@@ -100,7 +100,14 @@ def pseudovector_rep(rep_E3: Rep) -> Rep:
 
 
 def rotation_rep(rep_E3: Rep) -> Rep:
-    """Rotation matrices (base orientation): X -> R X R^T on vec(X) row-major, i.e. rho = R (x) R (dim 9)."""
+    """Rotation matrices (base orientation): X -> R X R^T on vec(X) row-major, i.e. rho = R (x) R (dim 9).
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The rep on the 9 entries of X.
+    """
     _check_e3(rep_E3)
     out = tensor(rep_E3, rep_E3)
     out.name = "rotation"
@@ -113,6 +120,13 @@ def quaternion_rep(rep_E3: Rep, scalar_first: bool = False) -> Rep:
     With R' = det(R) R proper, R X R^T = R' X R'^T = Rot(R' n, theta) for X = Rot(n, theta), so the
     quaternion (cos(theta/2), sin(theta/2) n) maps to (cos(theta/2), sin(theta/2) R' n): linear.
     Order (x, y, z, w) as Pinocchio and SciPy store it, or (w, x, y, z) with ``scalar_first``.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+        scalar_first: the order (w, x, y, z) instead of (x, y, z, w).
+
+    Returns:
+        The rep on R^4.
     """
     pv = pseudovector_rep(rep_E3)
     w = trivial(rep_E3.group, 1)
@@ -127,6 +141,12 @@ def euler_rep(rep_E3: Rep) -> Rep:
     Conjugation by R maps Rot(axis, a) to Rot(R' axis, a) with R' = det(R) R, so when every R' is diagonal
     (each axis mapped to +-itself) angle k maps to R'_kk * angle k (mod 2 pi). Any other R' (e.g. a 90 or 120
     degree turn about z) mixes the Euler axes non-linearly and raises :class:`ObservableError`.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The signed-permutation rep on (roll, pitch, yaw).
     """
     pv = pseudovector_rep(rep_E3)
     mats = pv.matrices()
@@ -144,6 +164,13 @@ def limb_stack_rep(rep_limbs: Rep, per_limb: Rep) -> Rep:
     """Per-limb stacks (feet positions, velocities, contact forces): rho_limbs (x) per_limb, limb-major layout.
 
     Coordinates of limb k occupy ``k * per_limb.dim : (k + 1) * per_limb.dim``.
+
+    Args:
+        rep_limbs: the permutation rep on the limbs.
+        per_limb: the rep of one limb's block (e.g. :func:`vector_rep` for a foot position).
+
+    Returns:
+        The rep of dimension L per_limb.dim.
     """
     if rep_limbs is None:
         raise ObservableError("this robot has no limb representation (rep_limbs is None); "
@@ -160,6 +187,13 @@ def point_cloud_rep(rep_E3: Rep, n_points: int) -> Rep:
     """A cloud of ``n_points`` points (n_points, 3) flattened point-major: every point maps to R p.
 
     The point order is kept (a point cloud is a set; re-sort downstream if an order matters).
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+        n_points: the number of points.
+
+    Returns:
+        The rep of dimension 3 n_points.
     """
     n_points = _positive_int(n_points, "a point cloud needs at least one point: n_points")
     out = copies(vector_rep(rep_E3), n_points)
@@ -168,7 +202,18 @@ def point_cloud_rep(rep_E3: Rep, n_points: int) -> Rep:
 
 
 def contact_state_index(contacts) -> np.ndarray:
-    """State index sum_k 2^(L-1-k) c_k of binary contacts (..., L): leg 0 is the most significant bit."""
+    """State index sum_k 2^(L-1-k) c_k of binary contacts (..., L): leg 0 is the most significant bit.
+
+    Args:
+        contacts: 0 / 1 (or bool) contacts, shape (..., L).
+
+    Returns:
+        The (...,) integer state indices, as :func:`contact_state_rep` numbers them.
+
+    Example:
+        >>> contact_state_index([[1, 0, 0, 1], [0, 0, 0, 0]]).tolist()
+        [9, 0]
+    """
     c = np.asarray(contacts)
     if c.ndim == 0:
         raise ObservableError("contacts must have a leg axis (..., L)")
@@ -223,6 +268,22 @@ def height_map_rep(rep_E3: Rep, shape, spacing=1.0, atol: float = 1e-6) -> Rep:
     Cell (i, j) sits at p = ((i - (nx-1)/2) dx, (j - (ny-1)/2) dy). A point (p, z) maps to (R_xy p, R_zz z),
     so h'(p) = R_zz h(R_xy^-1 p): a signed permutation of cells. Raises if R mixes z with the plane or the
     grid is not mapped onto itself.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+        shape: the grid's ``(nx, ny)`` cells.
+        spacing: the cell size, one number or ``(dx, dy)``.
+        atol: tolerance of the cell matching.
+
+    Returns:
+        The rep on the nx ny heights.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> E3 = signed_perm(cyclic(2), {"r": ([0, 1, 2], [1, -1, 1])})     # y -> -y
+        >>> height_map_rep(E3, (2, 3)).perms[1]                             # each row's cells reversed
+        array([2, 1, 0, 5, 4, 3])
     """
     _check_e3(rep_E3)
     sizes = list(np.atleast_1d(np.asarray(shape, dtype=object)))
@@ -264,7 +325,14 @@ def height_map_rep(rep_E3: Rep, shape, spacing=1.0, atol: float = 1e-6) -> Rep:
 
 
 def momentum_rep(rep_E3: Rep) -> Rep:
-    """Centroidal momentum h = [l, k]: linear momentum a vector, angular momentum a pseudo-vector."""
+    """Centroidal momentum h = [l, k]: linear momentum a vector, angular momentum a pseudo-vector.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The rep on R^6, :func:`vector_rep` (+) :func:`pseudovector_rep`.
+    """
     out = direct_sum(vector_rep(rep_E3), pseudovector_rep(rep_E3))
     out.name = "momentum"
     return out
@@ -275,6 +343,13 @@ def cos_sin_rep(angle_rep: Rep, angle_offset=None) -> Rep:
 
     For t'_i = s_i t_p + c_i with c_i = t0_i - s_i t0_p, (cos t'_i, sin t'_i) = Rot(c_i) diag(1, s_i)
     (cos t_p, sin t_p): an exact linear rep on the pairs (dim 2n), signed-permutation when c_i is 0 or pi.
+
+    Args:
+        angle_rep: a signed-permutation rep on the n angles.
+        angle_offset: t0 (n,), the reference the action is taken about (default 0).
+
+    Returns:
+        The rep on the 2n interleaved (cos, sin) coordinates.
     """
     if not angle_rep.is_signed_perm:
         raise ObservableError("cos/sin form needs a signed-permutation rep on the angles")

@@ -108,7 +108,15 @@ FIELD_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def field_rep(robot_or_symmetry, name: str) -> Rep:
-    """The rep of one built-in field of a robot (see :data:`FIELD_NAMES`)."""
+    """The rep of one built-in field of a robot (see :data:`FIELD_NAMES`).
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        name: a built-in field name.
+
+    Returns:
+        The field's rep (its offset, if any, is the spec's: :func:`observation`).
+    """
     sym, _ = _symmetry_of(robot_or_symmetry)
     return _builtin(sym, name).rep
 

@@ -32,7 +32,18 @@ def coordinate_blocks(rep: Rep) -> np.ndarray:
 
     Coordinates i, j share a block when some rho(g)[i, j] != 0 (closed transitively). For a signed-permutation
     rep these are the coordinate orbits; for a dense rep the blocks of its common block-diagonal structure.
-    Returns labels ``0..B-1`` (first occurrence order).
+
+    Args:
+        rep: any rep.
+
+    Returns:
+        (dim,) labels ``0..B-1`` in first-occurrence order.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> coordinate_blocks(signed_perm(cyclic(2), {"r": ([1, 0, 2], [1, 1, -1])})).tolist()
+        [0, 0, 1]
     """
     d = rep.dim
     parent = np.arange(d)
