@@ -12,7 +12,7 @@ pytestmark = pytest.mark.light
 
 MODULES = ["morphsym.groups", "morphsym.reps", "morphsym.irreps", "morphsym.observables.spec",
            "morphsym.observables.fields", "morphsym.observables.augmentation", "morphsym.observables.standardize",
-           "morphsym.observables.equivariance", "morphsym.nn.linear",
+           "morphsym.observables.equivariance", "morphsym.observables.decomposition", "morphsym.nn.linear",
            "morphsym.nn.models", "morphsym.nn.conv", "morphsym.nn.isotypic", "morphsym.nn.head",
            "morphsym.nn.batchnorm"]
 #: examples that identify the bundled quadruped (the robots extra: Pinocchio)

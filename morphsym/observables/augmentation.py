@@ -397,7 +397,17 @@ def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
 
 
 def random_elements(group, n, generator=None, device=None):
-    """``n`` independent uniformly random element indices (torch if a torch generator/device is given)."""
+    """``n`` independent uniformly random element indices (torch if a torch generator/device is given).
+
+    Args:
+        group: the group.
+        n: how many (an int or a shape; ``()`` for one).
+        generator: a ``torch.Generator``, a ``np.random.Generator`` or an int seed.
+        device: the torch device of the result.
+
+    Returns:
+        Integer indices in ``0..|G|-1``, a NumPy array or a torch tensor.
+    """
     if isinstance(generator, (np.random.Generator, int, np.integer)) or (generator is None and device is None):
         rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
         return rng.integers(0, len(group), size=n, dtype=np.int64)
@@ -451,6 +461,21 @@ def augment_labels(labels, rep: Rep, g):
     """Class-index targets of a permutation rep on one-hot classes: label s -> s' with e_s' = rho(g) e_s.
 
     For the 16 Mini-Cheetah contact states this maps y to g.y of the paper's supp. table 3.
+
+    Args:
+        labels: integer class indices (...,), NumPy or torch.
+        rep: an unsigned permutation rep on the one-hot classes (e.g. :func:`~.fields.contact_state_rep`).
+        g: one element or per-label indices.
+
+    Returns:
+        The mapped labels, like ``labels``.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import permutation
+        >>> states = permutation(cyclic(2), {"r": [0, 2, 1, 3]})     # two legs swapped: states 01 <-> 10
+        >>> augment_labels(np.array([0, 1, 2, 3]), states, "r").tolist()
+        [0, 2, 1, 3]
     """
     if not isinstance(rep, Rep) or not rep.is_permutation:
         raise ObservableError("label augmentation needs an unsigned permutation rep on the classes")

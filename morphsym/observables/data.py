@@ -53,7 +53,18 @@ def _check_groups(x_rep, y_rep):
 
 
 def augment_pair(x, y, x_rep, y_rep, g):
-    """(rho_x(g) (x - x0) + x0, rho_y(g) y) with the same element(s) g for input and target."""
+    """(rho_x(g) (x - x0) + x0, rho_y(g) y) with the same element(s) g for input and target.
+
+    Args:
+        x: inputs (..., x dim).
+        y: targets (..., y dim), or class indices with ``y_rep=("label", rep)``.
+        x_rep: the inputs' Rep or ObservationSpec.
+        y_rep: the targets' Rep / ObservationSpec, ``("label", rep)``, or None (targets unchanged).
+        g: one element or per-sample indices (as :func:`~.augmentation.augment`).
+
+    Returns:
+        ``(x_aug, y_aug)``.
+    """
     _check_groups(x_rep, y_rep)
     return augment(x, x_rep, g), _apply_target(y, y_rep, g)
 
@@ -64,6 +75,13 @@ class AugmentedDataset:
     ``generator``: a ``np.random.Generator`` or seed. In ``DataLoader`` workers each worker reseeds from its own
     torch worker seed, so workers (and epochs) do not repeat the same elements.
     Set ``return_g=True`` to also return the element index.
+
+    Args:
+        dataset: a dataset of ``(x, y)`` items.
+        x_rep: the inputs' Rep or ObservationSpec.
+        y_rep: the targets' Rep / ObservationSpec, ``("label", rep)``, or None.
+        generator: a ``np.random.Generator`` or seed.
+        return_g: items are ``(x, y, g)``.
     """
 
     def __init__(self, dataset, x_rep, y_rep=None, generator=None, return_g: bool = False):
@@ -104,6 +122,16 @@ def augment_collate(x_rep, y_rep=None, generator=None, return_g: bool = False, b
 
     ``generator``: a ``torch.Generator`` (CPU); in ``DataLoader`` workers each worker derives its own from it and
     its worker seed. ``base_collate`` defaults to ``default_collate``.
+
+    Args:
+        x_rep: the inputs' Rep or ObservationSpec.
+        y_rep: the targets' Rep / ObservationSpec, ``("label", rep)`` (class indices), or None.
+        generator: a CPU ``torch.Generator``.
+        return_g: batches are ``(x, y, g)``.
+        base_collate: the collate function applied first.
+
+    Returns:
+        The ``collate_fn`` for a ``torch.utils.data.DataLoader``.
     """
     _check_groups(x_rep, y_rep)
     group = _group_of(x_rep)
@@ -134,9 +162,17 @@ def augment_collate(x_rep, y_rep=None, generator=None, return_g: bool = False, b
 def augment_npz(src, dst, reps: dict, g=None, generator=None, g_key: str = "g_index") -> np.ndarray:
     """Augment the arrays of an NPZ file row by row with one g per row shared by all keys; write ``dst``.
 
-    ``reps`` maps array names to a Rep / ObservationSpec, ``("label", rep)`` or ``None`` (copied unchanged);
-    arrays not named are copied. ``g``: element indices (rows,) or one element; random (``generator``: a
-    ``np.random.Generator`` or seed) when omitted. The indices are stored under ``g_key``. Returns them.
+    Args:
+        src: the NPZ file read.
+        dst: the NPZ file written (atomically).
+        reps: array name -> Rep / ObservationSpec, ``("label", rep)`` or ``None`` (copied unchanged); arrays not
+            named are copied.
+        g: element indices (rows,) or one element; random when omitted.
+        generator: a ``np.random.Generator`` or seed for the random elements.
+        g_key: the name the indices are stored under in ``dst``.
+
+    Returns:
+        The (rows,) element indices.
     """
     from ..io import load_npz, save_npz
 

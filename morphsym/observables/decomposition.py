@@ -27,7 +27,20 @@ _CHUNK = 65536
 
 
 def isotypic_projectors(rep: Rep) -> list[tuple[str, np.ndarray]]:
-    """(irrep name, P_psi (d, d) float64) for the irreps that occur in ``rep`` (trivial first)."""
+    """(irrep name, P_psi (d, d) float64) for the irreps that occur in ``rep`` (trivial first).
+
+    Args:
+        rep: any rep.
+
+    Returns:
+        One ``(name, P_psi)`` per irrep present; the projectors sum to the identity.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular
+        >>> [(name, P.round(2).tolist()) for name, P in isotypic_projectors(regular(cyclic(2)))]
+        [('trivial', [[0.5, 0.5], [0.5, 0.5]]), ('A1', [[0.5, -0.5], [-0.5, 0.5]])]
+    """
     if not isinstance(rep, Rep):
         raise ObservableError(f"expected a morphsym Rep, got {type(rep).__name__}")
     out = []
@@ -108,8 +121,24 @@ def decompose_signals(x, rep_or_spec: Rep | ObservationSpec, center: bool = Fals
                       keep_components: bool = True) -> SignalDecomposition:
     """Split x (N, d) into its isotypic components; see the module docstring.
 
-    ``rep_or_spec``: a Rep of dim d or an :class:`ObservationSpec` (its offset x0 is the reference unless
-    ``center``). ``keep_components=False`` computes the energies in chunks without storing the components.
+    Args:
+        x: the signals (N, d), NumPy or torch.
+        rep_or_spec: a Rep of dim d or an :class:`ObservationSpec` (its offset x0 is the reference unless
+            ``center``).
+        center: take the data mean's invariant part as the reference instead.
+        keep_components: store the (n_irreps, N, d) components; False computes the energies in chunks only.
+
+    Returns:
+        A :class:`SignalDecomposition` (energy and energy fraction per irrep, per field, the components).
+
+    Example:
+        >>> import numpy as np
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular
+        >>> x = np.array([[1.0, 1.0], [2.0, -2.0]])            # one symmetric, one antisymmetric sample
+        >>> dec = decompose_signals(x, regular(cyclic(2)))
+        >>> dec.irreps, dec.energy.tolist()
+        (['trivial', 'A1'], [1.0, 4.0])
     """
     if isinstance(rep_or_spec, ObservationSpec):
         rep, fields, offset = rep_or_spec.rep, dict(rep_or_spec.slices), np.asarray(rep_or_spec.offset, np.float64)
