@@ -14,7 +14,7 @@ MODULES = ["morphsym.groups", "morphsym.reps", "morphsym.irreps", "morphsym.obse
            "morphsym.observables.fields", "morphsym.observables.augmentation", "morphsym.observables.standardize",
            "morphsym.observables.equivariance", "morphsym.observables.decomposition", "morphsym.nn.linear",
            "morphsym.nn.models", "morphsym.nn.conv", "morphsym.nn.isotypic", "morphsym.nn.head",
-           "morphsym.nn.batchnorm"]
+           "morphsym.nn.batchnorm", "morphsym.nn.recurrent", "morphsym.nn.conv2d", "morphsym.nn.init"]
 #: examples that identify the bundled quadruped (the robots extra: Pinocchio)
 ROBOT_MODULES = ["morphsym.rl.layout", "morphsym.rl.augmentation", "morphsym.rl.models"]
 

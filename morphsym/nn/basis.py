@@ -101,6 +101,14 @@ def orbit_basis(in_rep: Rep, out_rep: Rep) -> OrbitBasis:
     the orbit representative is the minimum target over g, and an orbit is zero when some g reaches the
     representative with both signs. When both reps are copies of smaller blocks (e.g. regular(G) * k), the
     block basis is computed once and tiled (same numbering, O(mn) with a small constant).
+
+    Args:
+        in_rep: a signed-permutation input rep (dim n).
+        out_rep: a signed-permutation output rep (dim m), of the same group.
+
+    Returns:
+        An ``OrbitBasis``: ``index`` (the orbit of each entry, signed), ``num_params`` r = dim Hom_G(in, out)
+        and ``lambda_B``.
     """
     check_same_group(in_rep, out_rep)
     if not (in_rep.is_signed_perm and out_rep.is_signed_perm):
@@ -215,6 +223,15 @@ def dense_hom_basis(in_rep: Rep, out_rep: Rep, max_entries: int = DENSE_FALLBACK
 
     vec(rho_out W rho_in^T) = (rho_out kron rho_in) vec(W) with row-major vec; B spans the nullspace of
     the stacked ``kron - I`` (via SVD). Refuses when m * n exceeds ``max_entries``.
+
+    Args:
+        in_rep: the input rep (any orthogonal rep).
+        out_rep: the output rep.
+        max_entries: the largest m n accepted (the SVD is of a (|gens| m n, m n) matrix).
+        atol: the nullspace tolerance.
+
+    Returns:
+        B (m n, r) with orthonormal columns, r = dim Hom_G(in, out).
     """
     check_same_group(in_rep, out_rep)
     m, n = out_rep.dim, in_rep.dim

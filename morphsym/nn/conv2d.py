@@ -39,13 +39,27 @@ def _check_e3(rep_E3: Rep) -> np.ndarray:
 
 
 def planar_rep(rep_E3: Rep) -> Rep:
-    """The action on the ground plane, R_xy = rho_E3(g)[:2, :2] (the grid action A_g of a height scan)."""
+    """The action on the ground plane, R_xy = rho_E3(g)[:2, :2] (the grid action A_g of a height scan).
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``), not mixing z with the plane.
+
+    Returns:
+        The 2-D rep, the ``grid_rep`` of :class:`EquivariantConv2d` and :class:`HeightMapEncoder`.
+    """
     mats = _check_e3(rep_E3)
     return Rep(rep_E3.group, matrices=mats[:, :2, :2], name="planar")
 
 
 def height_channel_rep(rep_E3: Rep) -> Rep:
-    """The 1-D channel rep of heights, g -> R_zz = rho_E3(g)[2, 2] (+-1)."""
+    """The 1-D channel rep of heights, g -> R_zz = rho_E3(g)[2, 2] (+-1).
+
+    Args:
+        rep_E3: the group's action on R^3.
+
+    Returns:
+        The 1-D rep of a height value.
+    """
     mats = _check_e3(rep_E3)
     return Rep(rep_E3.group, matrices=mats[:, 2:, 2:], name="height")
 
@@ -80,6 +94,19 @@ class EquivariantConv2d(_EquivariantMap):
     a height scan). ``kernel_size`` odd; ``padding`` defaults to kernel_size // 2 (same size at stride 1).
     ``coefficients``: r = dim Hom_G(in_rep, out_rep (x) P) = ``num_params`` (P: :func:`kernel_tap_rep`), about
     in * out * k^2 / |G|; the bias lies in the invariant subspace of out_rep (one value per orbit of channels).
+
+    Args:
+        in_rep: the rep on the input channels.
+        out_rep: the rep on the output channels, of the same group.
+        kernel_size: the kernel's side (odd).
+        grid_rep: the 2-D signed-permutation rep on the grid axes.
+        stride: as ``nn.Conv2d``.
+        padding: as ``nn.Conv2d`` (default kernel_size // 2).
+        bias: learn an invariant bias.
+
+    Shape:
+        input (batch, in_rep.dim, rows, cols); output (batch, out_rep.dim, rows_out, cols_out) as ``nn.Conv2d``'s
+        (a grid_rep that swaps the axes needs rows = cols).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, kernel_size: int, grid_rep: Rep, stride: int = 1,
@@ -169,6 +196,18 @@ class HeightMapEncoder(nn.Module):
     permutation of cells, so the pooled features carry regular(G) * channels[-1]; with ``out_rep`` they are mapped
     to it (trivial(G, d) for invariant features). ``in_rep`` defaults to the trivial rep (heights that no element
     negates); :func:`height_channel_rep` gives R_zz from rho_E3.
+
+    Args:
+        grid_rep: the 2-D signed-permutation rep on the grid axes (:func:`planar_rep`).
+        shape: the grid's ``(nx, ny)``.
+        channels: regular-rep copies per conv layer.
+        kernel_size: the kernels' side (odd).
+        strides: one stride per layer (default 1).
+        in_rep: the rep of a cell's channels (default trivial, one height).
+        out_rep: the readout's rep (default: the pooled regular(G) * channels[-1] features).
+
+    Shape:
+        input (..., in_rep.dim nx ny) or (batch, in_rep.dim, nx, ny); output (..., out dim).
     """
 
     def __init__(self, grid_rep: Rep, shape, channels=(8, 8), kernel_size: int = 3, strides=None,

@@ -82,7 +82,18 @@ MODES = ("fan_in", "fan_out")
 
 
 def gamma(nonlinearity: str) -> float:
-    """The init's gamma for a (case-insensitive) nonlinearity name: ``GAMMA`` (see the module table)."""
+    """The init's gamma for a (case-insensitive) nonlinearity name: ``GAMMA`` (see the module table).
+
+    Args:
+        nonlinearity: ``"relu"``, ``"elu"``, ``"selu"``, ``"tanh"``, ``"linear"``, ...
+
+    Returns:
+        gamma, the factor of Var(c) = m / (lambda_B gamma).
+
+    Example:
+        >>> gamma("ReLU"), gamma("linear")
+        (0.5, 1.0)
+    """
     try:
         return GAMMA[str(nonlinearity).lower()]
     except KeyError:
@@ -91,7 +102,22 @@ def gamma(nonlinearity: str) -> float:
 
 def equivariant_std(out_dim: int, in_dim: int, lambda_B: float, mode: str = "fan_in",
                     nonlinearity: str = "relu") -> float:
-    """std of the coefficients: sqrt(m / (lambda_B gamma)) for fan_in, sqrt(n / (lambda_B gamma)) for fan_out."""
+    """std of the coefficients: sqrt(m / (lambda_B gamma)) for fan_in, sqrt(n / (lambda_B gamma)) for fan_out.
+
+    Args:
+        out_dim: m, the output width.
+        in_dim: n, the input width.
+        lambda_B: the sum of squared basis entries (``layer.lambda_B``; m n for an unconstrained layer).
+        mode: ``"fan_in"`` or ``"fan_out"``.
+        nonlinearity: the nonlinearity feeding the layer (its :func:`gamma`).
+
+    Returns:
+        The coefficients' standard deviation.
+
+    Example:
+        >>> round(equivariant_std(32, 64, 32 * 64, "fan_in", "relu"), 4)     # Kaiming's sqrt(2 / 64)
+        0.1768
+    """
     if mode not in MODES:
         raise InitError(f"unknown init mode {mode!r}; use one of {MODES}")
     if lambda_B <= 0:

@@ -219,7 +219,12 @@ MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp}
 
 
 def register_model(name: str, builder: Callable[..., nn.Module]) -> None:
-    """Add a builder ``builder(in_rep, out_rep, hidden, num_layers, activation, **kw)`` under ``name``."""
+    """Add a builder ``builder(in_rep, out_rep, hidden, num_layers, activation, **kw)`` under ``name``.
+
+    Args:
+        name: the name :func:`build_model` (and the experiments' ``--models``) will take, case-insensitive.
+        builder: the callable building the model.
+    """
     MODEL_REGISTRY[str(name).lower()] = builder
 
 

@@ -204,12 +204,30 @@ class _EquivariantRNN(nn.Module):
 class EquivariantGRU(_EquivariantRNN):
     """torch.nn.GRU with equivariant weights: ``out, h_n = gru(x, h0)``, out rho_h (or ``out_rep`` via the readout).
 
-    Parameters: ``in_rep``; ``hidden_rep`` a permutation Rep or an int hidden size (a multiple of |G|, giving
-    regular(G) * (H / |G|)); ``num_layers``, ``bias``, ``batch_first`` as in torch.nn.GRU (no dropout: a random
-    mask is not equivariant); ``out_rep``: when given, ``out`` is the EquivariantLinear readout of the hidden
-    sequence to that rep. Inputs (time, batch, in) ((batch, time, in) with batch_first) or (time, in); h0
-    (num_layers, batch, H), zeros when None. h_n is the last hidden state of every layer.
-    Parameters are about 1/|G| of nn.GRU's: dim Hom_G(V, regular^k) = k dim V.
+    No dropout (a random mask is not equivariant). h_n is the last hidden state of every layer. Parameters are
+    about 1/|G| of nn.GRU's: dim Hom_G(V, regular^k) = k dim V.
+
+    Args:
+        in_rep: the inputs' rep.
+        hidden_rep: a permutation Rep, or an int hidden size H (a multiple of |G|: regular(G) * (H / |G|)).
+        num_layers: as torch.nn.GRU.
+        bias: as torch.nn.GRU.
+        batch_first: as torch.nn.GRU.
+        out_rep: when given, ``out`` is the EquivariantLinear readout of the hidden sequence to that rep.
+
+    Shape:
+        x (time, batch, in) ((batch, time, in) with batch_first) or (time, in); h0 (num_layers, batch, H), zeros
+        when None; out (time, batch, H or out_rep.dim); h_n (num_layers, batch, H).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> gru = EquivariantGRU(R * 2, 16, batch_first=True)      # hidden regular(K4) * 4
+        >>> out, h_n = gru(torch.randn(3, 10, 8))
+        >>> out.shape, h_n.shape
+        (torch.Size([3, 10, 16]), torch.Size([1, 3, 16]))
     """
 
     GATES = 3
@@ -229,6 +247,17 @@ class EquivariantLSTM(_EquivariantRNN):
     """torch.nn.LSTM with equivariant weights: ``out, (h_n, c_n) = lstm(x, (h0, c0))``; h and c carry ``hidden_rep``.
 
     Same parameters and shapes as :class:`EquivariantGRU` (four gates i, f, g, o instead of three; no proj_size).
+
+    Args:
+        in_rep: the inputs' rep.
+        hidden_rep: a permutation Rep, or an int hidden size (a multiple of |G|).
+        num_layers: as torch.nn.LSTM.
+        bias: as torch.nn.LSTM.
+        batch_first: as torch.nn.LSTM.
+        out_rep: the readout's rep, if any.
+
+    Shape:
+        as :class:`EquivariantGRU`, with the state a pair (h, c) of (num_layers, batch, H) tensors.
     """
 
     GATES = 4
