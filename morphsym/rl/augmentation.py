@@ -23,7 +23,16 @@ __all__ = ["SymmetryAugmentation", "symmetry_augmentation", "mirror_loss", "Equi
 
 
 def stack_orbit(x: torch.Tensor, layout: Layout, elements: torch.Tensor | np.ndarray) -> torch.Tensor:
-    """``[g_0 x; g_1 x; ...]`` (len(elements) B, dim) for x (B, dim): one gather over a broadcast view."""
+    """``[g_0 x; g_1 x; ...]`` (len(elements) B, dim) for x (B, dim): one gather over a broadcast view.
+
+    Args:
+        x: the batch (B, layout.dim), any device.
+        layout: the layout x is in.
+        elements: the element indices to stack.
+
+    Returns:
+        The element-major stack (len(elements) B, layout.dim).
+    """
     if not isinstance(x, torch.Tensor) or x.dim() != 2:
         raise LayoutError(f"expected a (batch, dim) tensor, got {type(x).__name__} of shape "
                           f"{getattr(x, 'shape', None)}")

@@ -68,6 +68,24 @@ def quadruped_symmetry(elements=None):
 
 @dataclass
 class EnvConfig:
+    """Settings of the bundled quadruped velocity task (:class:`QuadrupedVelocityEnv`); :meth:`validate` checks them.
+
+    Attributes:
+        num_envs: parallel environments (1 to 65536).
+        group: ``"C2"`` (the sagittal reflection g_s) or ``"K4"`` (also front/back).
+        command_ranges: ((vx lo, hi), (vy lo, hi), (yaw lo, hi)); the default depends on the group.
+        episode_length_s: the episode length in seconds.
+        dt: the control period in seconds.
+        substeps: MuJoCo steps per control period (timestep dt / substeps).
+        kp: the joints' position gain.
+        kv: the joints' velocity gain.
+        action_scale: a = (q_target - q_default) / action_scale.
+        stand_height: the base height of the default pose, in metres.
+        friction: the floor's friction coefficient.
+        threads: MuJoCo rollout threads.
+        reward_scales: the weight of each reward term.
+    """
+
     num_envs: int = 64
     group: str = "C2"  # "C2" (sagittal reflection g_s) or "K4" (also front/back)
     command_ranges: tuple | None = None  # ((vx lo, hi), (vy lo, hi), (yaw lo, hi)); default depends on group

@@ -186,7 +186,14 @@ def height_scan_rep(rep_E3: Rep, height_scan) -> Rep:
 
 
 def command_rep(rep_E3: Rep) -> Rep:
-    """(vx, vy, yaw rate): R's xy block on the planar velocity, det(R) R_zz on the yaw rate."""
+    """(vx, vy, yaw rate): R's xy block on the planar velocity, det(R) R_zz on the yaw rate.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The rep of a velocity command on R^3.
+    """
     mats = rep_E3.matrices()
     if np.abs(mats[:, 2, :2]).max() > 1e-9 or np.abs(mats[:, :2, 2]).max() > 1e-9:
         raise LayoutError("velocity_command needs every R = rho_E3(g) to keep the ground plane (no mixing of z "
@@ -453,8 +460,14 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
 def value_layout(group_or_robot, *, joint_order=None, feet_order=None) -> Layout:
     """The invariant one-dimensional layout of a critic's value (trivial rep).
 
-    Takes the group, or a robot / RobotSymmetry whose ``joint_order`` / ``feet_order`` are checked (a value
-    has no joint coordinates, so they change nothing else).
+    Args:
+        group_or_robot: the group, or a robot / RobotSymmetry whose ``joint_order`` / ``feet_order`` are checked
+            (a value has no joint coordinates, so they change nothing else).
+        joint_order: the simulator's joint order (checked only).
+        feet_order: the simulator's foot order (checked only).
+
+    Returns:
+        The layout of one invariant term ``value`` (an ``out_layout`` for :func:`~morphsym.rl.is_equivariant`).
     """
     from ..groups import FiniteGroup
 

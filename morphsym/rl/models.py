@@ -28,7 +28,14 @@ __all__ = ["EquivariantActor", "InvariantCritic", "WidthsEMLP", "action_orbits",
 
 
 def parameter_count(module: nn.Module) -> int:
-    """Number of trainable scalars."""
+    """Number of trainable scalars.
+
+    Args:
+        module: any torch module.
+
+    Returns:
+        The sum of ``numel`` over the parameters that require gradients.
+    """
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
@@ -192,7 +199,14 @@ class InvariantCritic(_Centered):
 
 
 def action_orbits(act_layout: Layout) -> np.ndarray:
-    """Per action coordinate, the index of its orbit under |rho_a| (a std shared per orbit keeps pi equivariant)."""
+    """Per action coordinate, the index of its orbit under |rho_a| (a std shared per orbit keeps pi equivariant).
+
+    Args:
+        act_layout: the action layout (signed-permutation rep).
+
+    Returns:
+        (action dim,) orbit labels ``0..K-1``.
+    """
     rep = act_layout.rep
     if not rep.is_signed_perm:
         raise LayoutError("tying the policy std per orbit needs a signed-permutation action rep")
