@@ -53,6 +53,15 @@ class RealIrrep:
     ``matrices[g]`` is psi(g) (d, d); ``character[g]`` = trace psi(g); ``type_index`` T = <chi, chi>;
     ``endomorphisms`` (T, d, d): orthogonal matrices spanning End_G(psi), E_0 = I, <E_s, E_t>_F = d delta_st.
     Made by :func:`real_irreps`; T = 1 (real type), 2 (complex type) or 4 (quaternionic type).
+
+    Attributes:
+        group: the group.
+        index: the position in ``real_irreps(group)``.
+        name: ``"trivial"``, ``"A1"``, ``"E1"``, ...
+        matrices: (|G|, d, d) orthogonal psi(g).
+        character: (|G|,) trace psi(g).
+        type_index: T = <chi, chi> (1, 2 or 4).
+        endomorphisms: (T, d, d) basis of End_G(psi).
     """
 
     group: FiniteGroup
@@ -274,6 +283,16 @@ class IsotypicDecomposition:
     ``offset + j * k + c``). When rho = copies(sigma, n_copies) (sigma of dim ``period``), ``local`` is
     sigma's decomposition and copy c = c_local * n_copies + copy; Q is then I (x) Q_sigma re-ordered.
     ``local_Q`` is Q_sigma (period, period), equal to Q itself when period == dim.
+
+    Attributes:
+        rep: the decomposed rep rho.
+        irreps: the irreps of rho's group (all of them, present or not).
+        multiplicities: (n_irreps,) k_psi, 0 for an irrep not present.
+        offsets: (n_irreps,) first column of each irrep's block in Q.
+        period: sigma's dimension (dim when rho is not kept as copies).
+        n_copies: the number of copies of sigma.
+        local_Q: Q_sigma (period, period).
+        local: sigma's decomposition, or None.
     """
 
     rep: Rep

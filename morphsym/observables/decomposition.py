@@ -53,7 +53,8 @@ def isotypic_projectors(rep: Rep) -> list[tuple[str, np.ndarray]]:
 
 @dataclass
 class SignalDecomposition:
-    """The isotypic components of a data set about ``reference`` (x - reference = components.sum(0)).
+    """The isotypic components of a data set about ``reference`` (x - reference = components.sum(0)); made by
+    :func:`decompose_signals`.
 
     ``irreps`` names the irreps present; ``components`` (n_irreps, N, d) (None with keep_components=False);
     ``energy[k]`` = mean_n ||P_k (x_n - reference)||^2; ``field_energy[name][k]`` the same over one field's

@@ -213,7 +213,15 @@ def mirror_loss(policy: Callable, obs: torch.Tensor, obs_layout: Layout, act_lay
 
 @dataclass
 class EquivarianceReport:
-    """Per element g: max and mean ||pi(g.o) - g.pi(o)|| and the relative mean (divided by mean ||pi(o)||)."""
+    """Per element g: max and mean ||pi(g.o) - g.pi(o)|| and the relative mean (divided by mean ||pi(o)||).
+
+    Attributes:
+        elements: the element names checked.
+        max_error: element -> max over observations of ||pi(g.o) - g.pi(o)||.
+        mean_error: element -> the mean.
+        relative: element -> mean error / mean ||pi(o)||.
+        atol: the tolerance of ``ok``.
+    """
 
     elements: list[str]
     max_error: dict[str, float]

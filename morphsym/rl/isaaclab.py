@@ -81,7 +81,13 @@ def joint_values(spec, names: Sequence[str], what: str) -> np.ndarray:
 
 class TaskLayouts:
     """The layouts of an Isaac Lab-style task: ``obs_layouts`` (group -> Layout), ``act_layout``, ``symmetry``
-    (in the simulator's joint order), and :meth:`augmentation` (rsl_rl's ``data_augmentation_func``)."""
+    (in the simulator's joint order), and :meth:`augmentation` (rsl_rl's ``data_augmentation_func``).
+
+    Args:
+        symmetry: the RobotSymmetry in the simulator's joint order.
+        obs_layouts: observation group -> Layout.
+        act_layout: the action Layout.
+    """
 
     def __init__(self, symmetry, obs_layouts: dict[str, Layout], act_layout: Layout):
         self.symmetry = symmetry
@@ -300,7 +306,18 @@ def describe_env(env, asset_name: str = "robot") -> dict:
     ``obs_groups`` (``observation_manager.active_terms`` and ``group_obs_term_dim``), ``action_joints``,
     ``action`` and ``action_scale`` (the one joint action term), ``joint_order`` and ``default_pose`` (the
     ``scene[asset_name]`` entity's ``joint_names`` and ``data.default_joint_pos``). Keys it cannot read are left
-    out; height scans and undeclared terms still need the caller."""
+    out; height scans and undeclared terms still need the caller.
+
+    Args:
+        env: the env (or a wrapper with ``unwrapped``).
+        asset_name: the scene entity of the robot.
+
+    Returns:
+        The description, keyword arguments of :func:`isaaclab_layouts`.
+
+    Raises:
+        LayoutError: for an observation manager without ``active_terms`` / ``group_obs_term_dim``.
+    """
     base = getattr(env, "unwrapped", env)
     om = getattr(base, "observation_manager", None)
     if om is None:

@@ -281,7 +281,16 @@ class Layout:
     ``joint_order`` / ``feet_order`` (the names the joint / foot terms are ordered by, None without such terms).
 
     ``spec`` is the :class:`~morphsym.observables.ObservationSpec` of the terms (so ``augment`` applies);
-    ``apply(g, x)`` is ``rho(g) (x - x0) + x0``.
+    ``apply(g, x)`` is ``rho(g) (x - x0) + x0``. Built by :func:`obs_layout`, :func:`action_layout`,
+    :func:`value_layout` and :func:`concat_layouts`.
+
+    Args:
+        fields: the terms as observation fields, in order.
+        group: their group.
+        robot_name: the robot's name.
+        kind: ``"observation"``, ``"action"`` or ``"value"``.
+        joint_order: the joint names the joint terms are ordered by.
+        feet_order: the foot names the foot terms are ordered by.
     """
 
     def __init__(self, fields: Sequence[Field], group, robot_name: str | None, kind: str, *,
