@@ -59,6 +59,15 @@ class SignalDecomposition:
     ``irreps`` names the irreps present; ``components`` (n_irreps, N, d) (None with keep_components=False);
     ``energy[k]`` = mean_n ||P_k (x_n - reference)||^2; ``field_energy[name][k]`` the same over one field's
     coordinates (``fields`` gives the slices; the whole signal is the single field "signal" for a plain rep).
+
+    Attributes:
+        irreps: the names of the irreps present.
+        energy: (n_irreps,) mean squared norm of each component.
+        reference: (d,) the point the signal is decomposed about.
+        fields: field name -> slice of the coordinates.
+        field_energy: field name -> (n_irreps,) energies over that field.
+        components: (n_irreps, N, d) or None.
+        n_samples: N.
     """
 
     irreps: list[str]

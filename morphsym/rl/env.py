@@ -132,6 +132,12 @@ class QuadrupedVelocityEnv:
 
     Also ``symmetry`` (the group used), ``obs_layouts`` ({"policy", "critic"}), ``act_layout``, and for tests
     and figures ``snapshot()``, ``restore(snap)``, ``mirror_snapshot(g, snap)``, ``pop_episodes()``.
+    Needs the ``rl`` extra (MuJoCo, tensordict).
+
+    Args:
+        cfg: the task's settings (default :class:`EnvConfig`).
+        device: the torch device of observations, rewards and actions.
+        seed: the seed of commands, resets and noise.
     """
 
     @needs_extras(extra="rl")
