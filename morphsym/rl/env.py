@@ -137,7 +137,7 @@ class QuadrupedVelocityEnv:
     Args:
         cfg: the task's settings (default :class:`EnvConfig`).
         device: the torch device of observations, rewards and actions.
-        seed: the seed of commands, resets and noise.
+        seed: the seed of the reset states and the sampled commands.
     """
 
     @needs_extras(extra="rl")
