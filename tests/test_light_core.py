@@ -173,3 +173,50 @@ def test_the_light_core_modules_import_no_extra():
             f"print(json.dumps(sorted(new & set({extras!r}))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert json.loads(out.stdout) == []
+
+
+def test_a_missing_extra_line_reads_as_a_sentence(monkeypatch):
+    """A message with its own subject ("the bundled robots need ...", "load_robot() needs ...") follows the
+    command after a colon; "this needs X" becomes "`morphsym CMD` needs X"."""
+    from morphsym.cli.main import main
+
+    for mod in ("pinocchio", "example_robot_data"):
+        monkeypatch.setitem(sys.modules, mod, None)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["identify", "solo", "--no-progress"]) == 2
+    line = err.getvalue().strip()
+    assert line.startswith("morphsym: error: `morphsym identify`: ") and " needs " in line, line
+
+
+def test_the_morphosymm_config_message_gives_a_command_that_runs(tmp_path):
+    """The suggested command names the robot: `morphsym identify` requires it."""
+    p = tmp_path / "solo.yaml"
+    p.write_text("name: solo\npermutation_Q_js: [[0, 1]]\nreflection_Q_js: [[1, 1]]\ngroup_label: C2\n")
+    with pytest.raises(SpecError, match=r"`morphsym identify ROBOT --spec FILE --save NEW`"):
+        load_symmetry(p)
+
+
+def test_a_height_scan_without_its_grid_names_the_gridpatterncfg_keys():
+    """isaaclab_layouts takes the grid as size / resolution; the refusal names those keys, not the layout's."""
+    from morphsym.rl.isaaclab import isaaclab_layouts
+
+    sym = morphsym.load_symmetry(ANYMAL)
+    with pytest.raises(ValueError, match=r"'height_scan'.*'size': \(lx, ly\), 'resolution': d"):
+        isaaclab_layouts(sym, {"policy": [("height_scan", 187)]}, sym.joint_names)
+
+
+def test_tracing_an_actor_gives_no_tracer_warning(tmp_path):
+    """The actor's input check runs once on the example while tracing (export_torchscript), without warnings."""
+    import warnings
+
+    from morphsym.nn.export import export_torchscript
+    from morphsym.rl import EquivariantActor, action_layout, obs_layout
+
+    sym = morphsym.load_symmetry(ANYMAL)
+    act = action_layout(sym, "joint_targets")
+    obs = obs_layout(sym, ["base_ang_vel", "joint_pos"], action=act)
+    actor = EquivariantActor(obs, act, [16]).eval()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", torch.jit.TracerWarning)
+        assert export_torchscript(actor, tmp_path / "actor.ts") < 1e-6

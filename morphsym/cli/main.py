@@ -103,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
         err = missing_extra(exc)
         if err is None:
             raise
-        print(f"morphsym: error: `morphsym {args.command}` {str(err).replace('this needs', 'needs')}",
-              file=sys.stderr)
+        # "this needs X" reads "`morphsym CMD` needs X"; a message with its own subject follows a colon
+        msg, cmd = str(err), f"`morphsym {args.command}`"
+        line = f"{cmd} {msg.removeprefix('this ')}" if msg.startswith("this needs") else f"{cmd}: {msg}"
+        print(f"morphsym: error: {line}", file=sys.stderr)
         return 2
     except (ValueError, FileNotFoundError, KeyError, NotADirectoryError, IsADirectoryError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

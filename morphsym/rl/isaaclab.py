@@ -249,6 +249,9 @@ def _field(sym, group: str, name: str, size: int, names: Mapping, invariant_term
         raise LayoutError(f"observation group {group!r}: unknown term {name!r} (size {size}); declare it with "
                           f"invariant_terms=[{name!r}] or term_reps={{{name!r}: rep}}, or add an alias to one of "
                           f"{', '.join(OBS_TERMS)}")
+    if term == "height_scan" and kw["height_scan"] is None:  # the grid in the GridPatternCfg's words, not the layout's
+        raise LayoutError(f"observation group {group!r}, term {name!r}: give the scan's grid, height_scan={{'size': "
+                          "(lx, ly), 'resolution': d, 'ordering': 'xy'} (the GridPatternCfg) or {'shape': (nx, ny)}")
     try:
         lay = obs_layout(sym, [(term, size)], **kw)
     except LayoutError as exc:

@@ -19,6 +19,7 @@ from torch import nn
 from ..nn import EMLP, EquivariantLinear
 from ..nn.basis import check_same_group
 from ..nn.fingerprint import FingerprintMixin
+from ..nn.inputs import quiet_while_tracing
 from ..nn.models import _Perceptron
 from ..reps import coordinate_orbits, regular, trivial
 from .layout import Layout, LayoutError, check_order
@@ -114,6 +115,7 @@ class _Centered(nn.Module):
                              persistent=False)
         self.obs_offset: torch.Tensor
 
+    @quiet_while_tracing  # traced (export): the check runs once, on the example, with no TracerWarning
     def _check(self, x: torch.Tensor) -> None:
         if x.dim() < 1 or x.shape[-1] != self.obs_layout.dim:
             raise LayoutError(f"expected observations with last dimension {self.obs_layout.dim}, got "

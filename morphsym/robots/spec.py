@@ -238,7 +238,7 @@ def load_symmetry(path) -> RobotSymmetry:
     data = _read(path)
     if is_reference_config(data):
         raise SpecError(f"{path}: a MorphoSymm robot config needs its robot: load it with load_spec (the [robots] "
-                        "extra), then save it with save_spec or `morphsym identify --spec FILE --save NEW`")
+                        "extra), then save it with save_spec or `morphsym identify ROBOT --spec FILE --save NEW`")
     if not isinstance(data, dict) or not isinstance(data.get("robot", ""), str):
         raise SpecError(f"{path}: a symmetry file is a mapping with a 'robot' name")
     model = spec_model(data, Path(data.get("robot") or path.stem).stem, str(path))
