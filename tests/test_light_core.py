@@ -220,3 +220,12 @@ def test_tracing_an_actor_gives_no_tracer_warning(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error", torch.jit.TracerWarning)
         assert export_torchscript(actor, tmp_path / "actor.ts") < 1e-6
+
+
+def test_an_isaac_lab_term_name_in_obs_layout_points_at_the_adapter():
+    """obs_layout takes the layout's term names; Isaac Lab's ('velocity_commands') are the adapter's to read."""
+    from morphsym.rl import action_layout, obs_layout
+
+    sym = morphsym.load_symmetry(ANYMAL)
+    with pytest.raises(ValueError, match=r"unknown observation term 'velocity_commands'.*isaaclab_layouts"):
+        obs_layout(sym, ["velocity_commands"], action=action_layout(sym))

@@ -410,7 +410,8 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
         elif name == "clock":
             fld = Field(name, trivial(G, 2))
         else:
-            raise LayoutError(f"unknown observation term {name!r}; known terms: {', '.join(OBS_TERMS)}")
+            raise LayoutError(f"unknown observation term {name!r}; known terms: {', '.join(OBS_TERMS)} (Isaac Lab's "
+                              "and mjlab's names, e.g. velocity_commands, actions: morphsym.rl.isaaclab_layouts)")
         if size is not None and size != fld.dim:
             raise LayoutError(f"term {name!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size}")
         if name in ("joint_pos", "joint_vel"):
