@@ -97,6 +97,16 @@ def test_bad_inputs(tmp_path):
         load_robot(notxml)
 
 
+def test_a_file_of_another_format_and_an_unknown_name_say_urdf_or_mjcf(tmp_path):
+    """Both formats load by path, so both refusals name both (an SDF file, a misspelled bundled name)."""
+    sdf = tmp_path / "robot.sdf"
+    sdf.write_text('<sdf version="1.6"><model name="x"/></sdf>')
+    with pytest.raises(ValueError, match=r"not a URDF .* nor an MJCF"):
+        load_robot(sdf)
+    with pytest.raises(ValueError, match=r"unknown robot 'sollo'.*URDF or MJCF file"):
+        load_robot("sollo")
+
+
 def test_threshold_and_closure_consistency():
     """A generator is only added when every element of the closure stays under the threshold."""
     full = identify("hyq")

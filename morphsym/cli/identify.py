@@ -41,8 +41,9 @@ def stderr_progress(label: str, after: float = PROGRESS_AFTER_S):
 def register(cli) -> None:
     from .args import add_identify_arguments
 
-    p = cli.command("identify", help="identify a robot's discrete morphological symmetry group from its URDF")
-    p.add_argument("robot", metavar="NAME_OR_URDF", help="bundled robot name (see `morphsym robots`) or URDF path")
+    p = cli.command("identify", help="identify a robot's discrete morphological symmetry group from its URDF or MJCF")
+    p.add_argument("robot", metavar="NAME_OR_URDF",
+                   help="bundled robot name (see `morphsym robots`) or URDF / MJCF path")
     add_identify_arguments(p, progress_help="no phase lines on stderr while a large robot is being identified "
                            f"(they start after {PROGRESS_AFTER_S:g} s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

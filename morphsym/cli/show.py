@@ -13,7 +13,7 @@ def register(cli) -> None:
     from .args import add_identify_arguments, add_seed_argument, positive_int
 
     p = cli.command("show", help="render the robot's symmetric configurations g.q side by side (headless PNG)")
-    p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF")
+    p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF / MJCF")
     add_identify_arguments(p)
     p.add_argument("--config", default="random",
                    help="'random' (default: the mid-range pose plus a small seeded offset), 'neutral' (zero "

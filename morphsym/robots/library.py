@@ -85,7 +85,7 @@ def resolve(name: str) -> tuple[RobotEntry, Path]:
     key = ALIASES.get(name.lower(), name.lower())
     if key not in BUNDLED:
         raise UnknownRobotError(f"unknown robot {name!r}: not a bundled name ({', '.join(BUNDLED)}) "
-                                "and not an existing URDF file")
+                                "and not an existing URDF or MJCF file")
     entry = BUNDLED[key]
     if entry.source == "erd":
         path = _erd_dir() / entry.relpath

@@ -51,7 +51,7 @@ def _check_urdf(text: str, path: Path):
     from .urdf_check import check_urdf_text
 
     if "<robot" not in text:
-        raise URDFError(f"{path} is not a URDF (no <robot> element)")
+        raise URDFError(f"{path} is not a URDF (no <robot> element) nor an MJCF (root <mujoco>)")
     try:
         return check_urdf_text(text, str(path))
     except ValueError as exc:
