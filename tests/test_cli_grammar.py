@@ -239,3 +239,22 @@ def test_renamed_flags_keep_their_old_name_for_a_release_with_a_note(argv, old, 
         parser.parse_args(argv[:2] + ["--help"])
     offered = re.findall(r"(?<![\w-])--[\w-]+", capsys.readouterr().out)
     assert new in offered and old not in offered
+
+
+@pytest.mark.parametrize("argv, command, hint", [
+    (["identify", "solo", "--jsn"], "morphsym identify", "did you mean --json? `morphsym identify --help`"),
+    (["experiment", "com", "--quik"], "morphsym experiment com",
+     "did you mean --quick? `morphsym experiment com --help`"),
+    (["identify", "solo", "extra"], "morphsym identify", "(`morphsym identify --help` lists"),
+    (["experiment", "com", "--grop", "K4"], "morphsym experiment com", "did you mean --groups?"),  # not the hidden --group
+])
+def test_an_unknown_argument_is_refused_by_its_command_naming_the_closest_flag(argv, command, hint):
+    """A typo'd flag: the command's own usage, and a last line naming the flag meant and the command's help."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    text = err.getvalue()
+    last = text.strip().splitlines()[-1]
+    assert text.startswith(f"usage: {command} "), text
+    assert last.startswith(f"{command}: error: unrecognized arguments: ") and hint in last, last

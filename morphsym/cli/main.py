@@ -16,6 +16,7 @@ Errors derived from ``ValueError``/``FileNotFoundError`` raised by a handler, an
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import os
 import pkgutil
@@ -64,6 +65,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """``parser.parse_args(argv)``, but an unknown argument is refused by the command's own parser (its usage),
+    naming the closest flag it has and its ``--help``."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        sub = parser
+        for dest in ("command", f"{getattr(args, 'command', None)}_command"):
+            name = getattr(args, dest, None)
+            action = next((a for a in sub._actions if isinstance(a, argparse._SubParsersAction)), None)
+            if name is None or action is None or name not in action.choices:
+                break
+            sub = action.choices[name]
+        flags = [f for a in sub._actions if a.help != argparse.SUPPRESS for f in a.option_strings]  # not hidden
+        close = difflib.get_close_matches(extra[0].split("=")[0], flags, n=1) if extra[0].startswith("-") else []
+        hint = f"did you mean {close[0]}? " if close else ""
+        sub.error(f"unrecognized arguments: {' '.join(extra)} ({hint}`{sub.prog} --help` lists its arguments)")
+    return args
+
+
 def _reopen_closed_std_streams() -> None:
     """Put /dev/null on a closed stdin/stdout/stderr (``2>&-``): the next file opened would take that descriptor
     (C libraries' messages landing in it), and ``sys.stderr`` is None then (``sys.stderr.flush()`` failed)."""
@@ -90,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     from .args import join_signed_values
 
     parser = build_parser()
-    args = parser.parse_args(join_signed_values(sys.argv[1:] if argv is None else argv))
+    args = _parse(parser, join_signed_values(sys.argv[1:] if argv is None else argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
