@@ -246,7 +246,7 @@ def test_renamed_flags_keep_their_old_name_for_a_release_with_a_note(argv, old, 
     (["experiment", "com", "--quik"], "morphsym experiment com",
      "did you mean --quick? `morphsym experiment com --help`"),
     (["identify", "solo", "extra"], "morphsym identify", "(`morphsym identify --help` lists"),
-    (["experiment", "com", "--grop", "K4"], "morphsym experiment com", "did you mean --groups?"),  # not the hidden --group
+    (["experiment", "com", "--grop", "K4"], "morphsym experiment com", "did you mean --groups?"),  # not hidden --group
 ])
 def test_an_unknown_argument_is_refused_by_its_command_naming_the_closest_flag(argv, command, hint):
     """A typo'd flag: the command's own usage, and a last line naming the flag meant and the command's help."""

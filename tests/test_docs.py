@@ -144,7 +144,7 @@ def test_readme_tour_runs_and_learns(tmp_path):
 def _command_segments(code: str) -> list[tuple[int, list[str], bool]]:
     """(line offset, argv after `morphsym`, parseable) of every morphsym invocation in a shell block.
 
-    ``parseable`` is False for usage synopses (``[--flag]``, ``ROBOT_OR_URDF``): then only the subcommand and
+    ``parseable`` is False for usage synopses (``[--flag]``, ``NAME_OR_FILE``): then only the subcommand and
     the ``--flags`` named are checked.
     """
     out = []

@@ -1,4 +1,4 @@
-"""`morphsym identify NAME_OR_URDF [--json] [--save FILE] [--symmetrize] [--subgroup g_s,...] [--spec FILE]`.
+"""`morphsym identify NAME_OR_FILE [--json] [--save FILE] [--symmetrize] [--subgroup g_s,...] [--spec FILE]`.
 
 A robot without a morphological symmetry is a result: the trivial group C1 with every rejected candidate and its
 reason, exit 0 (``--require-symmetry``: exit 1 instead, after the same output).
@@ -42,7 +42,7 @@ def register(cli) -> None:
     from .args import add_identify_arguments
 
     p = cli.command("identify", help="identify a robot's discrete morphological symmetry group from its URDF or MJCF")
-    p.add_argument("robot", metavar="NAME_OR_URDF",
+    p.add_argument("robot", metavar="NAME_OR_FILE",
                    help="bundled robot name (see `morphsym robots`) or URDF / MJCF path")
     add_identify_arguments(p, progress_help="no phase lines on stderr while a large robot is being identified "
                            f"(they start after {PROGRESS_AFTER_S:g} s)")

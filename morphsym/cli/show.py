@@ -1,4 +1,4 @@
-"""`morphsym show ROBOT_OR_URDF [--config random|neutral|FILE] [--out orbit.png] [--cayley cayley.png]`.
+"""`morphsym show NAME_OR_FILE [--config random|neutral|FILE] [--out orbit.png] [--cayley cayley.png]`.
 
 A robot without a morphological symmetry is drawn alone (the trivial group C1) and the rejected candidates are
 listed, exit 0; ``--require-symmetry`` exits 1 instead (after drawing).
@@ -13,7 +13,7 @@ def register(cli) -> None:
     from .args import add_identify_arguments, add_seed_argument, positive_int
 
     p = cli.command("show", help="render the robot's symmetric configurations g.q side by side (headless PNG)")
-    p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF / MJCF")
+    p.add_argument("robot", metavar="NAME_OR_FILE", help="bundled robot name or path to a URDF / MJCF")
     add_identify_arguments(p)
     p.add_argument("--config", default="random",
                    help="'random' (default: the mid-range pose plus a small seeded offset), 'neutral' (zero "

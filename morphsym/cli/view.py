@@ -1,4 +1,4 @@
-"""`morphsym view ROBOT_OR_URDF [--port P]`: interactive web viewer of the robot's symmetric copies."""
+"""`morphsym view NAME_OR_FILE [--port P]`: interactive web viewer of the robot's symmetric copies."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ def register(cli) -> None:
     from .args import add_identify_arguments, add_seed_argument
 
     p = cli.command("view", help="serve a local web page where joint sliders move all |G| symmetric copies")
-    p.add_argument("robot", metavar="ROBOT_OR_URDF", help="bundled robot name or path to a URDF / MJCF")
+    p.add_argument("robot", metavar="NAME_OR_FILE", help="bundled robot name or path to a URDF / MJCF")
     add_identify_arguments(p)
     p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080)")
     p.add_argument("--host", default="127.0.0.1",
