@@ -229,3 +229,11 @@ def test_an_isaac_lab_term_name_in_obs_layout_points_at_the_adapter():
     sym = morphsym.load_symmetry(ANYMAL)
     with pytest.raises(ValueError, match=r"unknown observation term 'velocity_commands'.*isaaclab_layouts"):
         obs_layout(sym, ["velocity_commands"], action=action_layout(sym))
+
+
+def test_a_lazy_symmetry_function_of_a_loaded_symmetry_prints_in_one_short_line():
+    """repr names the robot and group, not every rep, residual and limb of the RobotSymmetry."""
+    from morphsym.rl.isaaclab import rsl_symmetry_cfg
+
+    text = repr(rsl_symmetry_cfg(morphsym.load_symmetry(ANYMAL))["data_augmentation_func"])
+    assert "RobotSymmetry(anymal_c, K4)" in text and "unbound" in text and "residuals" not in text, text

@@ -400,8 +400,12 @@ class LazySymmetryFunction:
         return self
 
     def __repr__(self) -> str:
+        from ..robots import RobotSymmetry
+
         state = "bound" if self._aug is not None else "unbound"
-        return f"LazySymmetryFunction({self.source!r}, {state})"
+        src = self.source  # a RobotSymmetry by its name and group, not its dataclass repr of every rep and residual
+        what = f"RobotSymmetry({src.robot_name}, {src.group.name})" if isinstance(src, RobotSymmetry) else repr(src)
+        return f"LazySymmetryFunction({what}, {state})"
 
     @property
     def bound(self) -> bool:
