@@ -11,9 +11,9 @@ of the MLP, the orbit-basis EMLP and the isotypic EMLP, and prints the ratios to
 
 from __future__ import annotations
 
-import statistics
 import sys
-import time
+
+from .timing import median_times
 
 __all__ = ["WIDTHS", "BATCHES", "QUICK", "com_reps", "bench_emlp_case", "run_cases", "print_rows"]
 
@@ -34,23 +34,6 @@ def com_reps(group: str):
         raise ValueError(f"the emlp case uses Solo's K4 or its C2 subgroup, got group {group!r}")
     sym = select_group(load_robot("solo").symmetry, key)
     return observation(sym, ["q_js", "v_js"]).rep, observation(sym, ["com_momentum"]).rep
-
-
-def _median_times(fns: dict, min_trials: int, min_seconds: float) -> dict:
-    once = {}
-    for k, f in fns.items():
-        f()
-        t0 = time.perf_counter()
-        f()
-        once[k] = time.perf_counter() - t0
-    trials = max(min_trials, min(200, int(min_seconds / max(min(once.values()), 1e-6))))
-    times = {k: [] for k in fns}
-    for _ in range(trials):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            f()
-            times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def bench_emlp_case(group: str, width: int, batch: int, threads: int, repeats: int = 5,
@@ -92,10 +75,10 @@ def bench_emlp_case(group: str, width: int, batch: int, threads: int, repeats: i
 
         for m in models.values():
             m.train()
-        tt = _median_times({k: train(k) for k in models}, repeats, min_seconds)
+        tt = median_times({k: train(k) for k in models}, repeats, min_seconds)
         for m in models.values():
             m.eval()
-        te = _median_times({k: evaluate(k) for k in models}, repeats, min_seconds)
+        te = median_times({k: evaluate(k) for k in models}, repeats, min_seconds)
         auto = choose_basis(in_rep, copies, out_rep, batch=batch, threads=int(threads))
     finally:
         torch.set_num_threads(prev)

@@ -41,7 +41,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from .timing import _median_times, rep_of_dim
+from .timing import rep_of_dim, train_eval_times
 
 __all__ = ["LAYERS", "QUICK_LAYERS", "LayerSpec", "rep_of_dim", "bench_layer", "run", "main", "add_arguments"]
 
@@ -89,29 +89,7 @@ def make_group(name: str):
 
 def _train_eval_times(layer, ref, x, repeats: int, device) -> tuple[dict, dict]:
     """Median fwd+bwd and no-grad forward times of ``layer`` and ``ref`` on ``x``, interleaved (keys eq, ref)."""
-    import torch
-
-    sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
-
-    def train_step(mod):
-        def f():
-            mod.zero_grad(set_to_none=True)
-            mod(x).sum().backward()
-            sync()
-        return f
-
-    def eval_step(mod):
-        def f():
-            with torch.no_grad():
-                mod(x)
-            sync()
-        return f
-
-    layer.train(), ref.train()
-    tt = _median_times({"eq": train_step(layer), "ref": train_step(ref)}, repeats)
-    layer.eval(), ref.eval()
-    te = _median_times({"eq": eval_step(layer), "ref": eval_step(ref)}, repeats)
-    return tt, te
+    return train_eval_times(layer, ref, (x,), repeats, device)
 
 
 

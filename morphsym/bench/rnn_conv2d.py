@@ -58,33 +58,9 @@ def _sync(device):
 
 def _ratios(layer, ref, inputs, repeats, device) -> dict:
     """Train step (fwd + bwd of the summed first output) and eval forward times of both, interleaved."""
-    import torch
+    from .timing import train_eval_times
 
-    from .timing import _median_times
-
-    sync = _sync(device)
-
-    def first(y):
-        return y[0] if isinstance(y, tuple) else y
-
-    def train_step(mod):
-        def f():
-            mod.zero_grad(set_to_none=True)
-            first(mod(*inputs)).sum().backward()
-            sync()
-        return f
-
-    def eval_step(mod):
-        def f():
-            with torch.no_grad():
-                mod(*inputs)
-            sync()
-        return f
-
-    layer.train(), ref.train()
-    tt = _median_times({"eq": train_step(layer), "ref": train_step(ref)}, repeats)
-    layer.eval(), ref.eval()
-    te = _median_times({"eq": eval_step(layer), "ref": eval_step(ref)}, repeats)
+    tt, te = train_eval_times(layer, ref, tuple(inputs), repeats, device)
     return {"train_s": tt["eq"], "train_ref_s": tt["ref"], "train_ratio": tt["eq"] / tt["ref"],
             "eval_s": te["eq"], "eval_ref_s": te["ref"], "eval_ratio": te["eq"] / te["ref"]}
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import statistics
 import time
 
-__all__ = ["rep_of_dim", "median_times"]
+__all__ = ["rep_of_dim", "median_times", "train_eval_times"]
 
 
 def rep_of_dim(G, dim: int):
@@ -40,3 +40,34 @@ def _median_times(fns: dict, repeats: int, min_seconds: float = 0.3, max_repeats
 
 
 median_times = _median_times
+
+
+def train_eval_times(layer, ref, inputs: tuple, repeats: int, device) -> tuple[dict, dict]:
+    """Median train step (zero_grad, fwd + bwd of the summed first output) and no-grad forward times of ``layer``
+    and ``ref`` on ``layer(*inputs)``, trials interleaved: ``(train, eval)`` dicts with keys ``eq`` and ``ref``."""
+    import torch
+
+    sync = torch.cuda.synchronize if str(device).startswith("cuda") else (lambda: None)
+
+    def first(y):
+        return y[0] if isinstance(y, tuple) else y
+
+    def train_step(mod):
+        def f():
+            mod.zero_grad(set_to_none=True)
+            first(mod(*inputs)).sum().backward()
+            sync()
+        return f
+
+    def eval_step(mod):
+        def f():
+            with torch.no_grad():
+                mod(*inputs)
+            sync()
+        return f
+
+    layer.train(), ref.train()
+    tt = _median_times({"eq": train_step(layer), "ref": train_step(ref)}, repeats)
+    layer.eval(), ref.eval()
+    te = _median_times({"eq": eval_step(layer), "ref": eval_step(ref)}, repeats)
+    return tt, te
