@@ -20,6 +20,7 @@ a contiguous matmul / bmm; the layout is converted back to (batch, n) only at th
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import torch
@@ -70,6 +71,14 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
     weights plus the invariant bias); acts on the last dimension like ``nn.Linear``. Parameters: ``blocks``
     (one stacked (|G|, k_out, k_in) tensor in the uniform case, else ``block_<i>`` of shape (T, k_out, k_in)
     for irrep i) and ``bias`` (k_out of the trivial irrep).
+
+    Args:
+        in_rep: the input rep (any orthogonal rep).
+        out_rep: the output rep, of the same group.
+        bias: learn an invariant bias.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
@@ -258,6 +267,17 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     """The EMLP of :class:`~morphsym.nn.EMLP` (in_rep -> (regular(G) * hidden_copies, sigma) x num_layers ->
     out_rep) with every map an :class:`IsotypicLinear`; hidden activations stay in the internal
     (|G|, batch, copies) layout, where the pointwise sigma is applied in the permutation basis.
+    :meth:`from_emlp` copies an orbit-basis EMLP's function exactly.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu"):
@@ -277,7 +297,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     @property
     def layers(self) -> list[IsotypicLinear]:
-        return list(self.linears)
+        """The linear maps in order (hidden layers then the output layer)."""
+        return cast(list[IsotypicLinear], list(self.linears))
 
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "hidden_rep": self.hidden_rep, "out_rep": self.out_rep}
@@ -288,18 +309,19 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def reset_parameters(self, mode: str = "fan_in", std: float | None = None) -> None:
         """As :meth:`EMLP.reset_parameters`: gamma of the nonlinearity feeding each layer (1 for the first)."""
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.layers):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
+        linears = self.layers
+        check_input("IsotypicEMLP", x, self.in_rep.dim, linears[0]._param_dtype())
         lead = x.shape[:-1]
-        first, last = self.linears[0], self.linears[-1]
+        first, last = linears[0], linears[-1]
         h = first.lin.to_internal(x.reshape(-1, self.in_rep.dim))
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(linears):
             h = lin.forward_internal(h)
-            if k < len(self.linears) - 1:
+            if k < len(linears) - 1:
                 h = self.act(h)
         return last.lout.to_api(h).reshape(*lead, self.out_rep.dim)
 
@@ -308,7 +330,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         """An IsotypicEMLP computing exactly the same function as an orbit-basis EMLP."""
         out = cls(emlp.in_rep, emlp.out_rep, emlp.hidden_copies, emlp.num_layers, emlp.activation_name)
         with torch.no_grad():
-            for src, dst in zip(emlp.layers, out.linears):
+            for src, dst in zip(emlp.layers, out.layers):
+                assert isinstance(src, EquivariantLinear)  # every map of an EMLP is one
                 w, b = src.expanded()
                 dst.load_dense(w, b)
         return out
@@ -348,6 +371,17 @@ def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, de
     width |G| * hidden_copies at least ``ISOTYPIC_MIN_WIDTH`` for the device ("cpu" with one torch thread,
     "cpu-threads" with more; ``threads`` defaults to ``torch.get_num_threads()``), times 3 unless every irrep of G
     is real and 1-d.
+
+    Args:
+        in_rep: the input rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        out_rep: the output rep (only its kind matters).
+        device: the training device (default CPU).
+        batch: the training batch size.
+        threads: torch's thread count.
+
+    Returns:
+        ``"isotypic"`` or ``"orbit"``.
     """
     if not isinstance(in_rep, Rep):
         raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")
@@ -379,7 +413,29 @@ def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, ac
               basis: str = "auto", device=None, batch: int | None = None, threads: int | None = None) -> nn.Module:
     """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto"
     (:func:`choose_basis`, given the training ``batch`` and torch ``threads``); both compute the same function
-    class with the same parameter count."""
+    class with the same parameter count.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        basis: ``"orbit"``, ``"isotypic"`` or ``"auto"``.
+        device: the training device, for ``"auto"``.
+        batch: the training batch size, for ``"auto"``.
+        threads: torch's thread count, for ``"auto"``.
+
+    Returns:
+        An :class:`EMLP` or an :class:`IsotypicEMLP`.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> type(make_emlp(R * 4, R, hidden_copies=8, num_layers=2, basis="isotypic")).__name__
+        'IsotypicEMLP'
+    """
     if basis == "auto":
         basis = choose_basis(in_rep, hidden_copies, out_rep, device=device, batch=batch, threads=threads)
     if basis == "isotypic":

@@ -104,6 +104,13 @@ class ObservationSpecBase:
     so this one names only the base and imports nothing of the spec module."""
 
     __slots__ = ()
+    rep: Rep  #: the observation's rep rho
+    offset: np.ndarray  #: x0, shape (dim,)
+
+    @property
+    def is_affine(self) -> bool:
+        """True when x0 != 0 (the action x -> rho(g) (x - x0) + x0 is affine, not linear)."""
+        raise NotImplementedError
 
 
 def _resolve(rep_or_spec) -> tuple[Rep, np.ndarray | None]:
@@ -192,9 +199,32 @@ def _real_data(x):
 def augment(x, rep_or_spec, g, out=None):
     """rho(g) (x - x0) + x0 along the last axis of ``x`` (torch tensor or NumPy array of real numbers).
 
-    ``g``: one element, or integer indices of shape a prefix of ``x.shape[:-1]`` (one element per sample).
-    ``out``: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path; ``out=x``
-    augments in place. Complex, bool, object and string data are refused (:func:`_real_data`).
+    Signed-permutation reps run as one gather and one sign multiply (chunked on CPU), dense reps as one stacked
+    matmul; gradients flow through the torch path.
+
+    Args:
+        x: the data, (..., dim): a torch tensor (any device) or a NumPy array (also a memory map). Complex,
+            bool, object and string data are refused.
+        rep_or_spec: a :class:`~morphsym.reps.Rep` (x0 = 0) or an :class:`~.spec.ObservationSpec`.
+        g: one element (name, index or GroupElement), or integer indices whose shape is a prefix of
+            ``x.shape[:-1]`` (one element per sample).
+        out: optional NumPy output array (e.g. ``np.lib.format.open_memmap``) for the NumPy path; ``out=x``
+            augments in place.
+
+    Returns:
+        rho(g) (x - x0) + x0, on x's device and in x's dtype (a tensor for a tensor, an array for an array).
+
+    Shape:
+        x: (..., dim); g: () or a prefix of x.shape[:-1]; output: like x.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import signed_perm
+        >>> rho = signed_perm(cyclic(2), {"r": ([1, 0], [-1, -1])})
+        >>> augment(torch.tensor([[1.0, 2.0], [3.0, 4.0]]), rho, torch.tensor([0, 1]))
+        tensor([[ 1.,  2.],
+                [-4., -3.]])
     """
     tab = _tables(rep_or_spec)
     x = _real_data(x)
@@ -274,7 +304,8 @@ def _rows_kernel(x: np.ndarray, tab: _Tables, idx, single: bool, out: np.ndarray
         bufs = plan.buffers(step)
         for s in starts:
             e = min(n, s + step)
-            if single:
+            gc: int | np.ndarray
+            if idx_flat is None:
                 gc = int(idx)
             else:
                 gc = idx_flat[np.arange(s, e) // inner] if inner > 1 else idx_flat[s:e]
@@ -366,7 +397,17 @@ def _augment_numpy(x: np.ndarray, tab: _Tables, g, out):
 
 
 def random_elements(group, n, generator=None, device=None):
-    """``n`` independent uniformly random element indices (torch if a torch generator/device is given)."""
+    """``n`` independent uniformly random element indices (torch if a torch generator/device is given).
+
+    Args:
+        group: the group.
+        n: how many (an int or a shape; ``()`` for one).
+        generator: a ``torch.Generator``, a ``np.random.Generator`` or an int seed.
+        device: the torch device of the result.
+
+    Returns:
+        Integer indices in ``0..|G|-1``, a NumPy array or a torch tensor.
+    """
     if isinstance(generator, (np.random.Generator, int, np.integer)) or (generator is None and device is None):
         rng = generator if isinstance(generator, np.random.Generator) else np.random.default_rng(generator)
         return rng.integers(0, len(group), size=n, dtype=np.int64)
@@ -381,8 +422,24 @@ def random_elements(group, n, generator=None, device=None):
 def augment_random(x, rep_or_spec, generator=None):
     """Augment each sample (first axis) with an independent uniformly random g; returns ``(x_aug, g_indices)``.
 
-    ``generator``: a ``torch.Generator`` for tensors, a ``np.random.Generator`` or seed for arrays.
-    A 1-D ``x`` is one sample. For ``(batch, time, dim)`` one g per batch row is shared over time.
+    Args:
+        x: the data (batch, ..., dim), a torch tensor or NumPy array; a 1-D ``x`` is one sample. For
+            ``(batch, time, dim)`` one g per batch row is shared over time.
+        rep_or_spec: a :class:`~morphsym.reps.Rep` or an :class:`~.spec.ObservationSpec`.
+        generator: a ``torch.Generator`` for tensors, a ``np.random.Generator`` or seed for arrays.
+
+    Returns:
+        ``(x_aug, g)``: the augmented data and the (batch,) element indices, to apply to the targets with
+        :func:`augment`.
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular
+        >>> rho = regular(cyclic(3))
+        >>> x_aug, g = augment_random(torch.randn(5, 3), rho, generator=torch.Generator().manual_seed(0))
+        >>> x_aug.shape, g.shape
+        (torch.Size([5, 3]), torch.Size([5]))
     """
     rep, _ = _resolve(rep_or_spec)
     x = _real_data(x)
@@ -404,6 +461,21 @@ def augment_labels(labels, rep: Rep, g):
     """Class-index targets of a permutation rep on one-hot classes: label s -> s' with e_s' = rho(g) e_s.
 
     For the 16 Mini-Cheetah contact states this maps y to g.y of the paper's supp. table 3.
+
+    Args:
+        labels: integer class indices (...,), NumPy or torch.
+        rep: an unsigned permutation rep on the one-hot classes (e.g. :func:`~.fields.contact_state_rep`).
+        g: one element or per-label indices.
+
+    Returns:
+        The mapped labels, like ``labels``.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import permutation
+        >>> states = permutation(cyclic(2), {"r": [0, 2, 1, 3]})     # two legs swapped: states 01 <-> 10
+        >>> augment_labels(np.array([0, 1, 2, 3]), states, "r").tolist()
+        [0, 2, 1, 3]
     """
     if not isinstance(rep, Rep) or not rep.is_permutation:
         raise ObservableError("label augmentation needs an unsigned permutation rep on the classes")

@@ -23,7 +23,13 @@ __all__ = ["Field", "ObservationSpec", "observation", "FIELD_NAMES", "field_rep"
 
 @dataclass(frozen=True)
 class Field:
-    """One named block of an observation: its rep and its affine offset (``None`` for a linear field)."""
+    """One named block of an observation: its rep and its affine offset (``None`` for a linear field).
+
+    Args:
+        name: the field's name (unique within an observation).
+        rep: how the group acts on the block.
+        offset: x0 of the affine action x -> rho(g) (x - x0) + x0, shape (rep.dim,); None for x0 = 0.
+    """
 
     name: str
     rep: Rep
@@ -102,14 +108,33 @@ FIELD_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def field_rep(robot_or_symmetry, name: str) -> Rep:
-    """The rep of one built-in field of a robot (see :data:`FIELD_NAMES`)."""
+    """The rep of one built-in field of a robot (see :data:`FIELD_NAMES`).
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        name: a built-in field name.
+
+    Returns:
+        The field's rep (its offset, if any, is the spec's: :func:`observation`).
+    """
     sym, _ = _symmetry_of(robot_or_symmetry)
     return _builtin(sym, name).rep
 
 
+#: names of the RL layouts (:mod:`morphsym.rl.layout`) and the observation field of the same quantity; not aliases,
+#: since the RL terms are relative to a default pose / scaled, so the error says which one to use
+RL_TERM_FIELDS = {"joint_pos": "q_js", "joint_vel": "v_js", "joint_torques": "tau_js", "joint_targets": "q_js",
+                  "last_actions": "q_js", "projected_gravity": "gravity", "foot_contacts": "contacts"}
+
+
 def _builtin(sym, name: str) -> Field:
     if name not in _BUILDERS:
-        raise ObservableError(f"unknown field {name!r}; known fields: {', '.join(FIELD_NAMES)} "
+        hint = ""
+        if name in RL_TERM_FIELDS:
+            hint = (f"; {name!r} is a term of the RL layouts (morphsym.rl.obs_layout / action_layout: joint terms "
+                    f"relative to a default pose, in the simulator's joint order); the observation field of the same "
+                    f"quantity is {RL_TERM_FIELDS[name]!r}")
+        raise ObservableError(f"unknown field {name!r}{hint}; known fields: {', '.join(FIELD_NAMES)} "
                               "(or give a user field as (name, rep) or (name, rep, offset))")
     if sym is None:
         raise ObservableError(f"built-in field {name!r} needs a robot or RobotSymmetry, not a bare group")
@@ -146,6 +171,16 @@ class ObservationSpec(ObservationSpecBase):
 
     Attributes: ``rep`` (direct sum), ``dim``, ``fields`` (names, in order), ``slices`` (name -> slice),
     ``offset`` (x0, shape (dim,)), ``field_reps`` (name -> Rep), ``group``, ``robot_name``.
+    Usually built by :func:`observation` (or ``robot.observation(...)``).
+
+    Args:
+        fields: the fields, in order (distinct names, reps of ``group``).
+        group: the group they are reps of.
+        robot_name: the robot the fields describe, if any.
+
+    Raises:
+        ObservableError: for no fields, duplicate names, reps of another group, or offsets of the wrong shape or
+            with non-finite entries.
     """
 
     def __init__(self, fields: Sequence[Field], group: FiniteGroup, robot_name: str | None = None):
@@ -163,7 +198,6 @@ class ObservationSpec(ObservationSpecBase):
                                       f"group {group.name}: element indices would mean other elements")
         self.group = group
         self.robot_name = robot_name
-        self._fields = list(fields)
         self.fields = names
         self.field_reps = {f.name: f.rep for f in fields}
         self.slices: dict[str, slice] = {}
@@ -241,8 +275,27 @@ class ObservationSpec(ObservationSpecBase):
 def observation(robot_or_symmetry, fields: Sequence) -> ObservationSpec:
     """The observation spec of ``fields`` (built-in names from :data:`FIELD_NAMES` or user fields).
 
-    A user field is ``(name, rep)``, ``(name, rep, offset)`` or a :class:`Field`, with ``rep`` a rep of the
-    robot's group. ``robot_or_symmetry`` is a Robot, a RobotSymmetry, or a FiniteGroup (user fields only).
+    Args:
+        robot_or_symmetry: a Robot, a RobotSymmetry (also one read by ``morphsym.load_symmetry``), or a
+            FiniteGroup (user fields only).
+        fields: built-in names (``q_js``, ``v_js``, ``base_lin_vel``, ``base_ang_vel``, ``gravity``, ``feet_pos``,
+            ``contact_state``, ... :data:`FIELD_NAMES`) or user fields ``(name, rep)``, ``(name, rep, offset)`` or
+            :class:`Field`, with ``rep`` a rep of the robot's group.
+
+    Returns:
+        The spec: x transforms as rho(g) (x - x0) + x0 with rho the direct sum of the fields' reps.
+
+    Raises:
+        ObservableError: for an unknown name (the message lists the known ones), a field a fixed-base robot
+            lacks, or a user field of another group.
+
+    Example:
+        >>> from morphsym.groups import cyclic
+        >>> from morphsym.reps import regular, trivial
+        >>> G = cyclic(2)
+        >>> spec = observation(G, [("pair", regular(G)), ("height", trivial(G), [0.3])])
+        >>> spec, spec.slices["height"], spec.is_affine
+        (ObservationSpec(C2, dim=3, [pair:2, height:1]), slice(2, 3, None), True)
     """
     sym, G = _symmetry_of(robot_or_symmetry)
     if isinstance(fields, (str, bytes)) or not isinstance(fields, Sequence):

@@ -23,7 +23,16 @@ __all__ = ["SymmetryAugmentation", "symmetry_augmentation", "mirror_loss", "Equi
 
 
 def stack_orbit(x: torch.Tensor, layout: Layout, elements: torch.Tensor | np.ndarray) -> torch.Tensor:
-    """``[g_0 x; g_1 x; ...]`` (len(elements) B, dim) for x (B, dim): one gather over a broadcast view."""
+    """``[g_0 x; g_1 x; ...]`` (len(elements) B, dim) for x (B, dim): one gather over a broadcast view.
+
+    Args:
+        x: the batch (B, layout.dim), any device.
+        layout: the layout x is in.
+        elements: the element indices to stack.
+
+    Returns:
+        The element-major stack (len(elements) B, layout.dim).
+    """
     if not isinstance(x, torch.Tensor) or x.dim() != 2:
         raise LayoutError(f"expected a (batch, dim) tensor, got {type(x).__name__} of shape "
                           f"{getattr(x, 'shape', None)}")
@@ -38,8 +47,14 @@ def stack_orbit(x: torch.Tensor, layout: Layout, elements: torch.Tensor | np.nda
 class SymmetryAugmentation:
     """The callable rsl_rl takes as ``symmetry_cfg["data_augmentation_func"]``.
 
-    ``obs_layouts``: observation group name -> Layout (e.g. ``{"policy": L, "critic": Lc}``); ``act_layout``:
-    the action Layout; ``elements``: group element indices to stack, identity first (default all of G).
+    Args:
+        obs_layouts: observation group name -> Layout (e.g. ``{"policy": L, "critic": Lc}``).
+        act_layout: the action Layout.
+        elements: group element indices to stack, identity first (default all of G).
+
+    Shape:
+        called with ``obs`` (a TensorDict of groups with batch size [B], or one (B, dim) tensor) and ``actions``
+        (B, na); returns both stacked element-major, batch len(elements) B.
     """
 
     def __init__(self, obs_layouts: Mapping[str, Layout], act_layout: Layout, elements=None):
@@ -104,10 +119,34 @@ def symmetry_augmentation(robot_or_symmetry, obs_layout, act_layout, *, elements
                           group_name: str = "policy", joint_order=None, feet_order=None) -> SymmetryAugmentation:
     """rsl_rl's ``data_augmentation_func`` for a robot's layouts.
 
-    ``obs_layout`` is one Layout (the observation group ``group_name``) or a mapping group name -> Layout, or
-    term lists in their place (built with :func:`~morphsym.rl.layout.obs_layout`); ``act_layout`` a Layout or
-    an action kind (``"joint_targets"``). ``joint_order`` / ``feet_order``: the simulator's joint and foot names;
-    term lists are built in these orders, Layouts given must have been built in them (else LayoutError).
+    The callable takes ``(env=None, obs=None, actions=None)``, ``obs`` a TensorDict of observation groups or one
+    tensor, and returns ``(obs_aug, actions_aug)`` stacked element-major ``[x; g_1 x; ...]`` (batch |G| B), None
+    where the input was None, as rsl_rl's PPO expects.
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        obs_layout: one Layout (the observation group ``group_name``) or a mapping group name -> Layout, or term
+            lists in their place (built with :func:`~morphsym.rl.layout.obs_layout`).
+        act_layout: a Layout or an action kind (``"joint_targets"``).
+        elements: the group elements to stack (default all, identity first).
+        group_name: the observation group of a single ``obs_layout``.
+        joint_order: the simulator's joint names; term lists are built in this order, Layouts given must have
+            been built in it (else LayoutError).
+        feet_order: the simulator's foot names, likewise.
+
+    Returns:
+        The ``data_augmentation_func`` (a :class:`SymmetryAugmentation`).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.rl import action_layout, obs_layout, quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs = obs_layout(sym, ["base_ang_vel", "projected_gravity", "joint_pos", "joint_vel"])
+        >>> aug = symmetry_augmentation(sym, obs, act)
+        >>> obs_aug, act_aug = aug(obs=torch.randn(4, obs.dim), actions=torch.randn(4, act.dim))
+        >>> obs_aug.shape, act_aug.shape
+        (torch.Size([8, 30]), torch.Size([8, 12]))
     """
     sym = in_order(robot_or_symmetry, joint_order, feet_order)
     if isinstance(act_layout, str):
@@ -149,7 +188,17 @@ def _check_output(y, rows: int, dim: int) -> None:
 
 
 def mirror_loss(policy: Callable, obs: torch.Tensor, obs_layout: Layout, act_layout: Layout) -> torch.Tensor:
-    """mean_g ||pi(g.o) - g.pi(o)||^2 / na over the non-identity elements (target g.pi(o) detached)."""
+    """mean_g ||pi(g.o) - g.pi(o)||^2 / na over the non-identity elements (target g.pi(o) detached).
+
+    Args:
+        policy: a callable o (B, obs dim) -> (B, na).
+        obs: observations (B, obs dim).
+        obs_layout: the observation layout.
+        act_layout: the action layout.
+
+    Returns:
+        The scalar loss, differentiable in ``policy``'s parameters (add it to the PPO loss with a coefficient).
+    """
     _check_pair(obs_layout, act_layout, "act_layout")
     G = obs_layout.group
     els = np.arange(len(G))
@@ -164,7 +213,15 @@ def mirror_loss(policy: Callable, obs: torch.Tensor, obs_layout: Layout, act_lay
 
 @dataclass
 class EquivarianceReport:
-    """Per element g: max and mean ||pi(g.o) - g.pi(o)|| and the relative mean (divided by mean ||pi(o)||)."""
+    """Per element g: max and mean ||pi(g.o) - g.pi(o)|| and the relative mean (divided by mean ||pi(o)||).
+
+    Attributes:
+        elements: the element names checked.
+        max_error: element -> max over observations of ||pi(g.o) - g.pi(o)||.
+        mean_error: element -> the mean.
+        relative: element -> mean error / mean ||pi(o)||.
+        atol: the tolerance of ``ok``.
+    """
 
     elements: list[str]
     max_error: dict[str, float]
@@ -188,8 +245,18 @@ def is_equivariant(policy: Callable, obs_layout: Layout, out_layout: Layout, obs
                    n: int = 64, atol: float = 1e-5, seed: int = 0) -> EquivarianceReport:
     """Check pi(g.o) = g.pi(o) on ``obs`` (default ``n`` standard-normal observations), per element.
 
-    ``out_layout`` may be an action Layout or an invariant one (a critic: ``trivial`` rep) built with
-    :func:`value_layout`.
+    Args:
+        policy: a callable o (B, obs dim) -> (B, out dim), e.g. an actor or a critic.
+        obs_layout: the observation layout.
+        out_layout: an action Layout or an invariant one (a critic: ``trivial`` rep) built with
+            :func:`~morphsym.rl.layout.value_layout`.
+        obs: observations to check on (B, obs dim).
+        n: the number of standard-normal observations when ``obs`` is None.
+        atol: the absolute tolerance the report's ``ok`` uses.
+        seed: seed of the random observations.
+
+    Returns:
+        An :class:`EquivarianceReport`: per element, the max and mean error and the relative mean error.
     """
     _check_pair(obs_layout, out_layout, "out_layout")
     if obs is None:

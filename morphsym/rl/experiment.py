@@ -84,7 +84,7 @@ def run_experiment(methods, seeds, budget: Budget, out, device: str = "cpu", pro
     out = Path(out)
     runs = out / "runs"
     bd = budget_dict(budget)
-    films = {}
+    films: dict[str, dict] = {}
     for method in methods:
         for seed in seeds:
             path = runs / f"{_run_stem(method, seed, bd)}.json"

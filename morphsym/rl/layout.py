@@ -125,6 +125,25 @@ def in_order(robot_or_symmetry, joint_order=None, feet_order=None):
 
     rep_Q, rep_TqQ (and rep_limbs) are conjugated by the permutation from the model order to the given one,
     q0 is permuted with them; ``None`` keeps the model's order. The group object stays the same.
+
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        joint_order: the simulator's joint names, a permutation of the model's ``joint_names``.
+        feet_order: the simulator's foot names, a permutation of the model's ``limb_names``.
+
+    Returns:
+        The RobotSymmetry in those orders.
+
+    Raises:
+        LayoutError: for names that are not a permutation of the model's (the message names the missing and
+            unknown ones).
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> sim = in_order(sym, list(reversed(sym.joint_names)))
+        >>> sim.joint_names == list(reversed(sym.joint_names)), sim.group is sym.group
+        (True, True)
     """
     sym = symmetry_of(robot_or_symmetry)
     changes = {}
@@ -167,7 +186,14 @@ def height_scan_rep(rep_E3: Rep, height_scan) -> Rep:
 
 
 def command_rep(rep_E3: Rep) -> Rep:
-    """(vx, vy, yaw rate): R's xy block on the planar velocity, det(R) R_zz on the yaw rate."""
+    """(vx, vy, yaw rate): R's xy block on the planar velocity, det(R) R_zz on the yaw rate.
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``).
+
+    Returns:
+        The rep of a velocity command on R^3.
+    """
     mats = rep_E3.matrices()
     if np.abs(mats[:, 2, :2]).max() > 1e-9 or np.abs(mats[:, :2, 2]).max() > 1e-9:
         raise LayoutError("velocity_command needs every R = rho_E3(g) to keep the ground plane (no mixing of z "
@@ -255,7 +281,16 @@ class Layout:
     ``joint_order`` / ``feet_order`` (the names the joint / foot terms are ordered by, None without such terms).
 
     ``spec`` is the :class:`~morphsym.observables.ObservationSpec` of the terms (so ``augment`` applies);
-    ``apply(g, x)`` is ``rho(g) (x - x0) + x0``.
+    ``apply(g, x)`` is ``rho(g) (x - x0) + x0``. Built by :func:`obs_layout`, :func:`action_layout`,
+    :func:`value_layout` and :func:`concat_layouts`.
+
+    Args:
+        fields: the terms as observation fields, in order.
+        group: their group.
+        robot_name: the robot's name.
+        kind: ``"observation"``, ``"action"`` or ``"value"``.
+        joint_order: the joint names the joint terms are ordered by.
+        feet_order: the foot names the foot terms are ordered by.
     """
 
     def __init__(self, fields: Sequence[Field], group, robot_name: str | None, kind: str, *,
@@ -292,7 +327,7 @@ class Layout:
 def _requested(items) -> list[tuple[str, int | None]]:
     if isinstance(items, (str, bytes)) or not isinstance(items, Sequence):
         raise LayoutError(f"terms must be a list of names or (name, size) pairs, got {items!r}")
-    out = []
+    out: list[tuple[str, int | None]] = []
     for it in items:
         if isinstance(it, str):
             out.append((it, None))
@@ -311,11 +346,34 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
                feet_order=None) -> Layout:
     """The observation layout of ``terms`` (names from :data:`OBS_TERMS` or ``(name, size)`` pairs).
 
-    ``joint_order``: the simulator's joint names in its order (default the model's, ``joint_names``);
-    ``feet_order``: its foot names in its order (default the model's ``limb_names``); ``default_pose`` (nq,):
-    the pose joint_pos is relative to, in ``joint_order`` (default q0); ``action``: the action layout (needed
-    for ``last_actions``); ``height_scan``: ``{"shape": (nx, ny), "spacing": d, "ordering": "yx" | "xy"}``;
-    ``feet``: a subset of the limbs for the foot terms, in its own order (instead of ``feet_order``).
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry (also one read by ``morphsym.load_symmetry``).
+        terms: term names (``base_lin_vel``, ``base_ang_vel``, ``projected_gravity``, ``velocity_command``,
+            ``joint_pos``, ``joint_vel``, ``last_actions``, ``height_scan``, ``foot_contacts``, ``gait_phase``,
+            ``clock``) or ``(name, size)`` pairs, whose sizes are checked.
+        default_pose: (nq,) the pose joint_pos is relative to, in ``joint_order`` (default q0).
+        action: the action layout (needed for ``last_actions``).
+        height_scan: ``{"shape": (nx, ny), "spacing": d, "ordering": "yx" | "xy"}`` for ``height_scan``.
+        feet: a subset of the limbs for the foot terms, in its own order (instead of ``feet_order``).
+        joint_pos_scale: the factor joint_pos is multiplied by.
+        joint_order: the simulator's joint names in its order (default the model's, ``joint_names``).
+        feet_order: its foot names in its order (default the model's ``limb_names``).
+
+    Returns:
+        The layout: ``dim``, ``slices``, ``rep`` and ``offset`` x0 (x -> rho(g) (x - x0) + x0).
+
+    Raises:
+        LayoutError: for an unknown term, a size that does not match the robot, a term a fixed-base robot lacks,
+            or an order that is not a permutation of the model's names.
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])          # the bundled quadruped's sagittal C2
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs_layout(sym, ["base_ang_vel", "projected_gravity", ("joint_pos", 12), "joint_vel", "last_actions"],
+        ...            action=act)
+        Layout(observation, C2, dim=42, [base_ang_vel:3, projected_gravity:3, joint_pos:12, joint_vel:12,
+               last_actions:12])
     """
     if feet is not None and feet_order is not None:
         raise LayoutError("give feet (a subset of limbs) or feet_order (all limbs in the simulator's order), not both")
@@ -352,12 +410,13 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
         elif name == "clock":
             fld = Field(name, trivial(G, 2))
         else:
-            raise LayoutError(f"unknown observation term {name!r}; known terms: {', '.join(OBS_TERMS)}")
+            raise LayoutError(f"unknown observation term {name!r}; known terms: {', '.join(OBS_TERMS)} (Isaac Lab's "
+                              "and mjlab's names, e.g. velocity_commands, actions: morphsym.rl.isaaclab_layouts)")
         if size is not None and size != fld.dim:
             raise LayoutError(f"term {name!r} has size {fld.dim} for robot {sym.robot_name!r}, got {size}")
         if name in ("joint_pos", "joint_vel"):
             joints = sym.joint_names
-        elif name == "last_actions" and joints is None:
+        elif name == "last_actions" and joints is None and action is not None:  # a Layout: checked above
             joints = action.joint_order
         elif name in FOOT_TERMS:
             feet_names = list(feet) if feet is not None else sym.limb_names
@@ -368,13 +427,31 @@ def obs_layout(robot_or_symmetry, terms, *, default_pose=None, action: Layout | 
         raise LayoutError(str(exc)) from None
 
 
-def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pose=None, scale: float = 1.0,
+def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pose=None,
+                  scale: float | Sequence[float] | np.ndarray = 1.0,
                   size: int | None = None, joint_order=None) -> Layout:
     """The action layout: ``joint_targets`` (a = (q_target - q_default) / scale) or ``joint_torques``.
 
-    ``joint_order``: the simulator's joint names in the action's order (default the model's); ``default_pose``
-    and a per-joint ``scale`` (one number per joint, equal on joints the group maps onto each other) are read
-    in that order.
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry.
+        kind: ``"joint_targets"`` (transforms like joint positions about the default pose) or
+            ``"joint_torques"``.
+        default_pose: (nq,) q_default, in ``joint_order`` (default q0).
+        scale: the action scale, one number or one per joint (equal on joints the group maps onto each other),
+            in ``joint_order``.
+        size: the expected size, checked.
+        joint_order: the simulator's joint names in the action's order (default the model's).
+
+    Returns:
+        The action layout (one term, ``kind``).
+
+    Raises:
+        LayoutError: for an unknown kind, a wrong size, or per-joint scales the group does not preserve.
+
+    Example:
+        >>> from morphsym.rl import quadruped_symmetry
+        >>> action_layout(quadruped_symmetry(["g_s"]), "joint_targets", scale=0.25)
+        Layout(action, C2, dim=12, [joint_targets:12])
     """
     sym = in_order(robot_or_symmetry, joint_order)
     if kind == "joint_targets":
@@ -393,8 +470,14 @@ def action_layout(robot_or_symmetry, kind: str = "joint_targets", *, default_pos
 def value_layout(group_or_robot, *, joint_order=None, feet_order=None) -> Layout:
     """The invariant one-dimensional layout of a critic's value (trivial rep).
 
-    Takes the group, or a robot / RobotSymmetry whose ``joint_order`` / ``feet_order`` are checked (a value
-    has no joint coordinates, so they change nothing else).
+    Args:
+        group_or_robot: the group, or a robot / RobotSymmetry whose ``joint_order`` / ``feet_order`` are checked
+            (a value has no joint coordinates, so they change nothing else).
+        joint_order: the simulator's joint order (checked only).
+        feet_order: the simulator's foot order (checked only).
+
+    Returns:
+        The layout of one invariant term ``value`` (an ``out_layout`` for :func:`~morphsym.rl.is_equivariant`).
     """
     from ..groups import FiniteGroup
 
@@ -408,7 +491,15 @@ def value_layout(group_or_robot, *, joint_order=None, feet_order=None) -> Layout
 
 
 def concat_layouts(layouts: Sequence[Layout], names: Sequence[str] | None = None) -> Layout:
-    """The layout of several layouts concatenated (e.g. observation groups), terms named ``name.term``."""
+    """The layout of several layouts concatenated (e.g. observation groups), terms named ``name.term``.
+
+    Args:
+        layouts: layouts of one group object.
+        names: a prefix per layout (default ``0``, ``1``, ...).
+
+    Returns:
+        The concatenated layout (rep the direct sum, offsets concatenated).
+    """
     if not layouts:
         raise LayoutError("concat_layouts needs at least one layout")
     G = layouts[0].group
