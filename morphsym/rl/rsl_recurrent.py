@@ -21,8 +21,8 @@ invariant recurrent critic, and a sequence mirror loss for plain recurrent polic
   it on a constructed PPO.
 """
 
-from __future__ import annotations
-
+# no ``from __future__ import annotations``: TorchScript reads the buffer annotations of the exported modules,
+# which it cannot resolve from strings
 import math
 from collections.abc import Mapping, Sequence
 
@@ -40,7 +40,8 @@ except ModuleNotFoundError as _exc:  # one line naming the [rl] extra
 except ImportError as _exc:  # an rsl_rl without RNNModel (before 6.x)
     raise ImportError(f"morphsym.rl.rsl_recurrent needs rsl-rl-lib 6.x (rsl_rl.models.RNNModel): {_exc}") from None
 
-from ..nn import EMLP, EquivariantGRU, EquivariantLSTM
+from ..nn import EMLP, EquivariantGRU, EquivariantLinear, EquivariantLSTM
+from ..nn.models import _Perceptron
 from ..reps import trivial
 from .augmentation import stack_orbit
 from .layout import Layout, LayoutError, check_order, concat_layouts
@@ -63,14 +64,18 @@ RNN_TYPES = {"gru": EquivariantGRU, "lstm": EquivariantLSTM}
 class _Head(nn.Module):
     """h -> EMLP(h) + c_out: the hidden rep (copies of regular) to the action rep (actor) or trivial (critic)."""
 
+    out_offset: torch.Tensor
+
     def __init__(self, hidden_rep, out_rep, hidden_dims: Sequence[int], activation: str, out_offset: np.ndarray):
         super().__init__()
         copies = _hidden_copies(hidden_dims, len(hidden_rep.group))
+        net: _Perceptron
         if len(set(copies)) == 1:
             net = EMLP(hidden_rep, out_rep, copies[0], len(copies), activation="identity")
         else:
             net = WidthsEMLP(hidden_rep, out_rep, copies, "identity")
         for lin in net.layers:  # nn.Linear's default scale, as rsl_rl's MLP (see models.emlp_for)
+            assert isinstance(lin, EquivariantLinear)  # every map of an EMLP is one
             lin.reset_parameters(std=float(1.0 / np.sqrt(3.0 * lin.in_features)))
         act = _activation(activation)
         net.net = nn.Sequential(*[type(act)() if isinstance(m, nn.Identity) else m for m in net.net])
@@ -107,18 +112,19 @@ class EquivariantRNNModel(RNNModel):
             raise LayoutError(f"EquivariantRNNModel: rnn_type must be 'gru' or 'lstm', got {rnn_type!r}")
         _activation(activation)  # a non-pointwise activation is refused before anything is built
         actor = output_dim != 1 or obs_set == "actor"
-        if actor and not isinstance(act_layout, Layout):
+        act = act_layout if actor else None
+        if actor and not isinstance(act, Layout):
             raise LayoutError(f"the {obs_set!r} model (output dim {output_dim}) needs act_layout= (the action Layout)")
-        if actor and output_dim != act_layout.dim:
-            raise LayoutError(f"output_dim {output_dim} is neither the action dim {act_layout.dim} nor 1 (value)")
-        if distribution_cfg is not None and not actor:
+        if act is not None and output_dim != act.dim:
+            raise LayoutError(f"output_dim {output_dim} is neither the action dim {act.dim} nor 1 (value)")
+        if distribution_cfg is not None and act is None:
             raise LayoutError("a distribution_cfg needs the actor (the action layout and output dim); the critic "
                               "outputs one value")
-        dist = _orbit_gaussian_kwargs(distribution_cfg, act_layout) if actor else None
+        dist = None if act is None else _orbit_gaussian_kwargs(distribution_cfg, act)
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims=[1], activation="elu",
                          obs_normalization=False, distribution_cfg=None, rnn_type=kind, rnn_hidden_dim=1,
                          rnn_num_layers=1)
-        layout = self._layout(obs_layouts, act_layout if actor else None, joint_order, feet_order)
+        layout = self._layout(obs_layouts, act, joint_order, feet_order)
         self.obs_layout = layout
         self.obs_normalization = bool(obs_normalization)
         center = anchor(layout)
@@ -126,15 +132,16 @@ class EquivariantRNNModel(RNNModel):
             self.obs_normalizer = EquivariantNormalization(layout)
             layout, center = _linear_layout(layout), np.zeros(layout.dim)
         self.register_buffer("obs_center", torch.as_tensor(center, dtype=torch.get_default_dtype()))
-        self.rnn.rnn = RNN_TYPES[kind](layout.rep, rnn_hidden_dim, rnn_num_layers)
-        self.latent_dim = self.rnn.rnn.hidden_size
-        hidden_rep = self.rnn.rnn.hidden_rep
-        if actor:
-            out_rep, out_offset = act_layout.rep, anchor(act_layout)
+        eq_rnn = RNN_TYPES[kind](layout.rep, rnn_hidden_dim, rnn_num_layers)
+        self.rnn.rnn = eq_rnn
+        self.latent_dim = eq_rnn.hidden_size
+        hidden_rep = eq_rnn.hidden_rep
+        if act is not None:
+            out_rep, out_offset = act.rep, anchor(act)
         else:
             out_rep, out_offset = trivial(layout.group, 1), np.zeros(1)
         self.mlp = _Head(hidden_rep, out_rep, _hidden(hidden_dims, hidden_rep.dim), activation, out_offset)
-        self.act_layout = act_layout if actor else None
+        self.act_layout = act
         if dist is not None:
             self.distribution = OrbitGaussianDistribution(output_dim, **dist)
             self.distribution.init_mlp_weights(self.mlp)
@@ -179,9 +186,9 @@ class EquivariantRNNModel(RNNModel):
         return _OnnxRNN(self)
 
 
-def _plain_rnn(eq: nn.Module) -> nn.Module:
+def _plain_rnn(eq: EquivariantGRU | EquivariantLSTM) -> nn.GRU | nn.LSTM:
     """nn.GRU / nn.LSTM holding the expanded weights of an EquivariantGRU / EquivariantLSTM (CPU)."""
-    cls = nn.GRU if isinstance(eq, EquivariantGRU) else nn.LSTM
+    cls: type[nn.GRU] | type[nn.LSTM] = nn.GRU if isinstance(eq, EquivariantGRU) else nn.LSTM
     plain = cls(eq.input_size, eq.hidden_size, eq.num_layers, bias=eq.bias)
     with torch.no_grad():
         flat = eq.flat_weights()
@@ -193,11 +200,18 @@ def _plain_rnn(eq: nn.Module) -> nn.Module:
 class _ExportBase(nn.Module):
     """normalizer -> centre -> nn.GRU / nn.LSTM -> dense head -> deterministic output (checked against the model)."""
 
+    hidden_state: torch.Tensor
+    cell_state: torch.Tensor
+    obs_center: torch.Tensor
+    out_offset: torch.Tensor
+
     def __init__(self, model: EquivariantRNNModel):
         from ..nn.export import to_dense
 
         super().__init__()
-        norm = model.obs_normalizer
+        eq = model.rnn.rnn
+        assert isinstance(eq, (EquivariantGRU, EquivariantLSTM))  # set in EquivariantRNNModel.__init__
+        norm: nn.Module = model.obs_normalizer
         if isinstance(norm, EmpiricalNormalization):
             plain = EmpiricalNormalization(model.obs_dim, eps=norm.eps, until=norm.until)
             plain.load_state_dict(norm.state_dict())
@@ -206,14 +220,16 @@ class _ExportBase(nn.Module):
             norm = nn.Identity()
         self.obs_normalizer = norm.cpu()
         self.register_buffer("obs_center", model.obs_center.detach().cpu().clone())
-        self.rnn = _plain_rnn(model.rnn.rnn)
-        self.mlp = nn.Sequential(to_dense(model.mlp.net)).cpu()
-        self.register_buffer("out_offset", model.mlp.out_offset.detach().cpu().clone())
+        self.rnn = _plain_rnn(eq)
+        head = model.mlp
+        assert isinstance(head, _Head)
+        self.mlp = nn.Sequential(to_dense(head.net)).cpu()
+        self.register_buffer("out_offset", head.out_offset.detach().cpu().clone())
         dist = model.distribution
         self.deterministic_output = nn.Identity() if dist is None else dist.as_deterministic_output_module().cpu()
-        self.input_size = model.obs_dim
-        self.hidden_size = self.rnn.hidden_size
-        self.num_layers = self.rnn.num_layers
+        self.input_size: int = model.obs_dim
+        self.hidden_size: int = eq.hidden_size
+        self.num_layers: int = eq.num_layers
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
         return self.deterministic_output(self.mlp(h) + self.out_offset)
@@ -360,7 +376,7 @@ class RecurrentMirrorLoss:
         return None
 
     def _mirror(self, x: torch.Tensor, layout: Layout, g: int) -> torch.Tensor:
-        return stack_orbit(x.reshape(-1, x.shape[-1]), layout, [g]).reshape(x.shape)
+        return stack_orbit(x.reshape(-1, x.shape[-1]), layout, np.array([g])).reshape(x.shape)
 
     def compute_loss(self, actor, batch, original_batch_size: int) -> torch.Tensor:
         obs, masks = batch.observations, batch.masks
