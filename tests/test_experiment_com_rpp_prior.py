@@ -7,8 +7,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_badinput_files import COM, cli, snapshot
-from test_badinput_sweep import _cli as cli_or_usage
+from bad_input_checks import cli, cli_or_usage, snapshot
+from test_experiment_com_bad_input import COM
 from test_experiment_com_files import _toy_sweep
 
 from morphsym.experiments.com.sweep import run_sweep, sweep_configs

@@ -1,13 +1,14 @@
-"""Bad robot and spec input, class by class, through the CLI and the Python API.
+"""Bad robot and spec input, class by class, through the CLI and the Python API: hostile URDF/MJCF files, malformed
+specs, sample counts and thresholds, subgroup selections, degenerate masses and units, radial robots.
 
-Each case asserts the exit status, the first line of the message (never a traceback) and that no file other
-than the requested one changed. Hostile URDFs are text edits of the bundled Solo12 in tmp_path.
-"""
+CLI cases assert the exit status, the first line of the message (never a traceback) and that no file other
+than the requested one changed. Hostile URDFs are text edits of the bundled Solo12 in tmp_path."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 import subprocess
@@ -18,14 +19,136 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from bad_input_checks import cli_or_usage
 
 from morphsym.cli.main import main
 from morphsym.robots import identify, load_robot, verify
-from morphsym.robots.identification import evaluate_candidates  # noqa: E402
-from morphsym.robots.library import resolve  # noqa: E402
-from morphsym.robots.robot import URDFError  # noqa: E402
-from morphsym.robots.spec import SpecError, load_spec, save_spec  # noqa: E402
-from morphsym.robots.verification import dynamics_residuals  # noqa: E402
+from morphsym.robots.identification import evaluate_candidates
+from morphsym.robots.library import resolve
+from morphsym.robots.robot import URDFError
+from morphsym.robots.spec import SpecError, load_spec, save_spec
+from morphsym.robots.verification import dynamics_residuals
+
+
+def test_robot_symmetry_refuses_complex_and_non_numeric_joint_vectors(hand_made_solo):
+    sym = hand_made_solo.symmetry
+    for bad, what in ((np.zeros(12, dtype=complex), "q must be real; got complex"),
+                      (np.ones(12, dtype=bool), "q must be an array of real numbers, got dtype bool")):
+        with pytest.raises(ValueError, match=what):
+            sym.act_q(1, bad)
+    with pytest.raises(ValueError, match="v must be real"):
+        sym.act_v(1, np.zeros(12, dtype=np.complex64))
+    np.testing.assert_allclose(sym.act_q(1, sym.act_q(1, np.arange(12.0))), np.arange(12.0))
+
+
+@pytest.mark.parametrize("seed, shown", [(-1, "-1"), (1.5, "1.5"), (True, "True"), ("3", "'3'")])
+def test_dynamics_samples_refuse_a_seed_that_is_not_an_integer_from_zero(seed, shown):
+    from morphsym.robots import load_robot
+    from morphsym.robots.verification import sample_states
+
+    with pytest.raises(ValueError, match=rf"^seed must be an integer >= 0, got {shown}$"):
+        sample_states(load_robot("bolt"), 2, seed)
+
+
+def test_threshold_given_as_text_is_refused():
+    from morphsym.robots.verification import check_threshold
+
+    with pytest.raises(ValueError, match=r"threshold must be a number, got the string '0.2'"):
+        check_threshold("0.2")
+    assert check_threshold(0.2) == 0.2
+
+
+def test_spec_names_with_control_characters_are_refused(tmp_path):
+    from morphsym.robots import identify
+    from morphsym.robots.spec import SpecError, load_spec, save_spec
+
+    path = save_spec(identify("bolt", n_samples=2), tmp_path / "bolt.yaml")
+    text = path.read_text().replace("- name: g_s", '- name: "g\\e]0;PWNED\\a"').replace("[g_s]",
+                                                                                       '["g\\e]0;PWNED\\a"]')
+    path.write_text(text)
+    with pytest.raises(SpecError, match=r"elements\[1\]\.name: must be printable text, got 'g\\x1b\]0;PWNED\\x07'"):
+        load_spec(path)
+
+
+# ------------------------------------------------------------------ MJCF includes
+_MJCF_MAIN = ('<mujoco model="m"><include file="{inc}"/><worldbody><body><joint type="hinge"/><geom size=".1"/>'
+              '</body></worldbody></mujoco>')
+
+
+def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
+    """A broken or cyclic <include> was reported as '<folder>: an MJCF file is not well-formed XML', naming
+    neither the file that is broken nor the one that includes it."""
+    from morphsym.cli.main import main
+
+    (tmp_path / "notes.xml").write_text("not xml at all")
+    (tmp_path / "a.xml").write_text(_MJCF_MAIN.format(inc="notes.xml"))
+    (tmp_path / "loop.xml").write_text('<mujoco><include file="loop.xml"/></mujoco>')
+    (tmp_path / "b.xml").write_text(_MJCF_MAIN.format(inc="loop.xml"))
+    for main_file, expected in (("a.xml", "notes.xml: not well-formed XML"),
+                                ("b.xml", "loop.xml: <include> nested more than 16 levels")):
+        assert main(["identify", str(tmp_path / main_file)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("morphsym: error: ") and expected in err.splitlines()[0], err
+
+
+# ------------------------------------------------------------------ huge robots
+def _generated_urdf(n: int, star: bool) -> str:
+    """n revolute links either all on the base at one point (a star) or in one chain."""
+    inertia = '<inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/>'
+    links = [f'<link name="base"><inertial><mass value="1"/>{inertia}</inertial></link>']
+    joints = []
+    for i in range(n):
+        links.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.1"/>{inertia}</inertial>'
+                     "</link>")
+        parent = "base" if star or i == 0 else f"l{i - 1}"
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+                      '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" '
+                      'velocity="1"/></joint>')
+    return '<robot name="generated">' + "".join(links) + "".join(joints) + "</robot>"
+
+
+def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path):
+    """A 4,000-link chain crashed the process in Pinocchio's recursive URDF parser (SIGSEGV, no message)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from morphsym.robots import load_robot
+    from morphsym.robots.robot import URDFError
+    from morphsym.robots.urdf_check import MAX_TREE_DEPTH
+
+    path = tmp_path / "chain.urdf"
+    path.write_text(_generated_urdf(4000, star=False))
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "PYTHONPATH": str(repo)})
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-500:])
+    assert proc.stderr.startswith("morphsym: error: ") and f"more than {MAX_TREE_DEPTH} links deep" in proc.stderr
+    short = tmp_path / "short.urdf"
+    short.write_text(_generated_urdf(MAX_TREE_DEPTH - 1, star=False))  # base + 999 links: at the limit, loads
+    assert len(load_robot(short).joint_names) == MAX_TREE_DEPTH - 1
+    path.write_text(_generated_urdf(MAX_TREE_DEPTH, star=False))
+    with pytest.raises(URDFError, match="links deep"):
+        load_robot(path)
+
+
+def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_path, monkeypatch, capsys):
+    """n joints at one point give n^2 candidate pairs per action: 1,000 took about 2 minutes and 10,000 grew past
+    10 GB. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
+    import importlib
+
+    from morphsym.cli.main import main
+
+    matching = importlib.import_module("morphsym.robots.matching")  # the module whose match_joints counts the pairs
+
+    path = tmp_path / "star.urdf"
+    path.write_text(_generated_urdf(30, star=True))
+    monkeypatch.setattr(matching, "MAX_CANDIDATE_PAIRS", 500)
+    assert main(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err
+
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -82,6 +205,8 @@ def _edit_joint(text: str, joint: str, old: str, new: str) -> str:
 
 
 _INERTIA = 'ixx="0.00041107" ixy="0.0" ixz="0.0" iyy="0.00041193" iyz="0.00004671" izz="0.00003024"'
+
+
 _CYCLE = """
   <link name="A"><inertial><mass value="100"/>
     <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
@@ -465,3 +590,185 @@ def test_subgroup_selection_of_a_symmetry_refuses_empty_and_bad_items():
 def test_cli_empty_subgroup_is_refused(capsys, tmp_path):
     rc, out, err = _cli(["identify", "solo", "--subgroup", " , "], capsys, tmp_path)
     assert rc == 2 and _first_error_line(err).startswith("morphsym: error: --subgroup names no element")
+
+
+# --- an empty list is not the trivial subgroup --------------------------------------------------------------
+def test_identify_empty_subgroup_is_refused(capsys):
+    # before: `identify solo --subgroup ,` printed group C1 with exit 0 (an empty generator list)
+    rc, line = cli_or_usage(["identify", "solo", "--subgroup", ",", "--samples", "2"], capsys)
+    assert rc == 2 and line.startswith("morphsym: error: --subgroup names no element")
+
+
+# --- radial(n, odd_leg=k): the mirror through the heavy leg's plane maps every leg k + j onto leg k - j (same
+# masses, each leg symmetric about its own plane), so the group is C2 as documented. identify gave C1 for
+# (6, 2), (5, 2), (3, 1): the ring-angle screening took the arc distance 2 pi - eps (an image just below 2 pi) to
+# the sorted neighbour 0 as 2 pi - eps, not eps, and dropped that mirror plane before any dynamics was computed.
+def _check_mirror_through_leg(robot, sym, n: int, odd: int) -> None:
+    """``sym`` is C2 = {e, the reflection through the vertical plane of leg ``odd``}, derived from the geometry:
+    leg k's joint j goes to leg 2 odd - k's; the yaw joints (axis z, a pseudo-vector the mirror flips) change sign,
+    the tangential pitch joints do not; and that action leaves the dynamics invariant."""
+    from morphsym.robots.verification import dynamics_residuals
+
+    assert len(sym.group) == 2, sym.group  # the rotations are broken by the odd leg
+    theta = 2 * math.pi * odd / n
+    normal = np.array([-math.sin(theta), math.cos(theta), 0.0])
+    R = np.eye(3) - 2 * np.outer(normal, normal)
+    names = list(sym.joint_names)
+    perm = [names.index(f"leg{(2 * odd - int(nm[3:nm.index('_')])) % n}{nm[nm.index('_'):]}") for nm in names]
+    signs = [-1 if nm.endswith("_j0") else 1 for nm in names]
+    g = 1 if np.allclose(sym.rep_E3.matrix(1), R, atol=1e-9) else 0
+    np.testing.assert_allclose(sym.rep_E3.matrix(g), R, atol=1e-9)
+    P = np.zeros((len(names), len(names)))
+    P[np.arange(len(names)), perm] = signs  # (rho(g) q)[i] = s_i q[perm[i]]
+    np.testing.assert_array_equal(sym.rep_TqQ.matrix(g), P)
+    res = dynamics_residuals(robot, R, perm, signs, n=8)
+    assert max(res["centroidal_momentum"], res["mass_matrix"]) < 1e-9
+
+
+@pytest.mark.parametrize("n,odd", [(6, 2), (5, 2), (3, 1), (6, 0), (4, 1)])
+def test_radial_with_an_odd_leg_is_the_mirror_through_that_leg(n, odd, tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    robot = load_robot(str(synthetic.write(synthetic.radial(n, odd_leg=odd), tmp_path / "r.urdf")))
+    _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), n, odd)
+
+
+# --- a mirror plane of another class than those first tried (modulo the largest rotation the joint origins allow)
+# was tried only when some candidate had been accepted: radial(6) with leg 2's link CoMs moved 5 cm outwards (the
+# rotations and the mirrors g_s, g_t fail the CoM match, the mirror through leg 2 holds) gave C1.
+@pytest.mark.parametrize("n,odd", [(6, 2), (8, 3)])
+def test_the_only_mirror_is_found_when_no_first_candidate_is_accepted(n, odd, tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from morphsym.robots import identify, load_robot, synthetic
+
+    root = ET.fromstring(synthetic.radial(n))
+    theta = 2 * math.pi * odd / n
+    for link in root.iter("link"):
+        if link.get("name", "").startswith(f"leg{odd}_"):  # link frames are world-aligned at q = 0
+            origin = link.find("inertial/origin")
+            x, y, z = map(float, origin.get("xyz").split())
+            origin.set("xyz", f"{x + 0.05 * math.cos(theta):.15g} {y + 0.05 * math.sin(theta):.15g} {z:.15g}")
+    robot = load_robot(str(synthetic.write(ET.tostring(root, encoding="unicode"), tmp_path / "r.urdf")))
+    _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), n, odd)
+
+
+def _scaled_urdf(text: str, factor: float, edit=None) -> str:
+    """The URDF with every mass and inertia times ``factor`` (the same dynamics in other units: relative residuals
+    and the group do not change), after ``edit(link)`` on each link."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    for link in root.iter("link"):
+        if edit is not None:
+            edit(link)
+        mass, inertia = link.find("inertial/mass"), link.find("inertial/inertia")
+        mass.set("value", repr(float(mass.get("value")) * factor))
+        for k, v in inertia.attrib.items():
+            inertia.set(k, repr(float(v) * factor))
+    return ET.tostring(root, encoding="unicode")
+
+
+# --- the matching floors were absolute (1e-9 kg, 1e-12 kg m^2): a robot whose masses are all tiny (1e-12 of the
+# same robot in kg) had its mass test and its inertia tests switched off, so radial(6, odd_leg=2) came out D6
+# (the heavy leg's 8 % residual under the 0.2 threshold) and a quadruped whose trunk inertia breaks both mirrors K4.
+def test_all_tiny_masses_give_the_group_of_the_same_robot_in_kg(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    for factor in (1.0, 1e-12):
+        text = _scaled_urdf(synthetic.radial(6, odd_leg=2), factor)
+        robot = load_robot(str(synthetic.write(text, tmp_path / f"r{factor:g}.urdf")))
+        _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), 6, 2)
+
+
+def test_tiny_masses_keep_the_base_inertia_test(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    def tilt_trunk(link):  # diag(0.01, 0.1, 0.105) turned 45 deg about z: only the 180 deg turn about z keeps it
+        if link.get("name") == "trunk":
+            link.find("inertial/inertia").attrib.update(ixx="0.055", iyy="0.055", ixy="0.045", izz="0.105")
+
+    I = np.array([[0.055, 0.045, 0.0], [0.045, 0.055, 0.0], [0.0, 0.0, 0.105]])
+    for factor in (1.0, 1e-12):
+        text = _scaled_urdf(synthetic.quadruped(), factor, tilt_trunk)
+        sym = identify(load_robot(str(synthetic.write(text, tmp_path / f"q{factor:g}.urdf"))), allow_trivial=True)
+        mats = [sym.rep_E3.matrix(g) for g in range(len(sym.group))]
+        assert len(mats) == 2 and all(np.allclose(R @ I @ R.T, I) for R in mats), (factor, sym.group)
+
+
+# --- masses so small that the squared momenta underflow (1e-200 kg in all) made every dynamics residual 0/0 -> 0:
+# reversing the joints with flipped signs "verified" with residual 0 and identify accepted whatever matched the tree.
+def test_masses_whose_dynamics_underflow_are_refused_at_load(tmp_path, capsys):
+    from morphsym.robots import load_robot, synthetic
+    from morphsym.robots.robot import URDFError
+
+    path = synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-200), tmp_path / "r.urdf")
+    with pytest.raises(URDFError, match="weigh 7.43e-200 kg in all"):
+        load_robot(str(path))
+    rc, line = cli_or_usage(["identify", path], capsys)
+    assert rc == 2 and line.startswith("morphsym: error:") and "below 1e-100 kg" in line
+    load_robot(str(synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-90), tmp_path / "ok.urdf")))
+
+
+# --- `morphsym identify ROBOT --json 2>&-` (stderr closed, as under some daemons): sys.stderr is None, so the
+# robot loader's `sys.stderr.flush()` raised AttributeError; the JSON never came and the exit status was 1.
+def test_a_closed_stderr_does_not_lose_the_output(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from morphsym.robots import synthetic
+
+    path = synthetic.write(synthetic.quadruped(), tmp_path / "q.urdf")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    out = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path), "--json"], env=env,
+                         stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, timeout=120,
+                         preexec_fn=lambda: os.close(2))
+    assert out.returncode == 0 and json.loads(out.stdout)["order"] == 4
+
+
+# --- identify(progress=lambda: ...) (a callable taking no message) raised TypeError from deep inside, after the
+# reference screening had run; now a ValueError naming it before any work. Callables of one argument still work.
+def test_progress_callable_of_another_arity_is_refused_before_any_work(tmp_path, monkeypatch):
+    from morphsym.robots import identification, identify, load_robot, synthetic
+
+    robot = load_robot(str(synthetic.write(synthetic.biped(), tmp_path / "b.urdf")))
+    monkeypatch.setattr(identification, "_identify", lambda *a, **k: pytest.fail("work started"))
+    for bad in (lambda: None, lambda a, b: None):
+        with pytest.raises(ValueError, match="progress must take one argument"):
+            identify(robot, progress=bad)
+    monkeypatch.undo()
+    messages: list[str] = []
+    assert len(identify(robot, progress=messages.append).group) == 2 and messages
+    assert len(identify(robot, progress=lambda m, *rest, sep=" ": None).group) == 2
+
+
+# --- the robot size behind the position / CoM tolerances had a floor of 1 mm: in a robot of 50 um (the same URDF
+# with its lengths in other units) every joint matched every other, so quadruped(front_back=False) came out K4 (the
+# dynamics residual of the false mirror, 2e-5, is dominated by the symmetric linear momentum) and
+# radial(6, odd_leg=2) C1.
+def _shrunk_urdf(text: str, factor: float) -> str:
+    """Every length times ``factor`` (origins; inertias times factor^2): the same robot in other units."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    for el in root.iter("origin"):
+        el.set("xyz", " ".join(repr(float(v) * factor) for v in el.get("xyz").split()))
+    for el in root.iter("inertia"):
+        for k, v in el.attrib.items():
+            el.set(k, repr(float(v) * factor ** 2))
+    return ET.tostring(root, encoding="unicode")
+
+
+def test_a_robot_in_small_units_gets_the_group_of_the_same_robot_in_metres(tmp_path):
+    from morphsym.robots import identify, load_robot, synthetic
+
+    for factor in (1.0, 1e-4):
+        robot = load_robot(str(synthetic.write(_shrunk_urdf(synthetic.quadruped(front_back=False), factor),
+                                               tmp_path / f"q{factor:g}.urdf")))
+        sym = identify(robot, allow_trivial=True)
+        mats = [sym.rep_E3.matrix(g) for g in range(len(sym.group))]  # {e, the sagittal mirror g_s}
+        assert len(mats) == 2 and any(np.allclose(M, np.diag([1.0, -1.0, 1.0])) for M in mats), (factor, sym.group)
+        text = _shrunk_urdf(synthetic.radial(6, odd_leg=2), factor)
+        robot = load_robot(str(synthetic.write(text, tmp_path / f"r{factor:g}.urdf")))
+        _check_mirror_through_leg(robot, identify(robot, allow_trivial=True), 6, 2)
