@@ -42,7 +42,11 @@ class Mutant:
     equivalent: str = ""
 
 
-IO_TESTS = ("tests/test_io_safe_formats.py", "tests/test_io.py", "tests/test_badinput_files.py")
+COM_NON_FINITE_CACHE = "tests/test_experiment_com_bad_input.py::test_com_non_finite_cache_is_refused_naming_the_file"
+COM_WIDTH = "tests/test_experiment_com_bad_input.py::test_com_sweep_refuses_the_width_before_any_run"
+COM_MATHTEXT = ("tests/test_experiment_com_bad_input.py::"
+                "test_sample_efficiency_plot_titled_with_broken_mathtext_keeps_its_log_ticks")
+IO_TESTS = ("tests/test_io_safe_formats.py", "tests/test_io.py", "tests/test_io_bad_input.py", COM_NON_FINITE_CACHE)
 REPS_TESTS = ("tests/test_reps.py", "tests/test_groups.py", "tests/test_isotypic_irreps.py")
 BASIS_TESTS = ("tests/test_nn_dense_basis.py", "tests/test_nn_basis.py", "tests/test_nn_linear.py")
 ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.py", "tests/test_robots_bundled.py",
@@ -50,11 +54,19 @@ ID_TESTS = ("tests/test_robots_identify_rules.py", "tests/test_robots_synthetic.
 TREE_TESTS = ("tests/test_robots_tree_match.py",) + ID_TESTS
 FREE_TESTS = ("tests/test_robots_free_origins.py",) + ID_TESTS
 APPROX_TESTS = ("tests/test_robots_approximate.py", "tests/test_robots_reference.py") + ID_TESTS
-RT3_TESTS = ("tests/test_badinput_redteam3.py",)
+# the bad-input tests of each area (tests/test_<area>_bad_input.py)
+GROUPS_BAD = ("tests/test_groups_bad_input.py",)
+REPS_BAD = ("tests/test_reps_bad_input.py",)
+NN_BAD = ("tests/test_nn_bad_input.py",)
+OBS_BAD = ("tests/test_observables_bad_input.py",)
+RL_BAD = ("tests/test_rl_bad_input.py",)
+ROBOTS_BAD = ("tests/test_robots_bad_input.py",)
+EXP_BAD = ("tests/test_experiment_common_bad_input.py",)
+CONTACT_BAD = ("tests/test_experiment_contact_bad_input.py",)
+CLI_BAD = ("tests/test_cli_bad_input.py",)
+VIZ_BAD = ("tests/test_viz_bad_input.py",)
 WILD_TESTS = ("tests/test_robots_wild_files.py",)
 RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
-TB_TESTS = ("tests/test_badinput_traceback.py",)
-HOSTILE_TESTS = ("tests/test_badinput_hostile.py",)
 CONV2D_TESTS = ("tests/test_nn_conv2d.py",)
 RNN_TESTS = ("tests/test_nn_recurrent.py",)
 AUG_TESTS = ("tests/test_observables_exact.py", "tests/test_observables_augment.py", "tests/test_observables.py")
@@ -101,17 +113,17 @@ MUTANTS: list[Mutant] = [
            "Rep() accepts a signed-permutation non-homomorphism"),
     Mutant("reps_no_dense_homomorphism_check", "morphsym/reps.py",
            "            if bad.any():\n                a = int(np.argmax(bad))",
-           "            if False:\n                a = int(np.argmax(bad))", REPS_TESTS + RT3_TESTS,
+           "            if False:\n                a = int(np.argmax(bad))", REPS_TESTS + REPS_BAD,
            "Rep() accepts dense matrices that are not a homomorphism"),
     Mutant("reps_no_orthogonality_check", "morphsym/reps.py", "            if not dev <= atol:",
-           "            if False:", REPS_TESTS + RT3_TESTS,
+           "            if False:", REPS_TESTS + REPS_BAD,
            "Rep() accepts a non-orthogonal homomorphism (layers built on it are not equivariant)"),
     Mutant("groups_truncated_order", "morphsym/groups.py", 'n = _integer(n, "cyclic group order", 1)',
-           "n = max(int(n), 1)", RT3_TESTS, "cyclic(2.5) is C2 again"),
-    Mutant("groups_closure_any_atol", "morphsym/groups.py", "not lo <= atol <= hi:", "False:", RT3_TESTS,
+           "n = max(int(n), 1)", GROUPS_BAD, "cyclic(2.5) is C2 again"),
+    Mutant("groups_closure_any_atol", "morphsym/groups.py", "not lo <= atol <= hi:", "False:", GROUPS_BAD,
            "closure accepts atol=nan/inf/10, which merges every element (C5 -> C1)"),
     Mutant("groups_float_table_truncated", "morphsym/groups.py",
-           '    if raw.dtype.kind == "f" and raw.size and not', "    if False and not", RT3_TESTS,
+           '    if raw.dtype.kind == "f" and raw.size and not', "    if False and not", GROUPS_BAD,
            "a Cayley table entry 0.9 is truncated to 0"),
     Mutant("reps_tensor_drops_sign", "morphsym/reps.py",
            "signs = a.signs[:, :, None].astype(np.int64) * b.signs[:, None, :]",
@@ -224,15 +236,15 @@ MUTANTS: list[Mutant] = [
            "        if not np.all(np.isfinite(self.features)):", "        if False:",
            ("tests/test_experiment_contact_data.py::test_a_recording_with_non_finite_features_is_refused",
             "tests/test_experiment_contact_loader.py"), "contact recordings with NaN/inf features are accepted"),
-    # ---------------------------------------------------------------- third red-team pass (RT3_TESTS)
+    # ---------------------------------------------------------------- model files, mirror loss
     Mutant("export_casts_int_weights", "morphsym/nn/export.py",
            "if v.is_floating_point() and (not got.is_floating_point or got.is_complex):", "if False:",
-           RT3_TESTS, "load_model casts int/bool/complex weights to float (truncating)"),
+           NN_BAD, "load_model casts int/bool/complex weights to float (truncating)"),
     Mutant("rl_mirror_mixed_groups", "morphsym/rl/augmentation.py",
-           "    if obs_layout.group != out_layout.group:", "    if False:", RT3_TESTS,
+           "    if obs_layout.group != out_layout.group:", "    if False:", RL_BAD,
            "mirror_loss / is_equivariant accept layouts of two different groups of one order"),
     Mutant("rl_mirror_no_output_check", "morphsym/rl/augmentation.py",
-           "    _check_output(a, len(G) * B, act_layout.dim)\n", "", RT3_TESTS,
+           "    _check_output(a, len(G) * B, act_layout.dim)\n", "", RL_BAD,
            "mirror_loss of a policy that pools over the batch is NaN instead of an error"),
     Mutant("rl_normalizer_per_coordinate_var", "morphsym/rl/rsl.py",
            "        return (total.index_add(-1, self._orbit, v) / self._orbit_size)[..., self._orbit]",
@@ -268,28 +280,28 @@ MUTANTS: list[Mutant] = [
            "    if joints is not None and built is not None and list(joints) != list(built):", "    if False:",
            RL_ORDER_TESTS, "the env's action joint order is not compared with the layouts' at binding"),
     Mutant("standardizer_no_equivariance_check", "morphsym/observables/standardize.py",
-           "        self._check_equivariant()\n", "", RT3_TESTS,
+           "        self._check_equivariant()\n", "", OBS_BAD,
            "a standardizer state with a non-invariant mean or a per-coordinate scale is accepted"),
     Mutant("urdf_no_depth_limit", "morphsym/robots/urdf_check.py", "        if depth > MAX_TREE_DEPTH:",
-           "        if False:", RT3_TESTS,
+           "        if False:", ROBOTS_BAD,
            "a 4,000-link chain reaches Pinocchio's recursive parser (SIGSEGV)"),
     Mutant("identify_no_pair_limit", "morphsym/robots/matching.py", "    if pairs > MAX_CANDIDATE_PAIRS:",
-           "    if False:", RT3_TESTS,
+           "    if False:", ROBOTS_BAD,
            "coincident joints build n^2 candidate pairs per action (minutes, GBs)"),
     Mutant("runs_folder_read_text", "morphsym/experiments/com/sweep.py",
            "obj = common.read_run_file(p)", "obj = json.loads(p.read_text())",
-           RT3_TESTS, "the CoM runs-folder reader blocks on a FIFO named x.json"),
+           EXP_BAD, "the CoM runs-folder reader blocks on a FIFO named x.json"),
     Mutant("equivariance_error_nan_is_zero", "morphsym/observables/equivariance.py",
-           "    if math.isnan(num) or math.isnan(den):", "    if False:", RT3_TESTS,
+           "    if math.isnan(num) or math.isnan(den):", "    if False:", OBS_BAD,
            "equivariance_error reports a NaN-producing model as exactly equivariant (0.0)"),
     Mutant("act_q_broadcasts", "morphsym/robots/symmetry.py", "        if q.ndim == 0 or q.shape[-1] != self.nq:",
-           "        if q.ndim == 0:", RT3_TESTS, "act_q broadcasts a (nq, 1) column against q0 to an (nq, nq) result"),
+           "        if q.ndim == 0:", OBS_BAD, "act_q broadcasts a (nq, 1) column against q0 to an (nq, nq) result"),
     Mutant("spec_offset_broadcasts", "morphsym/observables/spec.py",
            "                if off.shape != (f.dim,):  # a length-1 offset",
-           "                if False:  # a length-1 offset", RT3_TESTS,
+           "                if False:  # a length-1 offset", OBS_BAD,
            "a length-1 field offset broadcasts over the whole field"),
     Mutant("device_meta_accepted", "morphsym/experiments/common.py", '    if dev.type == "meta":',
-           "    if False:", RT3_TESTS, "choose_device accepts the meta device"),
+           "    if False:", EXP_BAD, "choose_device accepts the meta device"),
     Mutant("built_inertias_unchecked", "morphsym/robots/load_checks.py", "        if d <= INERTIA_MATCH_RTOL:",
            "        if True:", WILD_TESTS, "a link urdfdom built with zero inertia loads silently"),
     Mutant("mimic_ignored", "morphsym/robots/identification.py",
@@ -311,7 +323,7 @@ MUTANTS: list[Mutant] = [
     Mutant("world_floating_kept", "morphsym/robots/load_checks.py", '    if not floating:\n        return None',
            '    if True:\n        return None', WILD_TESTS, "a world link's floating joint to the base is refused"),
     Mutant("device_backend_not_probed", "morphsym/experiments/common.py", "            torch.zeros(1, device=dev)",
-           "            pass", TB_TESTS, "--device xla passes the check and fails at the first tensor move"),
+           "            pass", CLI_BAD, "--device xla passes the check and fails at the first tensor move"),
     Mutant("viewer_markdown_unescaped", "morphsym/viz/viewer.py",
            'gui.add_markdown(f"**{markdown_text(self.symmetry.robot_name)}** — G = "',
            'gui.add_markdown(f"**{self.symmetry.robot_name}** — G = "', ("tests/test_viz_viewer.py",),
@@ -326,16 +338,17 @@ MUTANTS: list[Mutant] = [
            "    if not runs and (path.exists() or path.is_symlink()):", "    if False:",
            ("tests/test_results_concurrency.py",), "a results.csv no run file backs is silently replaced"),
     Mutant("mat_unbounded", "morphsym/experiments/contact/loader.py", "    if total > max_bytes:", "    if False:",
-           TB_TESTS, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
+           CONTACT_BAD, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
     Mutant("width_not_multiple_truncated", "morphsym/nn/models.py", "    if hidden % order:  # 7 with |G| = 4",
-           "    if False:  # 7 with |G| = 4", HOSTILE_TESTS,
+           "    if False:  # 7 with |G| = 4", NN_BAD + (COM_WIDTH,),
            "emlp at --hidden 7 and |G| = 4 silently builds 4 neurons"),
     Mutant("spec_names_unprintable", "morphsym/robots/spec_input.py", "        if not x.isprintable():",
-           "        if False:", HOSTILE_TESTS, "a spec element name prints terminal escape sequences"),
+           "        if False:", ROBOTS_BAD, "a spec element name prints terminal escape sequences"),
     Mutant("act_q_complex_dropped", "morphsym/robots/symmetry.py", '    if a.dtype.kind == "c":', "    if False:",
-           HOSTILE_TESTS, "act_q drops the imaginary part of a complex q"),
+           ROBOTS_BAD, "act_q drops the imaginary part of a complex q"),
     Mutant("figure_texts_mathtext", "morphsym/io.py", "            t.set_parse_math(False)", "            pass",
-           TB_TESTS, "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
+           VIZ_BAD + (COM_MATHTEXT,),
+           "a robot name like $\\foo{$ is parsed as mathtext (ParseFatalException at draw time)"),
     Mutant("conv2d_taps_moved_by_A", "morphsym/nn/conv2d.py", "        src = A.T @ s  # A^-1",
            "        src = A @ s  # A^-1", CONV2D_TESTS,
            "the kernel taps move by A_g instead of A_g^-1 (right for flips, wrong for quarter turns)"),

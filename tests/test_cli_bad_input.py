@@ -15,9 +15,7 @@ def test_bench_on_the_meta_device_is_one_line(capsys):
     assert err.startswith("morphsym: error: ") and "holds no data" in err and "Traceback" not in err
 
 
-# --- a flag value that is falsy (0) was silently replaced by the default ------------------------------------
-# before: `experiment com --quick --samples 0` trained on 100,000 samples (`samples or default`), `contact
-# --max-train-windows 0` used 600, `bench layers --batch 0 --repeats 0` printed timings at batch 64 / 3 repeats.
+# --- a falsy flag value (0) is refused, never replaced by the default ----------------------------------------
 @pytest.mark.parametrize("argv,flag", [
     (["experiment", "com", "--quick", "--samples", "0"], "--samples"),
     (["experiment", "contact", "--sim", "--quick", "--max-train-windows", "0"], "--max-train-windows"),
@@ -34,10 +32,6 @@ def test_zero_is_refused_not_replaced_by_the_default(argv, flag, capsys, tmp_pat
 
 
 # --- numbers checked when the command line is parsed, before minutes of simulation or training -----------------
-# before: `com --lr inf` trained to test_mse nan (exit 0); `contact --lr-ecnn inf` was accepted; `--sim-duration
-# nan` said "cannot convert float NaN to integer", 0 "features must be (N, 54), got (0,)", 1e12 simulated
-# forever; `--data-seed -1` said numpy's "expected non-negative integer"; `contact --epochs 0` only failed after
-# the simulation had run.
 @pytest.mark.parametrize("argv,flag", [
     (["experiment", "com", "--quick", "--lr", "inf"], "--lr"),
     (["experiment", "com", "--quick", "--lr", "nan"], "--lr"),
@@ -61,9 +55,6 @@ def test_bad_numbers_fail_at_parse_time(argv, flag, capsys, tmp_path, monkeypatc
 
 
 # --- sizes that cannot fit: refused with the figure before anything is allocated ------------------------------
-# before: `bench augment --n 1e11` a raw RuntimeError traceback (can't allocate 21.6 TB); `com --hidden 1e8`
-# and `init --width 1e8` / `--layers 1e8` ran until killed; EMLP(R, R, 10**9, 2) took 16 GB in 30 s (it built
-# a Python list of 10^9 reps in `copies` before any size check).
 @pytest.mark.parametrize("argv,flag", [
     (["bench", "augment", "--n", "100000000000"], "bench augment --n"),
     (["experiment", "init", "--quick", "--width", "100000000"], "--width"),
@@ -81,10 +72,6 @@ def test_sizes_that_do_not_fit_are_refused_with_the_figure(argv, flag, capsys, t
 
 
 # --- library entry points: a falsy value (0, []) is refused, never replaced by the default --------------------------
-# before: bench.layers.run(Namespace(batch=0, repeats=0)) timed at batch 64 / 3 repeats (`args.batch or 64`), its
-# emlp case ran the default widths for widths=[], memory_table([]) built the paper's whole table, InitStudyConfig took
-# width=0 / draws=0 / seed=-1, and mini_cheetah_torques.run_study(fractions=[]) read the recording and trained nothing
-# (fraction=0 trained on one frame).
 def _bench_args(**kw):
     import argparse
 
@@ -161,6 +148,6 @@ def test_negative_seed_is_refused_at_parse_time(capsys, tmp_path):
 @pytest.mark.parametrize("device", ["xla", "vulkan", "privateuseone"])
 def test_device_without_a_backend_is_refused_before_any_work(tmp_path, capsys, device):
     rc, line = cli(capsys, "experiment", "com", "--quick", "--device", device, "--out", tmp_path / "out",
-                    "--cache", tmp_path / "cache", "--no-progress")
+                   "--cache", tmp_path / "cache", "--no-progress")
     assert rc == 2 and line.startswith(f"morphsym: error: device '{device}' cannot hold a tensor here")
     assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()

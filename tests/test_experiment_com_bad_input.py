@@ -102,9 +102,7 @@ def test_com_sweep_refuses_the_width_before_any_run(tmp_path):
     assert not (tmp_path / "out" / "runs").exists()  # the mlp runs of the grid did not train first
 
 
-# --- `--ray ADDRESS`: a malformed or unreachable address hung in ray.init's retries (minutes) ----------------------
-# before: `experiment com --ray bogus:1` logged "Failed to connect to GCS at address bogus:1" for minutes after the
-# dataset was built; `--ray http://x:1` or `--ray x:0` went to ray.init as well.
+# --- `--ray ADDRESS`: a malformed or unreachable address is one line, never minutes of ray.init retries ------
 @pytest.mark.parametrize("address", ["bogus", "http://x:1", "x:0", "x:99999", "", "host:port", "a b:1", "ray://x"])
 def test_malformed_ray_address_fails_at_parse_time(address, capsys, tmp_path, monkeypatch):
     import subprocess
@@ -152,7 +150,7 @@ def test_ray_probe_failure_and_timeout_are_one_line(monkeypatch):
 
 
 def test_run_sweep_from_python_probes_the_ray_address_instead_of_hanging(tmp_path):
-    """The CLI probed --ray, but run_sweep(ray_address=...) called ray.init directly, which retries for minutes."""
+    """run_sweep(ray_address=...) probes the address as the CLI does, never hanging in ray.init's retries."""
     import socket
 
     from morphsym.experiments.com.sweep import run_sweep, sweep_configs
@@ -196,14 +194,14 @@ def test_com_summary_target_that_is_no_file_fails_before_the_dataset(make, tmp_p
     else:
         (tmp_path / "out" / "results.csv").mkdir()
     rc, line = cli_or_usage(["experiment", "com", "--quick", "--no-progress", "--samples", "300", "--models", "mlp",
-                     "--out", tmp_path / "out", "--cache", tmp_path / "cache"], capsys)
+                             "--out", tmp_path / "out", "--cache", tmp_path / "cache"], capsys)
     assert rc == 2 and f"refusing to write {tmp_path / 'out' / 'results.csv'}: it is a" in line, line
     with pytest.raises(ValueError, match="it is a"):  # the API refuses as early
         sweep.run_sweep([sweep.RunConfig(samples=300, max_epochs=1)], tmp_path / "out", progress=False)
 
 
-# --- a kept CoM run whose test_mse is null or a list raised TypeError (a traceback) in the summary table, "abc" an
-# error naming no file, `true` was averaged as 1; a missing test_mse named no file either. NaN / inf stay results.
+# --- a kept CoM run whose test_mse is null, a list, text, `true` or missing is refused naming its file; NaN / inf
+# stay results.
 @pytest.mark.parametrize("value,match", [(None, "its test_mse is None, not a number"), ([1.0], r"is \[1.0\]"),
                                          ("abc", "is 'abc'"), (True, "is True"), ("MISSING", "has no 'test_mse'")])
 def test_a_kept_com_run_with_a_test_mse_that_is_no_number_names_its_file(value, match, tmp_path):

@@ -13,8 +13,7 @@ from bad_input_checks import cli_or_usage
 # ------------------------------------------------------------------ devices
 @pytest.mark.parametrize("name", ["meta", torch.device("meta")])
 def test_meta_device_is_refused(name):
-    """The meta device holds no data: `bench layers --device meta` printed timings of nothing and
-    `experiment com --device meta` died in a traceback after building its dataset."""
+    """The meta device holds no data: it is refused, never timed or trained on."""
     from morphsym.experiments.common import choose_device
 
     with pytest.raises(ValueError, match="holds no data"):
@@ -42,8 +41,8 @@ _READERS = {
 @pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs POSIX FIFOs")
 @pytest.mark.parametrize("reader", list(_READERS))
 def test_a_fifo_in_a_runs_folder_is_refused_instead_of_blocking(reader, tmp_path):
-    """The runs-folder readers globbed *.json and read each with Path.read_text(): a FIFO named x.json blocked the
-    sweep forever (and a huge file was read whole). Run in a subprocess so that a regression times out."""
+    """A FIFO named x.json in a runs folder is refused, never blocking the sweep (nor is a huge file read whole).
+    Run in a subprocess so that a regression times out."""
     import os
     import subprocess
     import sys
@@ -108,10 +107,7 @@ def test_an_unforeseen_memory_error_is_one_line(capsys, monkeypatch):
     assert rc == 2 and line == "morphsym: error: out of memory: Unable to allocate 87.3 TiB", line
 
 
-# --- learning-rate tables and flags. Before: a rate of 1e300 (in --lr-from, --lr or --lr-range) passed every check
-# and torch's Adam step died with "RuntimeError: value cannot be converted to type float without overflow"; a field
-# over csv's 128 kB limit raised _csv.Error (no ValueError: a traceback); a CoM table key of another form ("solo")
-# raised IndexError in apply_lrs; --lr-cnn with --lr-from / --lr-search was silently replaced by the table's rate.
+# --- learning-rate tables and flags: a rate beyond any use or a csv field over csv's limit is one ValueError line
 def test_learning_rates_beyond_any_use_are_refused_everywhere(tmp_path):
     from morphsym.experiments.com.train import RunConfig
     from morphsym.experiments.common import TrainConfig

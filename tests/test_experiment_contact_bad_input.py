@@ -41,17 +41,13 @@ def test_contact_data_folder_that_is_a_file(tmp_path):
 
 
 def test_unknown_contact_model_fails_before_the_simulation(capsys, tmp_path):
-    # before: the simulation ran (minutes) and only then "unknown models ['cnnx']"
     rc, line = cli_or_usage(["experiment", "contact", "--sim", "--data-dir", tmp_path / "sim", "--models", "cnn,cnnx",
-                     "--out", tmp_path / "out"], capsys)
+                             "--out", tmp_path / "out"], capsys)
     assert rc == 2 and "unknown ['cnnx']" in line
     assert not (tmp_path / "sim").exists() and not (tmp_path / "out").exists()
 
 
 # --- run configs: every numeric field checked on construction, before any simulation or training ------------------
-# before: ContactRunConfig(patience=0 / lr={'cnn': inf} / max_train_windows=2.5 / seeds=[]) was accepted (training
-# then stopped after one epoch, diverged, or ran nothing), max_eval_windows=-1 failed inside np.linspace, and the CLI
-# built the config only after the simulation; TrainConfig took lr=inf, weight_decay=nan and patience=2.5 (as 2).
 @pytest.mark.parametrize("field,value", [
     ("patience", 0), ("patience", 2.5), ("patience", True), ("epochs", 0), ("epochs", -1), ("batch_size", 0),
     ("eval_batch_size", 0), ("max_train_windows", 0), ("max_train_windows", 2.5), ("max_eval_windows", -1),
@@ -84,7 +80,7 @@ def test_contact_lr_table_with_a_bad_rate_fails_before_the_simulation(capsys, tm
     table = tmp_path / "lr_search.csv"
     table.write_text("key,lr,val_loss,chosen\necnn,inf,0.5,1\n")
     rc, line = cli_or_usage(["experiment", "contact", "--sim", "--quick", "--lr-from", table, "--data-dir",
-                     tmp_path / "sim", "--out", tmp_path / "out"], capsys)
+                             tmp_path / "sim", "--out", tmp_path / "out"], capsys)
     assert rc == 2 and "morphsym: error:" in line and ("inf" in line or "finite" in line), line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lr_search.csv"]  # nothing simulated
 
@@ -105,10 +101,8 @@ def test_an_explicit_contact_rate_is_never_silently_replaced(extra, match, tmp_p
     assert rc == 2 and line.startswith("morphsym: error:") and re.search(match, line), line
 
 
-# --- results folders: a kept contact run counted as whatever its file name said. A copy of cnn-s0-f1.json saved as
-# cnn-s1-f1.json made `--seeds 2` report two seeds that were one (results.csv had seed 0 twice); a confusion
-# matrix of shape (1,) was broadcast into every cell of the summed confusion.npz; a metric "abc" or NaN reached
-# the tables and plots.
+# --- results folders: a kept contact run must be the run its file names, with a 16 x 16 confusion of counts >= 0
+# and finite metrics.
 def _contact_run(model="cnn", seed=0, fraction=1.0, **edit):
     from morphsym.experiments.contact.metrics import METRIC_COLUMNS, NUM_STATES
 
@@ -137,8 +131,7 @@ def test_a_kept_contact_run_must_be_the_run_its_file_names(name, edit, match, tm
         _read_contact_runs(tmp_path)
 
 
-# --- a FIFO (or a folder) where a summary file goes was refused (never blocking) only when the summary was first
-# written: after the simulation and the first trained run (contact), after the dataset and the first run (CoM).
+# --- a FIFO (or a folder) where a summary file goes is refused before the simulation.
 @pytest.mark.parametrize("name", ["results.csv", "lr_search.csv", "confusion_cnn.png"])
 def test_contact_summary_target_that_is_no_file_fails_before_the_simulation(name, tmp_path, capsys, monkeypatch):
     import os
@@ -149,7 +142,7 @@ def test_contact_summary_target_that_is_no_file_fails_before_the_simulation(name
     (tmp_path / "out").mkdir()
     os.mkfifo(tmp_path / "out" / name)
     rc, line = cli_or_usage(["experiment", "contact", "--sim", "--quick", "--no-progress", "--models", "cnn", "--out",
-                     tmp_path / "out"], capsys)
+                             tmp_path / "out"], capsys)
     assert rc == 2 and line == (f"morphsym: error: refusing to write {tmp_path / 'out' / name}: it is a FIFO; only a "
                                 "regular file is replaced (or a new one created)")
 

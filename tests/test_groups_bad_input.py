@@ -51,8 +51,8 @@ def test_groups_that_differ_are_still_refused():
 # ------------------------------------------------------------------ groups
 @pytest.mark.parametrize("atol", [float("nan"), float("inf"), 10.0, 1.0, 0.0, -1e-6, 1e-300, True, "1e-6"])
 def test_closure_tolerance_that_would_merge_or_split_elements_is_refused(atol):
-    """A 5-fold rotation generates C5; atol=nan/inf/10 used to collapse it to C1 (every element hashed alike),
-    0 raised ZeroDivisionError and 1e-300 a misleading Latin-square error."""
+    """A 5-fold rotation generates C5; a tolerance that would merge its elements (nan, inf, 10) or split them
+    (0, 1e-300) is refused with one message."""
     assert len(groups.from_generators([rotation(5)])) == 5
     with pytest.raises(GroupError, match="atol must be a number in"):
         groups.from_generators([rotation(5)], atol=atol)
@@ -60,7 +60,8 @@ def test_closure_tolerance_that_would_merge_or_split_elements_is_refused(atol):
 
 @pytest.mark.parametrize("max_order", [float("nan"), 2.5, True, 0, -1])
 def test_closure_max_order_must_be_a_positive_integer(max_order):
-    """max_order=nan compared False with every size: an irrational rotation closed forever (unbounded memory)."""
+    """max_order bounds the closure of an irrational rotation: nan, fractions, booleans and values < 1 are
+    refused."""
     with pytest.raises(GroupError, match="max_order must be"):
         groups.from_generators([rotation(5)], max_order=max_order)
 
@@ -68,7 +69,7 @@ def test_closure_max_order_must_be_a_positive_integer(max_order):
 @pytest.mark.parametrize("make, n", [(groups.cyclic, 2.5), (groups.cyclic, True), (groups.cyclic, float("nan")),
                                      (groups.cyclic, "3"), (groups.dihedral, 3.5), (groups.dihedral, False)])
 def test_named_group_orders_are_never_truncated(make, n):
-    """cyclic(2.5) used to be C2 and cyclic(True) C1."""
+    """cyclic(2.5) and cyclic(True) are refused, never truncated to C2 or C1."""
     with pytest.raises(GroupError, match="must be an integer"):
         make(n)
 
@@ -91,7 +92,7 @@ def test_dihedral_table_is_the_definition_and_huge_orders_are_refused_before_all
 @pytest.mark.parametrize("gens, match", [([5], "out of range"), ([-1], "must be >= 0"), ([1.5], "must be an integer"),
                                          ([True], "must be an integer")])
 def test_cayley_table_generators_are_checked(gens, match):
-    """An out-of-range generator raised IndexError; -1 wrapped around and 1.5 was truncated to 1."""
+    """Generators out of range, negative or fractional are refused, never wrapped or truncated."""
     with pytest.raises(GroupError, match=match):
         groups.FiniteGroup([[0, 1], [1, 0]], generators=gens)
 
@@ -99,7 +100,7 @@ def test_cayley_table_generators_are_checked(gens, match):
 @pytest.mark.parametrize("table", [[[0, 1], [1, 0.9]], [[0, 1], [1, float("nan")]], [[True, False], [False, True]],
                                    [["0", "1"], ["1", "0"]]])
 def test_cayley_table_entries_must_be_integers(table):
-    """[[0, 1], [1, 0.9]] used to be truncated to the table of C2."""
+    """A fractional entry such as [[0, 1], [1, 0.9]] is refused, never truncated to the table of C2."""
     with pytest.raises(GroupError, match="must be integer element indices"):
         groups.FiniteGroup(table)
 
@@ -108,4 +109,4 @@ def test_element_power_must_be_an_integer():
     r = groups.cyclic(4).element("r")
     assert (r ** 3).name == "r^3" and (r ** -1).name == "r^3"
     with pytest.raises(GroupError, match="must be an integer"):
-        r ** 2.7  # was r^2
+        r ** 2.7

@@ -101,7 +101,6 @@ def test_api_write_error_is_an_oserror_with_one_line(tmp_path):
 
 # --- figures: a resolution that is not positive or too large -------------------------------------------------
 def test_figure_resolution_is_bounded_before_rendering(tmp_path):
-    # before: `show --dpi 100000` died in matplotlib with a raw MemoryError (std::bad_alloc) traceback
     import matplotlib
 
     matplotlib.use("Agg")

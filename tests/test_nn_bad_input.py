@@ -146,10 +146,7 @@ def test_46340_squared_layer_is_refused_before_allocating(monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------ forward input dtype / type
-# before: float64 / complex / integer input gave torch's "mat1 and mat2 must have the same dtype" RuntimeError (or
-# "Input type (double) and bias type (float)" for the conv), a NumPy array or list "'numpy.ndarray' object has no
-# attribute 'dim'" (AttributeError), and the plain MLP's wrong last dimension "mat1 and mat2 shapes cannot be
-# multiplied"; none named the expected dtype or rep.dim.
+# each refused in one line naming the expected dtype or rep.dim
 def _forward_modules():
     from morphsym.nn import MLP, RPPMLP, EquivariantBatchNorm, InvariantHead, InvariantMLP, RPPLinear
 
@@ -222,9 +219,7 @@ def test_float64_module_takes_float64_and_autocast_still_runs():
 
 
 # ------------------------------------------------------------------------------------------ state dict of another kind
-# before: torch's multi-line "Error(s) in loading state_dict for EquivariantLinear:\n\tMissing key(s) ..." (or, for an
-# EquivariantLinear's state dict into an EMLP, a fingerprint message that named neither module kind), and the
-# matching entries were already copied when the error came.
+# one line naming both module kinds, and nothing copied when it comes
 def _kinds():
     from morphsym.nn import MLP
 
@@ -283,7 +278,7 @@ def test_non_finite_entry_deep_in_the_model_is_refused_before_anything_is_copied
     before = dst.net[0].coefficients.detach().clone()
     with pytest.raises(StateDictValueError, match="'net.2.coefficients' holds"):
         dst.load_state_dict(sd)
-    assert torch.equal(dst.net[0].coefficients, before)  # before: net.0 was overwritten with src's values
+    assert torch.equal(dst.net[0].coefficients, before)  # net.0 keeps its values
 
 
 # ------------------------------------------------------------------ saved-model files
@@ -296,8 +291,7 @@ def _rotation_model(cls):
 
 @pytest.mark.parametrize("kind", ["emlp", "isotypic"])
 def test_model_with_dense_reps_round_trips(kind, tmp_path):
-    """save_model of a model on a rotation rep raised AttributeError ('function' object has no attribute
-    'tolist': rep.matrices is a method)."""
+    """save_model / load_model round-trip a model on a rotation (dense) rep."""
     from morphsym.nn import EMLP, IsotypicEMLP
     from morphsym.nn.export import load_model, save_model
 
@@ -352,9 +346,8 @@ MODEL_FILE_CASES = [
 
 @pytest.mark.parametrize("case, edit_spec, edit_state, message", MODEL_FILE_CASES, ids=[c[0] for c in MODEL_FILE_CASES])
 def test_tampered_model_file_is_one_named_line(case, edit_spec, edit_state, message, tmp_path, capsys):
-    """Before: int/bool/complex weights were cast (truncated) and loaded, a fractional table or generator was
-    truncated and loaded, an out-of-range generator raised IndexError, a names string was split into
-    characters (an error without the file's name), and a wrong 'dim' was ignored."""
+    """A model file with int/bool/complex weights, a fractional table or generator, an out-of-range generator, a
+    names string or a wrong 'dim' is refused in one line naming the file, never cast, truncated or split."""
     from morphsym.cli.main import main
     from morphsym.nn.export import ModelFileError, load_model
 
@@ -377,14 +370,13 @@ def test_non_finite_state_dict_is_refused_before_copying():
     layer, other = EquivariantLinear(R, R), EquivariantLinear(R, R)
     before = {k: v.clone() for k, v in layer.state_dict().items()}
     sd = {k: v.clone() for k, v in other.state_dict().items()}
-    sd["coefficients"][0] = float("nan")  # before: "All keys matched successfully", NaN outputs
+    sd["coefficients"][0] = float("nan")  # NaN never loads
     with pytest.raises(StateDictValueError, match="'coefficients' holds 1 non-finite value"):
         layer.load_state_dict(sd)
     assert all(torch.equal(before[k], v) for k, v in layer.state_dict().items())
 
 
 def test_save_model_refuses_non_finite_parameters(tmp_path):
-    # before: save_model wrote the file and load_model then refused it ("has non-finite values")
     from morphsym.nn import EMLP
     from morphsym.nn.export import ExportError, load_model, save_model
 
@@ -401,14 +393,7 @@ def test_save_model_refuses_non_finite_parameters(tmp_path):
     assert torch.allclose(load_model(tmp_path / "m.pt")(x), good.eval()(x))
 
 
-# --- the hostile-input sweep of every command (second pass) ------------------------------------------
-# before, each of these either hung, printed a traceback or failed only after minutes of work:
-# `memory-table --kernel-size 100000000`: torch's DefaultCPUAllocator RuntimeError traceback (the layer memory check
-# ignored the kernel taps); `bench contention --hidden 100000000` and `experiment rl --hidden 100000000` allocated
-# until killed; `experiment com --jobs 100000` spawned a pool of 100000 processes; `--samples 10**12` died in NumPy's
-# MemoryError traceback; a file at `--out` / `--cache` / `--data-dir` failed only after the dataset, the simulation or
-# the training ran; `show --seed -1` said NumPy's "expected non-negative integer"; `view --host bogus.invalid` waited
-# forever; `experiment init --width 6` failed after the folder was made and the study had started.
+# --- a conv kernel too large for memory: the layer memory check counts the kernel taps -------------------------
 def test_huge_conv_kernel_is_refused_before_allocating(monkeypatch, capsys):
     from morphsym.nn.memory import LayerMemoryError
 
@@ -423,7 +408,7 @@ def test_huge_conv_kernel_is_refused_before_allocating(monkeypatch, capsys):
 
 
 # --- export with a wrong example: a width, dtype or device other than the model's, a list or an unbatched tensor
-# failed inside torch.jit.trace / torch.onnx.export with a RuntimeError (no ValueError: a traceback).
+# is one ValueError, never torch.jit.trace's / torch.onnx.export's RuntimeError.
 def _export_models():
     import torch
 
@@ -461,8 +446,7 @@ def test_export_refuses_an_example_the_model_cannot_take(kind, case, match, tmp_
     assert export_torchscript(model, tmp_path / "ok.pt", example=torch.randn(*shape)) < 1e-5
 
 
-# --- IsotypicLinear / IsotypicEMLP on an empty batch: "cannot reshape tensor of 0 elements into shape [0, -1]"
-# (RuntimeError); EMLP and EquivariantLinear return the empty output.
+# --- IsotypicLinear / IsotypicEMLP on an empty batch return the empty output, as EMLP and EquivariantLinear do.
 @pytest.mark.parametrize("group", ["K4", "C3", "D4"])  # real, complex-type and 2-d irreps
 def test_isotypic_layers_take_an_empty_batch(group):
     import torch
@@ -481,10 +465,8 @@ def test_isotypic_layers_take_an_empty_batch(group):
         torch.testing.assert_close(m(torch.cat([x, x[:0]])), m(x))
 
 
-# --- state dict entries an equivariant model cannot take as they are: complex ones lost their imaginary part (a
-# warning), bool / integer ones loaded as 0/1 and integers, 1e300 in float64 loaded as inf in float32 (the NaN check
-# looked at the float64 values), numpy arrays / lists failed in torch's multi-line RuntimeError, meta tensors in
-# "Tensor.item() cannot be called on meta tensors".
+# --- state dict entries an equivariant model cannot take as they are (complex, bool, integer, float64 beyond
+# float32, numpy arrays, lists, meta tensors) are refused in one line.
 @pytest.mark.parametrize("case,match", [
     ("complex", "is torch.complex64; this module's is torch.float32"), ("int", "is torch.int64"),
     ("bool", "is torch.bool"), ("f64_overflow", "non-finite value.* once cast to torch.float32"),

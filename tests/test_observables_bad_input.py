@@ -12,6 +12,8 @@ from morphsym.groups import klein4
 from morphsym.observables.augmentation import augment, augment_random
 from morphsym.reps import RepError, regular
 
+pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
+
 
 @pytest.mark.light
 def test_act_refuses_a_numpy_batch_in_one_line():
@@ -62,8 +64,7 @@ def _swap_rep():
                                           ({"mean": [0.0, 0.0, 0.0], "scale": [1.0, 2.0, 1.0]},
                                            r"scale differs within the coordinate block \[0, 1\]")])
 def test_standardizer_state_that_breaks_equivariance_is_refused(state, match):
-    """from_dict accepted any finite mean and positive scale: z(g.x) = rho(g) z(x) then failed silently (here
-    by 1 for the swapped pair)."""
+    """from_dict refuses a mean and scale for which z(g.x) = rho(g) z(x) fails (here by 1 for the swapped pair)."""
     from morphsym.observables import EquivariantStandardizer
     from morphsym.observables.fields import ObservableError
 
@@ -78,7 +79,7 @@ def test_standardizer_state_that_breaks_equivariance_is_refused(state, match):
 
 
 def test_standardizer_fit_refuses_data_whose_variance_overflows():
-    """Values of 1e200 square to inf: the scale became inf and every transformed value 0 or NaN."""
+    """Values of 1e200 square to inf: fit refuses them, never an inf scale that maps every value to 0 or NaN."""
     from morphsym.observables import EquivariantStandardizer
     from morphsym.observables.fields import ObservableError
 
@@ -88,8 +89,8 @@ def test_standardizer_fit_refuses_data_whose_variance_overflows():
 
 
 def test_field_sizes_are_never_truncated():
-    """point_cloud_rep(E3, 2.5) was a 2-point cloud and (2.5, 3) a 2x3 height map; spacing NaN reported cells
-    'off the grid' and a string spacing raised a bare float() error."""
+    """point_cloud_rep(E3, 2.5) and a (2.5, 3) height map are refused, never truncated; a NaN or string spacing is
+    refused by name."""
     from morphsym.observables import fields as F
     from morphsym.observables.examples import solo_like_symmetry
     from morphsym.observables.fields import ObservableError
@@ -109,7 +110,7 @@ def test_field_sizes_are_never_truncated():
 
 
 def test_contact_state_index_refuses_legs_beyond_int64():
-    """64 legs overflowed the int64 weights: every all-contact row got index -1."""
+    """64 legs overflow the int64 weights of the contact-state index: refused, never index -1."""
     from morphsym.observables.fields import ObservableError, contact_state_index
 
     c = np.array([[1, 0, 0, 1], [0, 1, 1, 1]])
@@ -132,8 +133,8 @@ class _NaNModel(torch.nn.Module):
 
 
 def test_equivariance_error_is_never_zero_for_a_model_that_is_not_equivariant():
-    """Both were reported as exactly equivariant (0.0): a model that outputs NaN (NaN > 0 is False) and one that is
-    zero on the samples but not on their images (sum_g ||f(x)||^2 = 0)."""
+    """Neither a model that outputs NaN (NaN > 0 is False) nor one that is zero on the samples but not on their
+    images (sum_g ||f(x)||^2 = 0) is reported as exactly equivariant (0.0)."""
     from morphsym.observables import equivariance_error
 
     swap = reps.signed_perm(groups.cyclic(2), {"r": [1, 0]})
@@ -149,7 +150,7 @@ def test_equivariance_error_is_never_zero_for_a_model_that_is_not_equivariant():
 
 
 def test_act_refuses_fractional_elements_and_label_maps_must_permute_classes():
-    """act(rep, 1.7, x) acted with element 1; a label map row [0, 0, 0] sent every class to class 0."""
+    """act(rep, 1.7, x) is refused (never element 1); a label map row such as [0, 0, 0] must permute the classes."""
     from morphsym.observables.equivariance import RandomGroupAugment, act
 
     swap = reps.signed_perm(groups.cyclic(2), {"r": [1, 0]})
@@ -166,8 +167,7 @@ def test_act_refuses_fractional_elements_and_label_maps_must_permute_classes():
 
 
 def test_act_q_refuses_a_column_vector_instead_of_broadcasting_it():
-    """act_q(g, q) with q of shape (12, 1) broadcast q - q0 to (12, 12) and returned a 12 x 12 array; q = [0.5]
-    was read as twelve 0.5s."""
+    """act_q(g, q) refuses q of shape (12, 1) (never a 12 x 12 broadcast) and q = [0.5] (never twelve 0.5s)."""
     from morphsym.observables.examples import solo_like_symmetry
 
     sym = solo_like_symmetry(q0=np.linspace(-0.3, 0.3, 12))
@@ -180,8 +180,8 @@ def test_act_q_refuses_a_column_vector_instead_of_broadcasting_it():
 
 
 def test_observation_fields_with_bad_offsets_or_another_group_are_refused():
-    """A (name, rep, offset) field with a NaN offset made every augmented value NaN; a length-1 offset on a direct
-    ObservationSpec broadcast over the whole field; a field of another group of the same order was accepted."""
+    """A (name, rep, offset) field with a NaN offset, a length-1 offset on a direct ObservationSpec (never broadcast
+    over the field) and a field of another group of the same order are refused."""
     from morphsym.observables import augment, observation
     from morphsym.observables.examples import solo_like_symmetry
     from morphsym.observables.fields import ObservableError

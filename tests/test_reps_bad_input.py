@@ -14,8 +14,8 @@ pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyam
 
 # ------------------------------------------------------------------ reps
 def test_non_orthogonal_rep_is_refused_and_orthogonal_ones_still_pass():
-    """M = [[1, 1], [0, -1]] squares to I, so C2 -> M is a homomorphism, but not orthogonal: an
-    EquivariantLinear built on it was off by O(1) (its basis assumes rho(g)^-1 = rho(g)^T)."""
+    """M = [[1, 1], [0, -1]] squares to I, so C2 -> M is a homomorphism, but not orthogonal: refused, since
+    equivariant layers assume rho(g)^-1 = rho(g)^T."""
     C2 = groups.cyclic(2)
     M = np.array([[1.0, 1.0], [0.0, -1.0]])
     assert np.allclose(M @ M, np.eye(2))
@@ -51,8 +51,8 @@ def test_homomorphism_check_over_generators_still_finds_each_broken_product():
 
 
 def test_rep_check_memory_grows_with_the_group_not_its_square():
-    """The homomorphism check used to build all |G|^2 products at once: (|G| d)^2 floats, 134 MB for the dense
-    regular rep of C64 (2 MB of matrices); over the generators it needs O(|G| d^2)."""
+    """The homomorphism check runs over the generators, O(|G| d^2), never all |G|^2 products ((|G| d)^2 floats,
+    134 MB for the dense regular rep of C64)."""
     import tracemalloc
 
     G = groups.cyclic(64)
@@ -69,8 +69,7 @@ def test_rep_check_memory_grows_with_the_group_not_its_square():
 
 
 def test_restrict_refuses_embeddings_that_are_not_element_indices():
-    """restrict(C2, [0, -1]) wrapped -1 round to the last element of K4 ('ab', not 'a') and [0, 1.9] was truncated
-    to [0, 1]; both gave a valid-looking restriction to the wrong elements."""
+    """restrict() takes element indices only: a negative (wrapping) or fractional (truncated) entry is refused."""
     K4 = groups.klein4()
     rep = reps.signed_perm(K4, {"a": ([1, 0, 2], [1, 1, -1]), "b": ([0, 1, 2], [-1, -1, 1])})
     H, emb = K4.subgroup(["a"])
@@ -87,7 +86,7 @@ def test_huge_rep_copies_are_refused_before_building(monkeypatch):
     R = reps.regular(groups.klein4())
     with pytest.raises(MemoryLimitError, match=r"1,000,000,000 copies of a dim-4 rep .* needs about 432\.0 GB"):
         reps.copies(R, 10**9)
-    with pytest.raises(ValueError, match="needs about"):  # through the model: before 10^9 copies are listed
+    with pytest.raises(ValueError, match="needs about"):  # through the model: before any copy is listed
         from morphsym.nn import EMLP
 
         EMLP(R * 2, R * 2, 10**9, 2)
@@ -99,7 +98,6 @@ def test_huge_rep_copies_are_refused_before_building(monkeypatch):
 
 
 def test_copies_counts_are_integers_never_truncated():
-    # before: copies(R, 2.5) gave 2 copies, copies(R, True) one copy, copies(R, "3") three
     R = reps.regular(groups.klein4())
     for bad in (2.5, True, "3", float("nan"), None):
         with pytest.raises(reps.RepError, match="number of copies must be an integer"):

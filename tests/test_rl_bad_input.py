@@ -19,8 +19,8 @@ def _regular_layout(G, kind):
 
 
 def test_mirror_loss_and_equivariance_check_refuse_layouts_of_different_groups():
-    """K4 and C4 both have 4 elements: element index 3 is 'ab' in one and 'r^3' in the other, and mirror_loss
-    used to return a number for the mixed pair."""
+    """K4 and C4 both have 4 elements: element index 3 is 'ab' in one and 'r^3' in the other, so mirror_loss and
+    is_equivariant refuse an observation and an action layout of the two groups."""
     from morphsym.rl.augmentation import is_equivariant, mirror_loss
     from morphsym.rl.layout import LayoutError
 
@@ -33,8 +33,8 @@ def test_mirror_loss_and_equivariance_check_refuse_layouts_of_different_groups()
 
 
 def test_mirror_loss_refuses_policies_of_the_wrong_output_shape_and_empty_batches():
-    """A policy that pooled over the batch (shape (1, na)) gave a NaN loss with only a broadcasting warning, and an
-    empty batch gave NaN."""
+    """A policy output of another shape (pooled over the batch: (1, na)) and an empty batch are refused, never a NaN
+    loss."""
     from morphsym.rl.augmentation import is_equivariant, mirror_loss
     from morphsym.rl.layout import LayoutError
 
@@ -56,7 +56,7 @@ def test_mirror_loss_refuses_policies_of_the_wrong_output_shape_and_empty_batche
 
 
 def test_action_layout_size_check_does_not_truncate():
-    """size=12.5 passed the size check of a 12-joint action (int(12.5) == 12), and so did the string '12'."""
+    """size=12.5 and the string '12' fail the size check of a 12-joint action (no int() truncation)."""
     from morphsym.observables.examples import solo_like_symmetry
     from morphsym.rl.layout import LayoutError, action_layout
 
@@ -69,7 +69,6 @@ def test_action_layout_size_check_does_not_truncate():
 
 # --- a repeated item is one run, not another seed ---------------------------------------------------------------
 def test_repeated_rl_method_is_one_method(monkeypatch, tmp_path, capsys):
-    # before: `experiment rl --methods plain,plain` ran seed 0 twice and reported it as 2 seeds (+- 0)
     import morphsym.rl.experiment as rl_experiment
 
     seen = {}

@@ -76,8 +76,7 @@ _MJCF_MAIN = ('<mujoco model="m"><include file="{inc}"/><worldbody><body><joint 
 
 
 def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
-    """A broken or cyclic <include> was reported as '<folder>: an MJCF file is not well-formed XML', naming
-    neither the file that is broken nor the one that includes it."""
+    """A broken or cyclic <include> names the file that is broken and the one that includes it."""
     from morphsym.cli.main import main
 
     (tmp_path / "notes.xml").write_text("not xml at all")
@@ -108,7 +107,7 @@ def _generated_urdf(n: int, star: bool) -> str:
 
 
 def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path):
-    """A 4,000-link chain crashed the process in Pinocchio's recursive URDF parser (SIGSEGV, no message)."""
+    """A 4,000-link chain is refused with a message, never a crash in Pinocchio's recursive URDF parser."""
     import os
     import subprocess
     import sys
@@ -134,8 +133,8 @@ def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path
 
 
 def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_path, monkeypatch, capsys):
-    """n joints at one point give n^2 candidate pairs per action: 1,000 took about 2 minutes and 10,000 grew past
-    10 GB. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
+    """n joints at one point give n^2 candidate pairs per action (1,000 joints: minutes; 10,000: over 10 GB), so they
+    are refused before the match. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
     import importlib
 
     from morphsym.cli.main import main
@@ -466,7 +465,7 @@ def test_cli_sample_count_and_threshold(flag, value, expected, tmp_path, capsys,
 
 @pytest.mark.parametrize("n", [0, -1, True, 2.5])
 def test_api_sample_count_at_least_one(n, solo_c2, tmp_path):
-    """No API entry may skip the dynamics check (n = 0 used to report every residual as 0)."""
+    """No API entry may skip the dynamics check (n = 0 would report every residual as 0)."""
     robot = load_robot("solo")
     spec = _spec(tmp_path, solo_c2)
     R, perm, signs = solo_c2.base_matrix("g_s"), solo_c2.rep_TqQ.perms[1], solo_c2.rep_TqQ.signs[1]
@@ -489,7 +488,7 @@ def _scale_link(text: str, link: str, factor: float) -> str:
 
 def test_mass_perturbed_robot_is_rejected_with_one_sample(solo_text, tmp_path, capsys):
     """Left legs 50 % heavier: the sagittal mirror is rejected by the smallest allowed check (one random state);
-    `--samples 0`, which used to skip the check and accept it, is refused."""
+    `--samples 0`, which would skip the check, is refused."""
     text = solo_text
     for link in ("FL_UPPER_LEG", "FL_LOWER_LEG", "HL_UPPER_LEG", "HL_LOWER_LEG"):
         text = _scale_link(text, link, 1.5)
@@ -564,8 +563,7 @@ def test_save_writes_only_the_requested_spec(tmp_path, capsys, monkeypatch):
 
 
 # ------------------------------------------------------------------ empty subgroup selections
-# before: identify(..., subgroup=[]) returned the full group (an empty list is falsy), subgroup="," the trivial
-# group C1 (the empty names were dropped, then <{}> = {e}), and RobotSymmetry.subgroup([]) C1 as well.
+# an empty selection is refused, never the full group or the trivial group C1
 @pytest.mark.parametrize("selection", [[], ",", "", " , ", [""], ()], ids=["list", "comma", "empty", "blank",
                                                                            "empty-item", "tuple"])
 def test_empty_subgroup_selection_is_refused(selection):
@@ -594,15 +592,13 @@ def test_cli_empty_subgroup_is_refused(capsys, tmp_path):
 
 # --- an empty list is not the trivial subgroup --------------------------------------------------------------
 def test_identify_empty_subgroup_is_refused(capsys):
-    # before: `identify solo --subgroup ,` printed group C1 with exit 0 (an empty generator list)
     rc, line = cli_or_usage(["identify", "solo", "--subgroup", ",", "--samples", "2"], capsys)
     assert rc == 2 and line.startswith("morphsym: error: --subgroup names no element")
 
 
 # --- radial(n, odd_leg=k): the mirror through the heavy leg's plane maps every leg k + j onto leg k - j (same
-# masses, each leg symmetric about its own plane), so the group is C2 as documented. identify gave C1 for
-# (6, 2), (5, 2), (3, 1): the ring-angle screening took the arc distance 2 pi - eps (an image just below 2 pi) to
-# the sorted neighbour 0 as 2 pi - eps, not eps, and dropped that mirror plane before any dynamics was computed.
+# masses, each leg symmetric about its own plane), so the group is C2 as documented (the ring-angle screening
+# measures the arc distance to the sorted neighbour 0 as eps, not 2 pi - eps).
 def _check_mirror_through_leg(robot, sym, n: int, odd: int) -> None:
     """``sym`` is C2 = {e, the reflection through the vertical plane of leg ``odd``}, derived from the geometry:
     leg k's joint j goes to leg 2 odd - k's; the yaw joints (axis z, a pseudo-vector the mirror flips) change sign,
@@ -634,8 +630,8 @@ def test_radial_with_an_odd_leg_is_the_mirror_through_that_leg(n, odd, tmp_path)
 
 
 # --- a mirror plane of another class than those first tried (modulo the largest rotation the joint origins allow)
-# was tried only when some candidate had been accepted: radial(6) with leg 2's link CoMs moved 5 cm outwards (the
-# rotations and the mirrors g_s, g_t fail the CoM match, the mirror through leg 2 holds) gave C1.
+# is tried even when no candidate has been accepted: radial(6) with leg 2's link CoMs moved 5 cm outwards (the
+# rotations and the mirrors g_s, g_t fail the CoM match, the mirror through leg 2 holds) is C2.
 @pytest.mark.parametrize("n,odd", [(6, 2), (8, 3)])
 def test_the_only_mirror_is_found_when_no_first_candidate_is_accepted(n, odd, tmp_path):
     import xml.etree.ElementTree as ET
@@ -669,9 +665,8 @@ def _scaled_urdf(text: str, factor: float, edit=None) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-# --- the matching floors were absolute (1e-9 kg, 1e-12 kg m^2): a robot whose masses are all tiny (1e-12 of the
-# same robot in kg) had its mass test and its inertia tests switched off, so radial(6, odd_leg=2) came out D6
-# (the heavy leg's 8 % residual under the 0.2 threshold) and a quadruped whose trunk inertia breaks both mirrors K4.
+# --- the matching floors are relative to the robot's masses: a robot whose masses are all tiny (1e-12 of the same
+# robot in kg) keeps its mass and inertia tests and gets the group of the robot in kg.
 def test_all_tiny_masses_give_the_group_of_the_same_robot_in_kg(tmp_path):
     from morphsym.robots import identify, load_robot, synthetic
 
@@ -696,8 +691,8 @@ def test_tiny_masses_keep_the_base_inertia_test(tmp_path):
         assert len(mats) == 2 and all(np.allclose(R @ I @ R.T, I) for R in mats), (factor, sym.group)
 
 
-# --- masses so small that the squared momenta underflow (1e-200 kg in all) made every dynamics residual 0/0 -> 0:
-# reversing the joints with flipped signs "verified" with residual 0 and identify accepted whatever matched the tree.
+# --- masses so small that the squared momenta underflow (1e-200 kg in all) are refused at load, never residuals
+# 0/0 -> 0 that verify anything.
 def test_masses_whose_dynamics_underflow_are_refused_at_load(tmp_path, capsys):
     from morphsym.robots import load_robot, synthetic
     from morphsym.robots.robot import URDFError
@@ -710,8 +705,8 @@ def test_masses_whose_dynamics_underflow_are_refused_at_load(tmp_path, capsys):
     load_robot(str(synthetic.write(_scaled_urdf(synthetic.radial(6, odd_leg=2), 1e-90), tmp_path / "ok.urdf")))
 
 
-# --- `morphsym identify ROBOT --json 2>&-` (stderr closed, as under some daemons): sys.stderr is None, so the
-# robot loader's `sys.stderr.flush()` raised AttributeError; the JSON never came and the exit status was 1.
+# --- `morphsym identify ROBOT --json 2>&-` (stderr closed, as under some daemons: sys.stderr is None) still
+# prints the JSON and exits 0.
 def test_a_closed_stderr_does_not_lose_the_output(tmp_path):
     import os
     import subprocess
@@ -727,8 +722,8 @@ def test_a_closed_stderr_does_not_lose_the_output(tmp_path):
     assert out.returncode == 0 and json.loads(out.stdout)["order"] == 4
 
 
-# --- identify(progress=lambda: ...) (a callable taking no message) raised TypeError from deep inside, after the
-# reference screening had run; now a ValueError naming it before any work. Callables of one argument still work.
+# --- identify(progress=lambda: ...) (a callable taking no message) is a ValueError naming it before any work.
+# Callables of one argument still work.
 def test_progress_callable_of_another_arity_is_refused_before_any_work(tmp_path, monkeypatch):
     from morphsym.robots import identification, identify, load_robot, synthetic
 
@@ -743,10 +738,8 @@ def test_progress_callable_of_another_arity_is_refused_before_any_work(tmp_path,
     assert len(identify(robot, progress=lambda m, *rest, sep=" ": None).group) == 2
 
 
-# --- the robot size behind the position / CoM tolerances had a floor of 1 mm: in a robot of 50 um (the same URDF
-# with its lengths in other units) every joint matched every other, so quadruped(front_back=False) came out K4 (the
-# dynamics residual of the false mirror, 2e-5, is dominated by the symmetric linear momentum) and
-# radial(6, odd_leg=2) C1.
+# --- the robot size behind the position / CoM tolerances has no absolute floor: a robot of 50 um (the same URDF
+# with its lengths in other units) gets the group of the same robot in metres.
 def _shrunk_urdf(text: str, factor: float) -> str:
     """Every length times ``factor`` (origins; inertias times factor^2): the same robot in other units."""
     import xml.etree.ElementTree as ET

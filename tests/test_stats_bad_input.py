@@ -13,9 +13,8 @@ from morphsym.stats import mean_sd, sample_sd
 pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
 
 
-# --- stats: a non-finite run gave an sd of 0 (one NaN) or a RuntimeWarning (inf); finite values near the float
-# range overflowed to inf; strings, dicts, booleans and nested lists were averaged; scalars and bad axes raised
-# TypeError / IndexError.
+# --- stats: a non-finite run gives a NaN sd; values near the float range do not overflow; non-numbers, nested
+# lists, scalars and bad axes are refused.
 @pytest.mark.parametrize("values", [[math.nan], [math.inf], [1.0, math.inf], [2.0, math.nan, 3.0]])
 def test_non_finite_value_gives_a_nan_sd_never_zero_or_a_warning(values):
     with warnings.catch_warnings():

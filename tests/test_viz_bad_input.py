@@ -24,9 +24,9 @@ def solo():
 
 @pytest.mark.parametrize("content,match", [
     ({"q": [math.inf] + [0.0] * 11}, "'q' in .* holds 1 non-finite value"),
-    ({"q": [0.0] * 12, "v": [1e400] + [0.0] * 11}, "'v' in .* holds 1 non-finite value"),  # before: accepted
-    ({"q": [True, False] + [0.0] * 10}, "'q' in .* must hold real numbers, got a boolean"),  # before: accepted
-    ({"q": "abc"}, "'q' in .* must hold real numbers, got strings"),  # before: "could not convert string..."
+    ({"q": [0.0] * 12, "v": [1e400] + [0.0] * 11}, "'v' in .* holds 1 non-finite value"),
+    ({"q": [True, False] + [0.0] * 10}, "'q' in .* must hold real numbers, got a boolean"),
+    ({"q": "abc"}, "'q' in .* must hold real numbers, got strings"),
     ({"q": None}, "'q' in .* must hold real numbers, got objects"),
 ])
 def test_show_configuration_values_are_checked(solo, tmp_path, content, match):
@@ -41,10 +41,10 @@ def test_show_configuration_values_are_checked(solo, tmp_path, content, match):
 def test_show_configuration_npz_complex_and_nan(solo, tmp_path):
     from morphsym.viz.show import ConfigError, resolve_configuration
 
-    np.savez(tmp_path / "c.npz", q=np.ones(12) * 1j)  # before: the imaginary part was silently dropped
+    np.savez(tmp_path / "c.npz", q=np.ones(12) * 1j)
     with pytest.raises(ConfigError, match="got complex numbers"):
         resolve_configuration(solo, str(tmp_path / "c.npz"))
-    np.savez(tmp_path / "n.npz", q=np.zeros(12), v=np.full(18, np.inf))  # before: drawn with NaN arrows
+    np.savez(tmp_path / "n.npz", q=np.zeros(12), v=np.full(18, np.inf))
     with pytest.raises(ConfigError, match="'v' in .* holds 18 non-finite"):
         resolve_configuration(solo, str(tmp_path / "n.npz"))
     np.savez(tmp_path / "ok.npz", q=np.full(12, 0.1))
