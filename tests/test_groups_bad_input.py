@@ -48,7 +48,7 @@ def test_groups_that_differ_are_still_refused():
         k4.table[0, 0] = 1  # immutable: equality by structure must not change after construction
 
 
-# ------------------------------------------------------------------ groups
+# ------------------------------------------------------------------ closure, orders, Cayley tables, powers
 @pytest.mark.parametrize("atol", [float("nan"), float("inf"), 10.0, 1.0, 0.0, -1e-6, 1e-300, True, "1e-6"])
 def test_closure_tolerance_that_would_merge_or_split_elements_is_refused(atol):
     """A 5-fold rotation generates C5; a tolerance that would merge its elements (nan, inf, 10) or split them

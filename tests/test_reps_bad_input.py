@@ -12,7 +12,7 @@ from morphsym.reps import RepError
 pytestmark = pytest.mark.light  # needs only the light core (numpy, torch, pyyaml)
 
 
-# ------------------------------------------------------------------ reps
+# ------------------------------------------------------------------ orthogonality, homomorphisms, restriction
 def test_non_orthogonal_rep_is_refused_and_orthogonal_ones_still_pass():
     """M = [[1, 1], [0, -1]] squares to I, so C2 -> M is a homomorphism, but not orthogonal: refused, since
     equivariant layers assume rho(g)^-1 = rho(g)^T."""

@@ -29,126 +29,6 @@ from morphsym.robots.robot import URDFError
 from morphsym.robots.spec import SpecError, load_spec, save_spec
 from morphsym.robots.verification import dynamics_residuals
 
-
-def test_robot_symmetry_refuses_complex_and_non_numeric_joint_vectors(hand_made_solo):
-    sym = hand_made_solo.symmetry
-    for bad, what in ((np.zeros(12, dtype=complex), "q must be real; got complex"),
-                      (np.ones(12, dtype=bool), "q must be an array of real numbers, got dtype bool")):
-        with pytest.raises(ValueError, match=what):
-            sym.act_q(1, bad)
-    with pytest.raises(ValueError, match="v must be real"):
-        sym.act_v(1, np.zeros(12, dtype=np.complex64))
-    np.testing.assert_allclose(sym.act_q(1, sym.act_q(1, np.arange(12.0))), np.arange(12.0))
-
-
-@pytest.mark.parametrize("seed, shown", [(-1, "-1"), (1.5, "1.5"), (True, "True"), ("3", "'3'")])
-def test_dynamics_samples_refuse_a_seed_that_is_not_an_integer_from_zero(seed, shown):
-    from morphsym.robots import load_robot
-    from morphsym.robots.verification import sample_states
-
-    with pytest.raises(ValueError, match=rf"^seed must be an integer >= 0, got {shown}$"):
-        sample_states(load_robot("bolt"), 2, seed)
-
-
-def test_threshold_given_as_text_is_refused():
-    from morphsym.robots.verification import check_threshold
-
-    with pytest.raises(ValueError, match=r"threshold must be a number, got the string '0.2'"):
-        check_threshold("0.2")
-    assert check_threshold(0.2) == 0.2
-
-
-def test_spec_names_with_control_characters_are_refused(tmp_path):
-    from morphsym.robots import identify
-    from morphsym.robots.spec import SpecError, load_spec, save_spec
-
-    path = save_spec(identify("bolt", n_samples=2), tmp_path / "bolt.yaml")
-    text = path.read_text().replace("- name: g_s", '- name: "g\\e]0;PWNED\\a"').replace("[g_s]",
-                                                                                       '["g\\e]0;PWNED\\a"]')
-    path.write_text(text)
-    with pytest.raises(SpecError, match=r"elements\[1\]\.name: must be printable text, got 'g\\x1b\]0;PWNED\\x07'"):
-        load_spec(path)
-
-
-# ------------------------------------------------------------------ MJCF includes
-_MJCF_MAIN = ('<mujoco model="m"><include file="{inc}"/><worldbody><body><joint type="hinge"/><geom size=".1"/>'
-              '</body></worldbody></mujoco>')
-
-
-def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
-    """A broken or cyclic <include> names the file that is broken and the one that includes it."""
-    from morphsym.cli.main import main
-
-    (tmp_path / "notes.xml").write_text("not xml at all")
-    (tmp_path / "a.xml").write_text(_MJCF_MAIN.format(inc="notes.xml"))
-    (tmp_path / "loop.xml").write_text('<mujoco><include file="loop.xml"/></mujoco>')
-    (tmp_path / "b.xml").write_text(_MJCF_MAIN.format(inc="loop.xml"))
-    for main_file, expected in (("a.xml", "notes.xml: not well-formed XML"),
-                                ("b.xml", "loop.xml: <include> nested more than 16 levels")):
-        assert main(["identify", str(tmp_path / main_file)]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith("morphsym: error: ") and expected in err.splitlines()[0], err
-
-
-# ------------------------------------------------------------------ huge robots
-def _generated_urdf(n: int, star: bool) -> str:
-    """n revolute links either all on the base at one point (a star) or in one chain."""
-    inertia = '<inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/>'
-    links = [f'<link name="base"><inertial><mass value="1"/>{inertia}</inertial></link>']
-    joints = []
-    for i in range(n):
-        links.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.1"/>{inertia}</inertial>'
-                     "</link>")
-        parent = "base" if star or i == 0 else f"l{i - 1}"
-        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
-                      '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" '
-                      'velocity="1"/></joint>')
-    return '<robot name="generated">' + "".join(links) + "".join(joints) + "</robot>"
-
-
-def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path):
-    """A 4,000-link chain is refused with a message, never a crash in Pinocchio's recursive URDF parser."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    from morphsym.robots import load_robot
-    from morphsym.robots.robot import URDFError
-    from morphsym.robots.urdf_check import MAX_TREE_DEPTH
-
-    path = tmp_path / "chain.urdf"
-    path.write_text(_generated_urdf(4000, star=False))
-    repo = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path)], capture_output=True, text=True,
-                          timeout=120, env={**os.environ, "PYTHONPATH": str(repo)})
-    assert proc.returncode == 2, (proc.returncode, proc.stderr[-500:])
-    assert proc.stderr.startswith("morphsym: error: ") and f"more than {MAX_TREE_DEPTH} links deep" in proc.stderr
-    short = tmp_path / "short.urdf"
-    short.write_text(_generated_urdf(MAX_TREE_DEPTH - 1, star=False))  # base + 999 links: at the limit, loads
-    assert len(load_robot(short).joint_names) == MAX_TREE_DEPTH - 1
-    path.write_text(_generated_urdf(MAX_TREE_DEPTH, star=False))
-    with pytest.raises(URDFError, match="links deep"):
-        load_robot(path)
-
-
-def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_path, monkeypatch, capsys):
-    """n joints at one point give n^2 candidate pairs per action (1,000 joints: minutes; 10,000: over 10 GB), so they
-    are refused before the match. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
-    import importlib
-
-    from morphsym.cli.main import main
-
-    matching = importlib.import_module("morphsym.robots.matching")  # the module whose match_joints counts the pairs
-
-    path = tmp_path / "star.urdf"
-    path.write_text(_generated_urdf(30, star=True))
-    monkeypatch.setattr(matching, "MAX_CANDIDATE_PAIRS", 500)
-    assert main(["identify", str(path)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err
-
-
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -588,6 +468,126 @@ def test_subgroup_selection_of_a_symmetry_refuses_empty_and_bad_items():
 def test_cli_empty_subgroup_is_refused(capsys, tmp_path):
     rc, out, err = _cli(["identify", "solo", "--subgroup", " , "], capsys, tmp_path)
     assert rc == 2 and _first_error_line(err).startswith("morphsym: error: --subgroup names no element")
+
+
+# ------------------------------------------------------------------ joint vectors, dynamics-check settings, names
+def test_robot_symmetry_refuses_complex_and_non_numeric_joint_vectors(hand_made_solo):
+    sym = hand_made_solo.symmetry
+    for bad, what in ((np.zeros(12, dtype=complex), "q must be real; got complex"),
+                      (np.ones(12, dtype=bool), "q must be an array of real numbers, got dtype bool")):
+        with pytest.raises(ValueError, match=what):
+            sym.act_q(1, bad)
+    with pytest.raises(ValueError, match="v must be real"):
+        sym.act_v(1, np.zeros(12, dtype=np.complex64))
+    np.testing.assert_allclose(sym.act_q(1, sym.act_q(1, np.arange(12.0))), np.arange(12.0))
+
+
+@pytest.mark.parametrize("seed, shown", [(-1, "-1"), (1.5, "1.5"), (True, "True"), ("3", "'3'")])
+def test_dynamics_samples_refuse_a_seed_that_is_not_an_integer_from_zero(seed, shown):
+    from morphsym.robots import load_robot
+    from morphsym.robots.verification import sample_states
+
+    with pytest.raises(ValueError, match=rf"^seed must be an integer >= 0, got {shown}$"):
+        sample_states(load_robot("bolt"), 2, seed)
+
+
+def test_threshold_given_as_text_is_refused():
+    from morphsym.robots.verification import check_threshold
+
+    with pytest.raises(ValueError, match=r"threshold must be a number, got the string '0.2'"):
+        check_threshold("0.2")
+    assert check_threshold(0.2) == 0.2
+
+
+def test_spec_names_with_control_characters_are_refused(tmp_path):
+    from morphsym.robots import identify
+    from morphsym.robots.spec import SpecError, load_spec, save_spec
+
+    path = save_spec(identify("bolt", n_samples=2), tmp_path / "bolt.yaml")
+    text = path.read_text().replace("- name: g_s", '- name: "g\\e]0;PWNED\\a"').replace("[g_s]",
+                                                                                       '["g\\e]0;PWNED\\a"]')
+    path.write_text(text)
+    with pytest.raises(SpecError, match=r"elements\[1\]\.name: must be printable text, got 'g\\x1b\]0;PWNED\\x07'"):
+        load_spec(path)
+
+
+# ------------------------------------------------------------------ MJCF includes
+_MJCF_MAIN = ('<mujoco model="m"><include file="{inc}"/><worldbody><body><joint type="hinge"/><geom size=".1"/>'
+              '</body></worldbody></mujoco>')
+
+
+def test_mjcf_include_errors_name_the_included_file(tmp_path, capsys):
+    """A broken or cyclic <include> names the file that is broken and the one that includes it."""
+    from morphsym.cli.main import main
+
+    (tmp_path / "notes.xml").write_text("not xml at all")
+    (tmp_path / "a.xml").write_text(_MJCF_MAIN.format(inc="notes.xml"))
+    (tmp_path / "loop.xml").write_text('<mujoco><include file="loop.xml"/></mujoco>')
+    (tmp_path / "b.xml").write_text(_MJCF_MAIN.format(inc="loop.xml"))
+    for main_file, expected in (("a.xml", "notes.xml: not well-formed XML"),
+                                ("b.xml", "loop.xml: <include> nested more than 16 levels")):
+        assert main(["identify", str(tmp_path / main_file)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("morphsym: error: ") and expected in err.splitlines()[0], err
+
+
+# ------------------------------------------------------------------ huge robots
+def _generated_urdf(n: int, star: bool) -> str:
+    """n revolute links either all on the base at one point (a star) or in one chain."""
+    inertia = '<inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/>'
+    links = [f'<link name="base"><inertial><mass value="1"/>{inertia}</inertial></link>']
+    joints = []
+    for i in range(n):
+        links.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.1"/>{inertia}</inertial>'
+                     "</link>")
+        parent = "base" if star or i == 0 else f"l{i - 1}"
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+                      '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" '
+                      'velocity="1"/></joint>')
+    return '<robot name="generated">' + "".join(links) + "".join(joints) + "</robot>"
+
+
+def test_a_chain_deeper_than_pinocchio_can_parse_is_refused_not_a_crash(tmp_path):
+    """A 4,000-link chain is refused with a message, never a crash in Pinocchio's recursive URDF parser."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from morphsym.robots import load_robot
+    from morphsym.robots.robot import URDFError
+    from morphsym.robots.urdf_check import MAX_TREE_DEPTH
+
+    path = tmp_path / "chain.urdf"
+    path.write_text(_generated_urdf(4000, star=False))
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-m", "morphsym", "identify", str(path)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "PYTHONPATH": str(repo)})
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-500:])
+    assert proc.stderr.startswith("morphsym: error: ") and f"more than {MAX_TREE_DEPTH} links deep" in proc.stderr
+    short = tmp_path / "short.urdf"
+    short.write_text(_generated_urdf(MAX_TREE_DEPTH - 1, star=False))  # base + 999 links: at the limit, loads
+    assert len(load_robot(short).joint_names) == MAX_TREE_DEPTH - 1
+    path.write_text(_generated_urdf(MAX_TREE_DEPTH, star=False))
+    with pytest.raises(URDFError, match="links deep"):
+        load_robot(path)
+
+
+def test_joints_that_all_coincide_are_refused_before_the_quadratic_match(tmp_path, monkeypatch, capsys):
+    """n joints at one point give n^2 candidate pairs per action (1,000 joints: minutes; 10,000: over 10 GB), so they
+    are refused before the match. The limit is lowered here so that a 30-joint star (900 pairs) shows it."""
+    import importlib
+
+    from morphsym.cli.main import main
+
+    matching = importlib.import_module("morphsym.robots.matching")  # the module whose match_joints counts the pairs
+
+    path = tmp_path / "star.urdf"
+    path.write_text(_generated_urdf(30, star=True))
+    monkeypatch.setattr(matching, "MAX_CANDIDATE_PAIRS", 500)
+    assert main(["identify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphsym: error: 900 candidate joint pairs for 30 joints (over the 500 limit)"), err
 
 
 # --- an empty list is not the trivial subgroup --------------------------------------------------------------
