@@ -62,8 +62,9 @@ OBS_BAD = ("tests/test_observables_bad_input.py",)
 RL_BAD = ("tests/test_rl_bad_input.py",)
 ROBOTS_BAD = ("tests/test_robots_bad_input.py",)
 EXP_BAD = ("tests/test_experiment_common_bad_input.py",)
-CONTACT_BAD = ("tests/test_experiment_contact_bad_input.py",)
-CLI_BAD = ("tests/test_cli_bad_input.py",)
+CONTACT_MAT = ("tests/test_experiment_contact_bad_input.py::test_mat_recording_that_inflates_past_the_bound_is_refused",
+               "tests/test_experiment_contact_bad_input.py::test_mat_recording_that_is_not_a_regular_file_is_refused")
+CLI_DEVICE = ("tests/test_cli_bad_input.py::test_device_without_a_backend_is_refused_before_any_work",)
 VIZ_BAD = ("tests/test_viz_bad_input.py",)
 WILD_TESTS = ("tests/test_robots_wild_files.py",)
 RL_ORDER_TESTS = ("tests/test_rl_order.py", "tests/test_rl_isaaclab.py")
@@ -323,7 +324,7 @@ MUTANTS: list[Mutant] = [
     Mutant("world_floating_kept", "morphsym/robots/load_checks.py", '    if not floating:\n        return None',
            '    if True:\n        return None', WILD_TESTS, "a world link's floating joint to the base is refused"),
     Mutant("device_backend_not_probed", "morphsym/experiments/common.py", "            torch.zeros(1, device=dev)",
-           "            pass", CLI_BAD, "--device xla passes the check and fails at the first tensor move"),
+           "            pass", CLI_DEVICE, "--device xla passes the check and fails at the first tensor move"),
     Mutant("viewer_markdown_unescaped", "morphsym/viz/viewer.py",
            'gui.add_markdown(f"**{markdown_text(self.symmetry.robot_name)}** — G = "',
            'gui.add_markdown(f"**{self.symmetry.robot_name}** — G = "', ("tests/test_viz_viewer.py",),
@@ -338,7 +339,7 @@ MUTANTS: list[Mutant] = [
            "    if not runs and (path.exists() or path.is_symlink()):", "    if False:",
            ("tests/test_results_concurrency.py",), "a results.csv no run file backs is silently replaced"),
     Mutant("mat_unbounded", "morphsym/experiments/contact/loader.py", "    if total > max_bytes:", "    if False:",
-           CONTACT_BAD, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
+           CONTACT_MAT, "a 1 MB .mat recording inflates to GBs (raw MemoryError)"),
     Mutant("width_not_multiple_truncated", "morphsym/nn/models.py", "    if hidden % order:  # 7 with |G| = 4",
            "    if False:  # 7 with |G| = 4", NN_BAD + (COM_WIDTH,),
            "emlp at --hidden 7 and |G| = 4 silently builds 4 neurons"),
