@@ -17,7 +17,7 @@ def test_bench_on_the_meta_device_is_one_line(capsys):
 
 # --- a falsy flag value (0) is refused, never replaced by the default ----------------------------------------
 @pytest.mark.parametrize("argv,flag", [
-    (["experiment", "com", "--quick", "--samples", "0"], "--samples"),
+    (["experiment", "com", "--quick", "--dataset-size", "0"], "--dataset-size"),
     (["experiment", "contact", "--sim", "--quick", "--max-train-windows", "0"], "--max-train-windows"),
     (["experiment", "contact", "--sim", "--quick", "--max-eval-windows", "-1"], "--max-eval-windows"),
     (["experiment", "contact", "--sim", "--quick", "--patience", "0"], "--patience"),
@@ -42,7 +42,7 @@ def test_zero_is_refused_not_replaced_by_the_default(argv, flag, capsys, tmp_pat
     (["experiment", "contact", "--sim", "--sim-duration", "nan"], "--sim-duration"),
     (["experiment", "contact", "--sim", "--sim-duration", "0"], "--sim-duration"),
     (["experiment", "contact", "--sim", "--sim-duration", "1e12"], "--sim-duration"),
-    (["experiment", "contact", "--sim", "--epochs", "0"], "--epochs"),
+    (["experiment", "contact", "--sim", "--max-epochs", "0"], "--max-epochs"),
     (["experiment", "contact", "--sim", "--fractions", "2"], "--fractions"),
     (["show", "solo", "--dpi", "0"], "--dpi"),
 ])
@@ -109,7 +109,8 @@ def test_bench_numbers_fail_at_parse_time(argv, flag, capsys):
 @pytest.mark.parametrize("argv,expect", [
     (["bench", "contention", "--hidden", "100000000", "--load", "0", "--threads", "1"], "--hidden 100000000 (2 hidden"),
     (["experiment", "com", "--quick", "--jobs", "100000"], "--jobs 100000 is more than 4 worker processes per CPU"),
-    (["experiment", "com", "--quick", "--samples", str(10 ** 12)], "--samples 1,000,000,000,000 needs about 96.0 TB"),
+    (["experiment", "com", "--quick", "--dataset-size", str(10 ** 12)],
+     "--dataset-size 1,000,000,000,000 needs about 96.0 TB"),
     (["experiment", "init", "--quick", "--width", "6"], "--width must be a multiple of |G| = 4"),
 ])
 def test_sizes_that_cannot_run_fail_before_any_work(argv, expect, capsys, tmp_path, monkeypatch):

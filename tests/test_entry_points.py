@@ -105,7 +105,7 @@ def test_experiment_com_urdf_path_orbit_symmetrization_and_jobs(tmp_path):
     urdf = resolve("solo")[1]  # a URDF path, not a bundled name
     out = tmp_path / "out"
     rc = main(["experiment", "com", "--robot", str(urdf), "--symmetrize", "orbit", "--jobs", "2", "--quick",
-               "--samples", "200", "--models", "mlp,emlp", "--hidden", "8", "--fractions", "1.0", "--seeds", "1",
+               "--dataset-size", "200", "--models", "mlp,emlp", "--hidden", "8", "--fractions", "1.0", "--seeds", "1",
                "--max-epochs", "1", "--out", str(out), "--cache", str(tmp_path / "cache"), "--no-progress"])
     assert rc == 0
     rows = _com_rows(out)
@@ -116,7 +116,7 @@ def test_experiment_com_urdf_path_orbit_symmetrization_and_jobs(tmp_path):
 @pytest.mark.slow  # starts a local Ray instance: about 30 s
 def test_experiment_com_on_ray(tmp_path):
     out = tmp_path / "out"
-    rc = main(["experiment", "com", "--robot", "solo", "--ray", "local", "--quick", "--samples", "200",
+    rc = main(["experiment", "com", "--robot", "solo", "--ray", "local", "--quick", "--dataset-size", "200",
                "--models", "emlp", "--hidden", "8", "--fractions", "1.0", "--seeds", "1", "--max-epochs", "1",
                "--out", str(out), "--cache", str(tmp_path / "cache"), "--no-progress"])
     assert rc == 0 and [r["model"] for r in _com_rows(out)] == ["emlp"]

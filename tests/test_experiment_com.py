@@ -183,7 +183,7 @@ def test_cli_quick_gets_its_own_folder_and_no_plots_writes_no_png(tmp_path, monk
     from morphsym.cli.main import main
 
     monkeypatch.chdir(tmp_path)
-    small = ["--robot", "solo", "--samples", "40", "--hidden", "8", "--fractions", "1", "--seeds", "1",
+    small = ["--robot", "solo", "--dataset-size", "40", "--hidden", "8", "--fractions", "1", "--seeds", "1",
              "--max-epochs", "1", "--models", "mlp", "--no-progress", "--device", "cpu", "--cache", "cache"]
     assert main(["experiment", "com", "--quick", *small]) == 0
     assert (tmp_path / "runs" / "com-solo-quick" / "sample_efficiency.png").is_file()

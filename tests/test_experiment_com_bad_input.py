@@ -17,7 +17,7 @@ from morphsym.io import NonFiniteDataError, load_npz, save_npz
 def test_experiment_com_out_under_a_regular_file(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     before = snapshot(tmp_path)
-    rc, line = cli(capsys, "experiment", "com", "--robot", "solo", "--samples", "40", "--hidden", "8",
+    rc, line = cli(capsys, "experiment", "com", "--robot", "solo", "--dataset-size", "40", "--hidden", "8",
                    "--fractions", "1", "--seeds", "1", "--max-epochs", "1", "--models", "mlp", "--cache",
                    tmp_path / "cache", "--out", tmp_path / "afile" / "out", "--no-progress", "--device", "cpu")
     assert rc == 2 and line.startswith(f"morphsym: error: cannot write {tmp_path / 'afile' / 'out'}")
@@ -27,7 +27,7 @@ def test_experiment_com_out_under_a_regular_file(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ caches and summaries
-COM = ["experiment", "com", "--robot", "solo", "--samples", "40", "--hidden", "8", "--fractions", "1",
+COM = ["experiment", "com", "--robot", "solo", "--dataset-size", "40", "--hidden", "8", "--fractions", "1",
        "--seeds", "1", "--max-epochs", "1", "--patience", "1", "--no-progress", "--device", "cpu"]
 
 
@@ -193,8 +193,8 @@ def test_com_summary_target_that_is_no_file_fails_before_the_dataset(make, tmp_p
         os.mkfifo(tmp_path / "out" / "results.csv")
     else:
         (tmp_path / "out" / "results.csv").mkdir()
-    rc, line = cli_or_usage(["experiment", "com", "--quick", "--no-progress", "--samples", "300", "--models", "mlp",
-                             "--out", tmp_path / "out", "--cache", tmp_path / "cache"], capsys)
+    rc, line = cli_or_usage(["experiment", "com", "--quick", "--no-progress", "--dataset-size", "300", "--models",
+                             "mlp", "--out", tmp_path / "out", "--cache", tmp_path / "cache"], capsys)
     assert rc == 2 and f"refusing to write {tmp_path / 'out' / 'results.csv'}: it is a" in line, line
     with pytest.raises(ValueError, match="it is a"):  # the API refuses as early
         sweep.run_sweep([sweep.RunConfig(samples=300, max_epochs=1)], tmp_path / "out", progress=False)

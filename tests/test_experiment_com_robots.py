@@ -53,7 +53,7 @@ def test_orbit_averaging_repairs_the_raw_urdf():
 
 def test_cli_quick_sweep_writes_csv_and_png(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = main(["experiment", "com", "--quick", "--samples", "800", "--hidden", "16", "--fractions", "0.25,1.0",
+    rc = main(["experiment", "com", "--quick", "--dataset-size", "800", "--hidden", "16", "--fractions", "0.25,1.0",
                "--seeds", "1", "--max-epochs", "2", "--out", str(out), "--cache", str(tmp_path / "cache"),
                "--no-progress"])
     assert rc == 0
@@ -74,11 +74,11 @@ def test_cli_quick_sweep_writes_csv_and_png(tmp_path, capsys):
     (["--models", "mlp,transformer"], "unknown model"),
     (["--fractions", "0.5,abc"], "--fractions"),
     (["--fractions", "1.5"], "training fraction"),
-    (["--group", "C3"], "no subgroup named"),
+    (["--groups", "C3"], "no subgroup named"),
 ])
 def test_cli_bad_input_is_a_one_line_error(tmp_path, capsys, argv, message):
     try:  # a malformed list item is an argparse error (exit 2 at parse time), the others errors of the run
-        rc = main(["experiment", "com", "--quick", "--samples", "100", "--seeds", "1", "--max-epochs", "1",
+        rc = main(["experiment", "com", "--quick", "--dataset-size", "100", "--seeds", "1", "--max-epochs", "1",
                    "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "--no-progress", *argv])
     except SystemExit as exc:
         rc = exc.code
@@ -91,7 +91,7 @@ def test_cli_figure_paper_writes_one_png_per_panel(tmp_path, monkeypatch):
 
     monkeypatch.setattr(experiment_com, "PAPER_HIDDEN", {"solo": [8], "atlas": [8]})
     out = tmp_path / "paper"
-    rc = main(["experiment", "com", "--figure", "paper", "--models", "emlp", "--samples", "200", "--seeds", "1",
+    rc = main(["experiment", "com", "--figure", "paper", "--models", "emlp", "--dataset-size", "200", "--seeds", "1",
                "--fractions", "1.0", "--max-epochs", "1", "--out", str(out), "--cache", str(tmp_path / "c"),
                "--no-progress"])
     assert rc == 0

@@ -131,8 +131,8 @@ def test_lr_table_must_be_a_regular_file(tmp_path):
 def test_cli_lr_flags(tmp_path, capsys):
     from morphsym.cli.main import main
 
-    common_args = ["experiment", "com", "--robot", "solo", "--samples", "400", "--hidden", "16", "--fractions", "1.0",
-                   "--seeds", "1", "--max-epochs", "2", "--patience", "1", "--no-progress", "--device", "cpu",
+    common_args = ["experiment", "com", "--robot", "solo", "--dataset-size", "400", "--hidden", "16", "--fractions",
+                   "1.0", "--seeds", "1", "--max-epochs", "2", "--patience", "1", "--no-progress", "--device", "cpu",
                    "--cache", str(tmp_path / "cache"), "--models", "mlp"]
     assert main(common_args + ["--lr-search", "--lr-from", "x.csv", "--out", str(tmp_path / "a")]) == 2
     assert "exclude each other" in capsys.readouterr().err
