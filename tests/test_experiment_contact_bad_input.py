@@ -20,13 +20,13 @@ def test_contact_second_call_adds_runs_and_another_setting_is_refused(tmp_path, 
             "--sim-recordings", "asphalt_road,sidewalk,small_pebble", "--seeds", "1", "--max-train-windows",
             "20", "--max-eval-windows", "20", "--out", tmp_path / "run", "--no-progress", "--no-plots",
             "--device", "cpu"]
-    assert cli(capsys, *base, "--models", "cnn", "--epochs", "1")[0] == 0
-    assert cli(capsys, *base, "--models", "ecnn", "--epochs", "1")[0] == 0
+    assert cli(capsys, *base, "--models", "cnn", "--max-epochs", "1")[0] == 0
+    assert cli(capsys, *base, "--models", "ecnn", "--max-epochs", "1")[0] == 0
     with open(tmp_path / "run" / "results.csv") as fh:
         assert sorted(r["model"] for r in csv.DictReader(fh)) == ["cnn", "ecnn"]
     assert sorted(np.load(tmp_path / "run" / "confusion.npz").files) == ["cnn__frac1", "ecnn__frac1"]
     before = snapshot(tmp_path)
-    rc, line = cli(capsys, *base, "--models", "cnn", "--epochs", "2")
+    rc, line = cli(capsys, *base, "--models", "cnn", "--max-epochs", "2")
     assert rc == 2 and line.startswith(f"morphsym: error: {tmp_path / 'run'} already holds runs of another setting")
     assert "epochs 1 there, 2 now" in line
     assert snapshot(tmp_path) == before

@@ -15,7 +15,7 @@ def test_cli_sim_tiny(tmp_path, capsys):
     out, data = tmp_path / "run", tmp_path / "sim"
     rc = main(["experiment", "contact", "--sim", "--data-dir", str(data), "--sim-duration", "10",
                "--sim-recordings", "asphalt_road,sidewalk,small_pebble", "--models", "cnn,cnn-aug,ecnn",
-               "--seeds", "1", "--epochs", "1", "--max-train-windows", "30", "--max-eval-windows", "40",
+               "--seeds", "1", "--max-epochs", "1", "--max-train-windows", "30", "--max-eval-windows", "40",
                "--out", str(out), "--no-progress"])
     assert rc == 0
     with open(out / "results.csv") as fh:
@@ -45,7 +45,7 @@ def test_cli_errors(tmp_path, capsys):
 
 def _sim_args(tmp_path):
     return ["experiment", "contact", "--sim", "--data-dir", str(tmp_path / "sim"), "--sim-duration", "10",
-            "--sim-recordings", "asphalt_road,sidewalk,small_pebble", "--seeds", "1", "--epochs", "2",
+            "--sim-recordings", "asphalt_road,sidewalk,small_pebble", "--seeds", "1", "--max-epochs", "2",
             "--max-train-windows", "30", "--max-eval-windows", "40", "--no-progress", "--no-plots"]
 
 
