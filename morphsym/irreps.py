@@ -52,6 +52,16 @@ class RealIrrep:
 
     ``matrices[g]`` is psi(g) (d, d); ``character[g]`` = trace psi(g); ``type_index`` T = <chi, chi>;
     ``endomorphisms`` (T, d, d): orthogonal matrices spanning End_G(psi), E_0 = I, <E_s, E_t>_F = d delta_st.
+    Made by :func:`real_irreps`; T = 1 (real type), 2 (complex type) or 4 (quaternionic type).
+
+    Attributes:
+        group: the group.
+        index: the position in ``real_irreps(group)``.
+        name: ``"trivial"``, ``"A1"``, ``"E1"``, ...
+        matrices: (|G|, d, d) orthogonal psi(g).
+        character: (|G|,) trace psi(g).
+        type_index: T = <chi, chi> (1, 2 or 4).
+        endomorphisms: (T, d, d) basis of End_G(psi).
     """
 
     group: FiniteGroup
@@ -87,12 +97,29 @@ class RealIrrep:
 
 
 def character_inner(G: FiniteGroup, chi_a: np.ndarray, chi_b: np.ndarray) -> float:
-    """<chi_a, chi_b> = (1/|G|) sum_g chi_a(g^-1) chi_b(g) for real characters."""
+    """<chi_a, chi_b> = (1/|G|) sum_g chi_a(g^-1) chi_b(g) for real characters.
+
+    Args:
+        G: the group.
+        chi_a: a character (|G|,), e.g. ``rep.characters()``.
+        chi_b: another.
+
+    Returns:
+        The inner product (the multiplicity of an absolutely irreducible psi in rho is <chi_psi, chi_rho>).
+    """
     return float(np.dot(np.asarray(chi_a)[G.inverse_index], np.asarray(chi_b))) / len(G)
 
 
 def isotypic_projector(rep: Rep, irrep: RealIrrep) -> np.ndarray:
-    """P_psi = dim(psi) / (|G| T_psi) sum_g chi_psi(g) rho(g): the orthogonal projector onto the psi-isotypic part."""
+    """P_psi = dim(psi) / (|G| T_psi) sum_g chi_psi(g) rho(g): the orthogonal projector onto the psi-isotypic part.
+
+    Args:
+        rep: the rep rho.
+        irrep: an irrep of rho's group (from :func:`real_irreps`).
+
+    Returns:
+        P_psi (dim, dim), symmetric and idempotent; the projectors of all irreps sum to I.
+    """
     if not isinstance(rep, Rep) or not isinstance(irrep, RealIrrep):
         raise IrrepError("isotypic_projector needs a Rep and a RealIrrep")
     if irrep.group != rep.group:
@@ -178,6 +205,17 @@ def real_irreps(G: FiniteGroup) -> tuple[RealIrrep, ...]:
     """All real irreps of G (trivial first, then by dimension), computed once per group and cached.
 
     Checks sum_psi dim(psi)^2 / T_psi = |G| (the regular rep contains psi dim/T times).
+
+    Args:
+        G: the group.
+
+    Returns:
+        The irreps, each with its matrices, character, type index T and endomorphism basis.
+
+    Example:
+        >>> from morphsym.groups import dihedral
+        >>> [(psi.name, psi.dim) for psi in real_irreps(dihedral(4))]
+        [('trivial', 1), ('A1', 1), ('A2', 1), ('A3', 1), ('E1', 2)]
     """
     if not isinstance(G, FiniteGroup):
         raise IrrepError(f"expected a FiniteGroup, got {type(G).__name__}")
@@ -245,6 +283,16 @@ class IsotypicDecomposition:
     ``offset + j * k + c``). When rho = copies(sigma, n_copies) (sigma of dim ``period``), ``local`` is
     sigma's decomposition and copy c = c_local * n_copies + copy; Q is then I (x) Q_sigma re-ordered.
     ``local_Q`` is Q_sigma (period, period), equal to Q itself when period == dim.
+
+    Attributes:
+        rep: the decomposed rep rho.
+        irreps: the irreps of rho's group (all of them, present or not).
+        multiplicities: (n_irreps,) k_psi, 0 for an irrep not present.
+        offsets: (n_irreps,) first column of each irrep's block in Q.
+        period: sigma's dimension (dim when rho is not kept as copies).
+        n_copies: the number of copies of sigma.
+        local_Q: Q_sigma (period, period).
+        local: sigma's decomposition, or None.
     """
 
     rep: Rep
@@ -304,18 +352,19 @@ class IsotypicDecomposition:
 def _connected_blocks(mats_nonzero: np.ndarray) -> list[np.ndarray]:
     """Connected components of coordinates coupled by any rho(g) (input: (N, d, d) bool)."""
     d = mats_nonzero.shape[1]
-    adj = mats_nonzero.any(axis=0)
+    adj = np.asarray(mats_nonzero.any(axis=0))
     label = -np.ones(d, np.int64)
-    blocks = []
+    blocks: list[np.ndarray] = []
     for s in range(d):
         if label[s] >= 0:
             continue
-        stack, members = [s], []
+        stack: list[int] = [s]
+        members: list[int] = []
         label[s] = len(blocks)
         while stack:
             i = stack.pop()
             members.append(i)
-            for j in np.flatnonzero(adj[i] | adj[:, i]):
+            for j in np.flatnonzero(adj[i] | adj[:, i]).tolist():
                 if label[j] < 0:
                     label[j] = len(blocks)
                     stack.append(j)
@@ -327,7 +376,7 @@ def _signed_perm_orbits(perms: np.ndarray) -> list[np.ndarray]:
     """Coordinate orbits of a signed-permutation rep (sorted index arrays, in order of first coordinate)."""
     d = perms.shape[1]
     label = -np.ones(d, np.int64)
-    out = []
+    out: list[np.ndarray] = []
     for s in range(d):
         if label[s] < 0:
             orb = np.unique(perms[:, s])
@@ -449,7 +498,28 @@ def _rep_key(rep: Rep) -> tuple:
 
 
 def isotypic_decomposition(rep: Rep) -> IsotypicDecomposition:
-    """The isotypic decomposition of ``rep`` (cached per rep content); see the module docstring."""
+    """The isotypic decomposition of ``rep`` (cached per rep content); see the module docstring.
+
+    Args:
+        rep: an orthogonal rep (signed-permutation or dense) of dimension >= 1.
+
+    Returns:
+        The decomposition rho = (+)_psi psi (x) R^{k_psi}: ``irreps``, ``multiplicities`` and the orthogonal change
+        of basis ``Q`` (rho(g) = Q blockdiag(psi(g) (x) I_k) Q^T).
+
+    Raises:
+        IrrepError: for a zero-dimensional rep.
+
+    Example:
+        >>> import numpy as np
+        >>> from morphsym.groups import dihedral
+        >>> from morphsym.reps import regular
+        >>> dec = isotypic_decomposition(regular(dihedral(4)))
+        >>> [psi.name for psi in dec.irreps], dec.multiplicities.tolist()
+        (['trivial', 'A1', 'A2', 'A3', 'E1'], [1, 1, 1, 1, 2])
+        >>> bool(np.allclose(dec.Q.T @ dec.Q, np.eye(8)))
+        True
+    """
     if not isinstance(rep, Rep):
         raise IrrepError(f"expected a morphsym.reps.Rep, got {type(rep).__name__}")
     if rep.dim == 0:
@@ -462,7 +532,7 @@ def isotypic_decomposition(rep: Rep) -> IsotypicDecomposition:
     irreps = real_irreps(G)
     cs = _copies_of(rep)
     loc = isotypic_decomposition(cs[0]) if cs is not None else None
-    if loc is not None and loc.local is None:
+    if cs is not None and loc is not None and loc.local is None:
         sigma, kc = cs
         p = sigma.dim
         mult = loc.multiplicities * kc

@@ -39,13 +39,27 @@ def _check_e3(rep_E3: Rep) -> np.ndarray:
 
 
 def planar_rep(rep_E3: Rep) -> Rep:
-    """The action on the ground plane, R_xy = rho_E3(g)[:2, :2] (the grid action A_g of a height scan)."""
+    """The action on the ground plane, R_xy = rho_E3(g)[:2, :2] (the grid action A_g of a height scan).
+
+    Args:
+        rep_E3: the group's action on R^3 (a RobotSymmetry's ``rep_E3``), not mixing z with the plane.
+
+    Returns:
+        The 2-D rep, the ``grid_rep`` of :class:`EquivariantConv2d` and :class:`HeightMapEncoder`.
+    """
     mats = _check_e3(rep_E3)
     return Rep(rep_E3.group, matrices=mats[:, :2, :2], name="planar")
 
 
 def height_channel_rep(rep_E3: Rep) -> Rep:
-    """The 1-D channel rep of heights, g -> R_zz = rho_E3(g)[2, 2] (+-1)."""
+    """The 1-D channel rep of heights, g -> R_zz = rho_E3(g)[2, 2] (+-1).
+
+    Args:
+        rep_E3: the group's action on R^3.
+
+    Returns:
+        The 1-D rep of a height value.
+    """
     mats = _check_e3(rep_E3)
     return Rep(rep_E3.group, matrices=mats[:, 2:, 2:], name="height")
 
@@ -80,6 +94,19 @@ class EquivariantConv2d(_EquivariantMap):
     a height scan). ``kernel_size`` odd; ``padding`` defaults to kernel_size // 2 (same size at stride 1).
     ``coefficients``: r = dim Hom_G(in_rep, out_rep (x) P) = ``num_params`` (P: :func:`kernel_tap_rep`), about
     in * out * k^2 / |G|; the bias lies in the invariant subspace of out_rep (one value per orbit of channels).
+
+    Args:
+        in_rep: the rep on the input channels.
+        out_rep: the rep on the output channels, of the same group.
+        kernel_size: the kernel's side (odd).
+        grid_rep: the 2-D signed-permutation rep on the grid axes.
+        stride: as ``nn.Conv2d``.
+        padding: as ``nn.Conv2d`` (default kernel_size // 2).
+        bias: learn an invariant bias.
+
+    Shape:
+        input (batch, in_rep.dim, rows, cols); output (batch, out_rep.dim, rows_out, cols_out) as ``nn.Conv2d``'s
+        (a grid_rep that swaps the axes needs rows = cols).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, kernel_size: int, grid_rep: Rep, stride: int = 1,
@@ -99,7 +126,9 @@ class EquivariantConv2d(_EquivariantMap):
         self._kernel_rep = tensor(out_rep, taps)
         super().__init__(in_rep, self._kernel_rep, bias=False, taps=None)
         self.out_rep, self.out_features = out_rep, out_rep.dim
+        self.bias_basis: torch.Tensor | None
         if self._signed:  # entries (o, a, b, i) of the (m k^2, n) map reordered to the conv weight's (o, i, a, b)
+            assert self.basis_index is not None  # signed: the orbit index
             idx = self.basis_index.view(out_rep.dim, k, k, in_rep.dim).permute(0, 3, 1, 2).reshape(-1)
             self.basis_index = idx.contiguous()
         self.in_channels, self.out_channels = in_rep.dim, out_rep.dim
@@ -124,13 +153,14 @@ class EquivariantConv2d(_EquivariantMap):
         """
         m, n, k = self.out_features, self.in_features, self.kernel_size
         if self._signed:
+            assert self.basis_index is not None  # signed: the orbit index
             return signed_gather(self.coefficients, self.basis_index, *self._layout).view(m, n, k, k)
         w = super()._expand_weight()  # (m k^2, n), row (o, a, b)
         return w.view(m, k, k, n).permute(0, 3, 1, 2).clone(memory_format=torch.contiguous_format)
 
     def _expand_bias(self) -> torch.Tensor | None:
-        cb = self.bias_coefficients
-        return None if cb is None else self.bias_basis.to(cb.dtype) @ cb
+        cb, basis = self.bias_coefficients, self.bias_basis
+        return None if cb is None or basis is None else basis.to(cb.dtype) @ cb  # both or neither (bias=)
 
     def _check_grid(self, x: torch.Tensor) -> None:
         rows, cols = x.shape[-2], x.shape[-1]
@@ -166,6 +196,18 @@ class HeightMapEncoder(nn.Module):
     permutation of cells, so the pooled features carry regular(G) * channels[-1]; with ``out_rep`` they are mapped
     to it (trivial(G, d) for invariant features). ``in_rep`` defaults to the trivial rep (heights that no element
     negates); :func:`height_channel_rep` gives R_zz from rho_E3.
+
+    Args:
+        grid_rep: the 2-D signed-permutation rep on the grid axes (:func:`planar_rep`).
+        shape: the grid's ``(nx, ny)``.
+        channels: regular-rep copies per conv layer.
+        kernel_size: the kernels' side (odd).
+        strides: one stride per layer (default 1).
+        in_rep: the rep of a cell's channels (default trivial, one height).
+        out_rep: the readout's rep (default: the pooled regular(G) * channels[-1] features).
+
+    Shape:
+        input (..., in_rep.dim nx ny) or (batch, in_rep.dim, nx, ny); output (..., out dim).
     """
 
     def __init__(self, grid_rep: Rep, shape, channels=(8, 8), kernel_size: int = 3, strides=None,

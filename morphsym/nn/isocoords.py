@@ -19,7 +19,15 @@ __all__ = ["IsotypicCoordinates"]
 
 
 class IsotypicCoordinates(nn.Module):
-    """x (..., dim) <-> [Z_psi (..., d_psi, K_psi) for each irrep psi present], an orthogonal change of basis."""
+    """x (..., dim) <-> [Z_psi (..., d_psi, K_psi) for each irrep psi present], an orthogonal change of basis.
+
+    Args:
+        rep: the rep of x.
+
+    Shape:
+        forward: x (..., rep.dim) -> one (..., d_psi, K_psi) tensor per irrep present (``irreps``,
+        ``multiplicities``); :meth:`inverse` maps them back.
+    """
 
     def __init__(self, rep: Rep):
         super().__init__()
@@ -28,10 +36,11 @@ class IsotypicCoordinates(nn.Module):
         dec = isotypic_decomposition(rep)
         self.rep, self.dim = rep, rep.dim
         self.copies = dec.local is not None
-        loc = dec.local if self.copies else dec
+        loc = dec.local if dec.local is not None else dec
         self.k, self.p = dec.n_copies, dec.period
         # float64 (cast to the input's dtype on use), so .double() modules are exact to float64 round-off
         self.register_buffer("Q", torch.as_tensor(loc.local_Q, dtype=torch.float64), persistent=False)
+        self.Q: torch.Tensor
         # per irrep present: (irrep, d, multiplicity in sigma (or in rep when dense), multiplicity K in rep)
         present = [int(K) for K in dec.multiplicities if K]
         self.slabs: list[tuple[RealIrrep, int, int, int]] = [

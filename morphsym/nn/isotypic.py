@@ -20,6 +20,7 @@ a contiguous matmul / bmm; the layout is converted back to (batch, n) only at th
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import torch
@@ -75,6 +76,14 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
     weights plus the invariant bias); acts on the last dimension like ``nn.Linear``. Parameters: ``blocks``
     (one stacked (|G|, k_out, k_in) tensor in the uniform case, else ``block_<i>`` of shape (T, k_out, k_in)
     for irrep i) and ``bias`` (k_out of the trivial irrep).
+
+    Args:
+        in_rep: the input rep (any orthogonal rep).
+        out_rep: the output rep, of the same group.
+        bias: learn an invariant bias.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True):
@@ -384,6 +393,17 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     """The EMLP of :class:`~morphsym.nn.EMLP` (in_rep -> (regular(G) * hidden_copies, sigma) x num_layers ->
     out_rep) with every map an :class:`IsotypicLinear`; hidden activations stay in the internal
     (|G|, batch, copies) layout, where the pointwise sigma is applied in the permutation basis.
+    :meth:`from_emlp` copies an orbit-basis EMLP's function exactly.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
@@ -409,7 +429,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     @property
     def layers(self) -> list[IsotypicLinear]:
-        return list(self.linears)
+        """The linear maps in order (hidden layers then the output layer)."""
+        return cast(list[IsotypicLinear], list(self.linears))
 
     def _fingerprint_reps(self) -> dict:
         return {"in_rep": self.in_rep, "hidden_rep": self.hidden_rep, "out_rep": self.out_rep}
@@ -420,7 +441,7 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def reset_parameters(self, mode: str = "fan_in", std: float | None = None) -> None:
         """As :meth:`EMLP.reset_parameters`: gamma of the nonlinearity feeding each layer (1 for the first)."""
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.layers):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
@@ -525,7 +546,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         return h
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        check_input("IsotypicEMLP", x, self.in_rep.dim, self.linears[0]._param_dtype())
+        linears = self.layers
+        check_input("IsotypicEMLP", x, self.in_rep.dim, linears[0]._param_dtype())
         grad = self._needs_grad()
         if torch.jit.is_tracing():  # one shape-generic graph: the block path unless a path is set
             path = "blocks" if self._path == "auto" else self._path
@@ -534,14 +556,14 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         if path == "dense":
             return self._forward_dense(x, grad)
         lead = x.shape[:-1]
-        first, last = self.linears[0], self.linears[-1]
+        first, last = linears[0], linears[-1]
         x2 = x.reshape(-1, self.in_rep.dim)
         if self._edges_dense():
             return self._forward_edges_dense(x2).reshape(*lead, self.out_rep.dim)
         h = first.lin.to_internal(x2)
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(linears):
             h = lin.forward_internal(h)
-            if k < len(self.linears) - 1:
+            if k < len(linears) - 1:
                 h = self.act(h)
         return last.lout.to_api(h).reshape(*lead, self.out_rep.dim)
 
@@ -573,7 +595,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         """An IsotypicEMLP computing exactly the same function as an orbit-basis EMLP."""
         out = cls(emlp.in_rep, emlp.out_rep, emlp.hidden_copies, emlp.num_layers, emlp.activation_name)
         with torch.no_grad():
-            for src, dst in zip(emlp.layers, out.linears):
+            for src, dst in zip(emlp.layers, out.layers):
+                assert isinstance(src, EquivariantLinear)  # every map of an EMLP is one
                 w, b = src.expanded()
                 dst.load_dense(w, b)
         return out
@@ -589,6 +612,19 @@ def choose_basis(in_rep: Rep, hidden_copies: int, out_rep: Rep | None = None, de
     (default ``DEFAULT_BATCH``) samples per step; ``threads`` defaults to ``torch.get_num_threads()``.
 
     Reps that are not signed permutations always give "isotypic" (the orbit basis does not exist for them).
+
+    Args:
+        in_rep: the input rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        out_rep: the output rep (its dimension and whether it is a signed permutation).
+        device: the training device (default CPU).
+        batch: the training batch size.
+        threads: torch's thread count.
+        num_layers: the number of hidden layers.
+        dtype: the parameters' dtype (part of the planner's interface).
+
+    Returns:
+        ``"isotypic"`` or ``"orbit"``.
     """
     if not isinstance(in_rep, Rep):
         raise ModelError(f"in_rep must be a morphsym Rep, got {type(in_rep).__name__}")
@@ -611,7 +647,29 @@ def make_emlp(in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, ac
     """An EMLP with ``basis`` "orbit" (:class:`EMLP`), "isotypic" (:class:`IsotypicEMLP`) or "auto" (the model
     :func:`choose_basis` picks for training batches of ``batch`` with ``threads`` torch threads; an IsotypicEMLP
     then picks its path per call, :mod:`morphsym.nn.planner`); all compute the same function class with the same
-    parameter count."""
+    parameter count.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        basis: ``"orbit"``, ``"isotypic"`` or ``"auto"``.
+        device: the training device, for ``"auto"``.
+        batch: the training batch size, for ``"auto"``.
+        threads: torch's thread count, for ``"auto"``.
+
+    Returns:
+        An :class:`EMLP` or an :class:`IsotypicEMLP`.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> type(make_emlp(R * 4, R, hidden_copies=8, num_layers=2, basis="isotypic")).__name__
+        'IsotypicEMLP'
+    """
     if basis == "auto":
         if isinstance(num_layers, bool) or not isinstance(num_layers, int) or num_layers < 0:
             raise ModelError(f"num_layers (number of hidden layers) must be an integer >= 0, got {num_layers!r}")

@@ -8,7 +8,7 @@ with a trivial out_rep the output is invariant. ``MLP`` has the same layout with
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -62,7 +62,7 @@ def _check_layers(num_layers) -> int:
 class _Perceptron(CheckedLoadMixin, nn.Module):
     """Common layout: linear maps interleaved with one activation; init per supp. D.2."""
 
-    def _finish(self, linears: list[nn.Module], activation: str) -> None:
+    def _finish(self, linears: Sequence[EquivariantLinear | nn.Linear], activation: str) -> None:
         self.activation_name = str(activation).lower()
         make_activation(self.activation_name)  # validate early
         mods: list[nn.Module] = []
@@ -71,11 +71,11 @@ class _Perceptron(CheckedLoadMixin, nn.Module):
             if k < len(linears) - 1:
                 mods.append(make_activation(self.activation_name))
         self.net = nn.Sequential(*mods)
-        self.linears = linears
+        self.linears: list[EquivariantLinear | nn.Linear] = list(linears)
         self.reset_parameters()
 
     @property
-    def layers(self) -> list[nn.Module]:
+    def layers(self) -> list[EquivariantLinear | nn.Linear]:
         """The linear maps in order (hidden layers then the output layer)."""
         return list(self.linears)
 
@@ -120,7 +120,27 @@ class EMLP(FingerprintMixin, _Perceptron):
 
     ``num_layers`` is the number of hidden layers (0 gives a single equivariant linear map). The same network
     computed block-diagonally in the isotypic basis is :class:`~morphsym.nn.isotypic.IsotypicEMLP`
-    (``make_emlp(..., basis="isotypic" | "auto")``).
+    (``make_emlp(..., basis="isotypic" | "auto")``). f(rho_in(g) x) = rho_out(g) f(x) for every weight.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep (trivial for an invariant output), of the same group.
+        hidden_copies: copies of the regular rep per hidden layer (width hidden_copies |G|).
+        num_layers: the number of hidden layers (>= 0).
+        activation: a pointwise activation (``"relu"``, ``"elu"``, ``"tanh"``, ``"silu"``, ...).
+        basis: ``"orbit"`` only (use :func:`~morphsym.nn.make_emlp` for the isotypic basis).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular, trivial
+        >>> G = klein4()
+        >>> model = EMLP(regular(G) * 4, trivial(G), hidden_copies=16, num_layers=2)   # a G-invariant scalar
+        >>> model(torch.randn(5, 16)).shape
+        torch.Size([5, 1])
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
@@ -195,7 +215,18 @@ class EMLP(FingerprintMixin, _Perceptron):
 
 
 class MLP(_Perceptron):
-    """Plain MLP: in_dim -> (hidden, sigma) x num_layers -> out_dim, initialized like EMLP (Kaiming normal)."""
+    """Plain MLP: in_dim -> (hidden, sigma) x num_layers -> out_dim, initialized like EMLP (Kaiming normal).
+
+    Args:
+        in_dim: input width.
+        out_dim: output width.
+        hidden: hidden width.
+        num_layers: the number of hidden layers (>= 0).
+        activation: a pointwise activation name.
+
+    Shape:
+        input (..., in_dim); output (..., out_dim).
+    """
 
     def __init__(self, in_dim: int, out_dim: int, hidden: int, num_layers: int, activation: str = "relu"):
         super().__init__()
@@ -243,7 +274,12 @@ MODEL_REGISTRY: dict[str, Callable[..., nn.Module]] = {"mlp": _build_mlp}
 
 
 def register_model(name: str, builder: Callable[..., nn.Module]) -> None:
-    """Add a builder ``builder(in_rep, out_rep, hidden, num_layers, activation, **kw)`` under ``name``."""
+    """Add a builder ``builder(in_rep, out_rep, hidden, num_layers, activation, **kw)`` under ``name``.
+
+    Args:
+        name: the name :func:`build_model` (and the experiments' ``--models``) will take, case-insensitive.
+        builder: the callable building the model.
+    """
     MODEL_REGISTRY[str(name).lower()] = builder
 
 
@@ -252,6 +288,25 @@ def build_model(name: str, in_rep, out_rep, hidden: int, num_layers: int, activa
     """Build a registered model: "mlp" (hidden neurons) or "emlp" (hidden // |G| regular copies).
 
     "emlp" takes ``basis="orbit"`` (default), ``"isotypic"`` or ``"auto"`` (the faster one for the width).
+
+    Args:
+        name: a registered model name (``"mlp"``, ``"emlp"``, ``"imlp"``, ``"rpp"``, ...).
+        in_rep: the input rep (an MLP uses only its dim).
+        out_rep: the output rep.
+        hidden: the hidden width in neurons (a multiple of |G| for the equivariant models).
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        **kwargs: passed to the model's builder.
+
+    Returns:
+        The model; an MLP and an EMLP built with the same arguments have the same width.
+
+    Example:
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> type(build_model("emlp", R * 4, R, hidden=256, num_layers=3)).__name__
+        'EMLP'
     """
     try:
         builder = MODEL_REGISTRY[str(name).lower()]

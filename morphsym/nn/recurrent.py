@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import math
 import warnings
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -87,7 +88,8 @@ class _EquivariantRNN(nn.Module):
         self.hh = nn.ModuleList(EquivariantLinear(self.hidden_rep, gates, bias=bias) for _ in range(self.num_layers))
         self.out_rep = out_rep
         self.readout = None if out_rep is None else EquivariantLinear(self.hidden_rep, out_rep)
-        self._cache = self._cache_key = None
+        self._cache: tuple[list[torch.Tensor], tuple | None] | None = None
+        self._cache_key: tuple | None = None
         self._linears = (*self.ih, *self.hh) + (() if self.readout is None else (self.readout,))
         self.reset_parameters()
 
@@ -97,7 +99,8 @@ class _EquivariantRNN(nn.Module):
         Each entry of an orbit-basis weight is +-one coefficient, so the coefficients get that std.
         """
         std = 1.0 / math.sqrt(3 * self.hidden_size)
-        for lin in (*self.ih, *self.hh):
+        maps = self._gate_maps()
+        for lin in [ih for ih, _ in maps] + [hh for _, hh in maps]:  # all ih then all hh: the init's RNG order
             lin.reset_parameters(std=std)
             if lin.bias_coefficients is not None:
                 with torch.no_grad():
@@ -122,12 +125,18 @@ class _EquivariantRNN(nn.Module):
         """Trainable parameters (coefficients and bias coefficients), readout included."""
         return sum(p.numel() for p in self.parameters())
 
+    def _gate_maps(self) -> list[tuple[EquivariantLinear, EquivariantLinear]]:
+        """The (input-to-hidden, hidden-to-hidden) gate maps of each layer."""
+        return cast(list[tuple[EquivariantLinear, EquivariantLinear]], list(zip(self.ih, self.hh)))
+
     def flat_weights(self) -> list[torch.Tensor]:
         """[W_ih, W_hh, b_ih, b_hh] per layer, expanded, in torch.nn.GRU / LSTM's ``_flat_weights`` order."""
         out = []
-        for ih, hh in zip(self.ih, self.hh):
+        for ih, hh in self._gate_maps():
             (w_ih, b_ih), (w_hh, b_hh) = ih.expanded(), hh.expanded()
-            out += [w_ih, w_hh] + ([b_ih, b_hh] if self.bias else [])
+            out += [w_ih, w_hh]
+            if b_ih is not None and b_hh is not None:  # bias=True
+                out += [b_ih, b_hh]
         return out
 
     def _weights(self) -> tuple[list[torch.Tensor], tuple | None]:
@@ -195,12 +204,30 @@ class _EquivariantRNN(nn.Module):
 class EquivariantGRU(_EquivariantRNN):
     """torch.nn.GRU with equivariant weights: ``out, h_n = gru(x, h0)``, out rho_h (or ``out_rep`` via the readout).
 
-    Parameters: ``in_rep``; ``hidden_rep`` a permutation Rep or an int hidden size (a multiple of |G|, giving
-    regular(G) * (H / |G|)); ``num_layers``, ``bias``, ``batch_first`` as in torch.nn.GRU (no dropout: a random
-    mask is not equivariant); ``out_rep``: when given, ``out`` is the EquivariantLinear readout of the hidden
-    sequence to that rep. Inputs (time, batch, in) ((batch, time, in) with batch_first) or (time, in); h0
-    (num_layers, batch, H), zeros when None. h_n is the last hidden state of every layer.
-    Parameters are about 1/|G| of nn.GRU's: dim Hom_G(V, regular^k) = k dim V.
+    No dropout (a random mask is not equivariant). h_n is the last hidden state of every layer. Parameters are
+    about 1/|G| of nn.GRU's: dim Hom_G(V, regular^k) = k dim V.
+
+    Args:
+        in_rep: the inputs' rep.
+        hidden_rep: a permutation Rep, or an int hidden size H (a multiple of |G|: regular(G) * (H / |G|)).
+        num_layers: as torch.nn.GRU.
+        bias: as torch.nn.GRU.
+        batch_first: as torch.nn.GRU.
+        out_rep: when given, ``out`` is the EquivariantLinear readout of the hidden sequence to that rep.
+
+    Shape:
+        x (time, batch, in) ((batch, time, in) with batch_first) or (time, in); h0 (num_layers, batch, H), zeros
+        when None; out (time, batch, H or out_rep.dim); h_n (num_layers, batch, H).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.groups import klein4
+        >>> from morphsym.reps import regular
+        >>> R = regular(klein4())
+        >>> gru = EquivariantGRU(R * 2, 16, batch_first=True)      # hidden regular(K4) * 4
+        >>> out, h_n = gru(torch.randn(3, 10, 8))
+        >>> out.shape, h_n.shape
+        (torch.Size([3, 10, 16]), torch.Size([1, 3, 16]))
     """
 
     GATES = 3
@@ -220,6 +247,17 @@ class EquivariantLSTM(_EquivariantRNN):
     """torch.nn.LSTM with equivariant weights: ``out, (h_n, c_n) = lstm(x, (h0, c0))``; h and c carry ``hidden_rep``.
 
     Same parameters and shapes as :class:`EquivariantGRU` (four gates i, f, g, o instead of three; no proj_size).
+
+    Args:
+        in_rep: the inputs' rep.
+        hidden_rep: a permutation Rep, or an int hidden size (a multiple of |G|).
+        num_layers: as torch.nn.LSTM.
+        bias: as torch.nn.LSTM.
+        batch_first: as torch.nn.LSTM.
+        out_rep: the readout's rep, if any.
+
+    Shape:
+        as :class:`EquivariantGRU`, with the state a pair (h, c) of (num_layers, batch, H) tensors.
     """
 
     GATES = 4

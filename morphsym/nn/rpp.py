@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -59,7 +60,16 @@ def _act(rep: Rep, g: int, W: torch.Tensor, axis: int) -> torch.Tensor:
 
 
 def equivariant_projection(W: torch.Tensor, in_rep: Rep, out_rep: Rep) -> torch.Tensor:
-    """Pi_G W = (1/|G|) sum_g rho_out(g) W rho_in(g)^T: the orthogonal projection onto Hom_G(in, out)."""
+    """Pi_G W = (1/|G|) sum_g rho_out(g) W rho_in(g)^T: the orthogonal projection onto Hom_G(in, out).
+
+    Args:
+        W: a weight (out_rep.dim, in_rep.dim).
+        in_rep: the input rep.
+        out_rep: the output rep.
+
+    Returns:
+        Pi_G W, the same shape, dtype and device (differentiable).
+    """
     check_same_group(in_rep, out_rep)
     if W.shape != (out_rep.dim, in_rep.dim):
         raise ModelError(f"weight of shape {tuple(W.shape)} does not map {in_rep.dim} -> {out_rep.dim}")
@@ -72,8 +82,19 @@ def equivariant_projection(W: torch.Tensor, in_rep: Rep, out_rep: Rep) -> torch.
 class RPPLinear(nn.Module):
     """y = W_eq x + b_eq + W_free x + b_free: an :class:`EquivariantLinear` with an ``nn.Linear`` residual path.
 
-    ``prior`` / ``eq_prior``: L2 strengths on the free / equivariant path (:meth:`prior_penalty`). The free
-    path is initialized at zero (``free_std`` > 0 samples it from N(0, free_std^2) instead).
+    The equivariant path carries the weaker penalty (``eq_prior`` << ``prior``), so the layer stays
+    equivariant unless the data pay for the free path.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        bias: biases on both paths.
+        prior: L2 strength on the free path (:meth:`prior_penalty`).
+        eq_prior: L2 strength on the equivariant path.
+        free_std: the free path's init std (0: it starts at zero).
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
     """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, bias: bool = True, prior: float = DEFAULT_PRIOR,
@@ -144,7 +165,21 @@ class RPPLinear(nn.Module):
 
 class RPPMLP(nn.Module):
     """An EMLP whose every linear map is an :class:`RPPLinear`: in_rep -> (regular(G) * hidden_copies, sigma)
-    x num_layers -> out_rep. With the free paths at zero it computes exactly the EMLP of the same layout."""
+    x num_layers -> out_rep. With the free paths at zero it computes exactly the EMLP of the same layout.
+
+    Args:
+        in_rep: the input rep.
+        out_rep: the output rep.
+        hidden_copies: copies of the regular rep per hidden layer.
+        num_layers: the number of hidden layers.
+        activation: a pointwise activation name.
+        prior: L2 strength on every free path.
+        eq_prior: L2 strength on every equivariant path.
+        free_std: the free paths' init std.
+
+    Shape:
+        input (..., in_rep.dim); output (..., out_rep.dim).
+    """
 
     def __init__(self, in_rep: Rep, out_rep: Rep, hidden_copies: int, num_layers: int, activation: str = "relu",
                  prior: float = DEFAULT_PRIOR, eq_prior: float = DEFAULT_EQ_PRIOR, free_std: float = 0.0):
@@ -171,17 +206,18 @@ class RPPMLP(nn.Module):
 
     @property
     def layers(self) -> list[RPPLinear]:
-        return list(self.linears)
+        """The linear maps in order (hidden layers then the output layer)."""
+        return cast(list[RPPLinear], list(self.linears))
 
     @property
     def prior(self) -> float:
-        return self.linears[0].prior
+        return self.layers[0].prior
 
     def set_prior(self, prior: float, eq_prior: float | None = None) -> None:
         """Set the L2 strengths of every layer (e.g. ``c / n_train`` for the MAP of a summed loss)."""
         prior = _check_strength("prior", prior)
         eq_prior = None if eq_prior is None else _check_strength("eq_prior", eq_prior)
-        for lin in self.linears:
+        for lin in self.layers:
             lin.prior = prior
             if eq_prior is not None:
                 lin.eq_prior = eq_prior
@@ -190,7 +226,7 @@ class RPPMLP(nn.Module):
         """Equivariant paths initialized like :class:`~morphsym.nn.EMLP` (supp. D.2), free paths at their init."""
         from . import init as _init
 
-        for k, lin in enumerate(self.linears):
+        for k, lin in enumerate(self.layers):
             nonlin = "linear" if k == 0 else self.activation_name
             lin.reset_parameters(mode=mode, nonlinearity=nonlin if nonlin in _init.GAMMA else "linear", std=std)
 
@@ -199,15 +235,15 @@ class RPPMLP(nn.Module):
 
     def prior_penalty(self) -> torch.Tensor:
         """Sum of the layers' penalties (add it to the per-sample mean loss while training)."""
-        return sum(lin.prior_penalty() for lin in self.linears)
+        return cast(torch.Tensor, sum(lin.prior_penalty() for lin in self.layers))  # >= 1 layer: never the 0
 
     @torch.no_grad()
     def symmetry_gap(self) -> dict:
         """Per-layer gaps and, over all layers, ``gap`` = sqrt(sum ||W - Pi W||^2 / sum ||W||^2) and
         ``free_to_equivariant`` = sqrt(sum ||W_free||^2 / sum ||W_eq||^2)."""
-        per = [lin.symmetry_gap() for lin in self.linears]
+        per = [lin.symmetry_gap() for lin in self.layers]
         num = den = free = eq = 0.0
-        for lin, p in zip(self.linears, per):
+        for lin, p in zip(self.layers, per):
             nrm2 = float(torch.linalg.norm(lin.total_weight())) ** 2
             num += (p["gap"] ** 2) * nrm2
             den += nrm2
@@ -224,7 +260,15 @@ class RPPMLP(nn.Module):
 
 def with_prior(loss_fn: Callable, model: nn.Module) -> Callable:
     """``loss_fn(pred, y) + model.prior_penalty()`` while the model is in training mode, ``loss_fn`` in eval mode
-    (so validation and test losses stay comparable across models)."""
+    (so validation and test losses stay comparable across models).
+
+    Args:
+        loss_fn: the data loss ``loss_fn(pred, y)``.
+        model: a model with ``prior_penalty()`` (an :class:`RPPMLP`).
+
+    Returns:
+        The combined loss function.
+    """
     if not callable(getattr(model, "prior_penalty", None)):
         raise ModelError(f"{type(model).__name__} has no prior_penalty()")
 

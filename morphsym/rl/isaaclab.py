@@ -81,7 +81,13 @@ def joint_values(spec, names: Sequence[str], what: str) -> np.ndarray:
 
 class TaskLayouts:
     """The layouts of an Isaac Lab-style task: ``obs_layouts`` (group -> Layout), ``act_layout``, ``symmetry``
-    (in the simulator's joint order), and :meth:`augmentation` (rsl_rl's ``data_augmentation_func``)."""
+    (in the simulator's joint order), and :meth:`augmentation` (rsl_rl's ``data_augmentation_func``).
+
+    Args:
+        symmetry: the RobotSymmetry in the simulator's joint order.
+        obs_layouts: observation group -> Layout.
+        act_layout: the action Layout.
+    """
 
     def __init__(self, symmetry, obs_layouts: dict[str, Layout], act_layout: Layout):
         self.symmetry = symmetry
@@ -165,10 +171,28 @@ def isaaclab_layouts(robot_or_symmetry, obs_groups: Mapping, action_joints: Sequ
                      aliases=None) -> TaskLayouts:
     """Layouts from an Isaac Lab-style description (see the module docstring).
 
-    ``action_joints``: the action term's joint names in its order; ``joint_order``: the joint order of the
-    joint observations (default ``action_joints``); ``action_scale`` and ``default_pose``: a number, a sequence
-    in ``action_joints`` order, or a mapping of joint names / regular expressions; ``aliases`` adds to
-    :data:`ALIASES`.
+    Args:
+        robot_or_symmetry: a Robot or a RobotSymmetry (e.g. from ``morphsym.load_symmetry``).
+        obs_groups: observation group name -> list of ``(term, size)`` pairs (or names), in the env's order.
+        action_joints: the action term's joint names in its order.
+        action: the action kind (``"joint_targets"`` or ``"joint_torques"``).
+        action_scale: a number, a sequence in ``action_joints`` order, or a mapping of joint names / regular
+            expressions.
+        default_pose: likewise.
+        joint_order: the joint order of the joint observations (default ``action_joints``).
+        feet_order: the foot order of the foot terms.
+        height_scan: the height scan's grid (``GridPatternCfg``-style ``size`` / ``resolution`` or ``shape``).
+        invariant_terms: env terms declared invariant (g x = x).
+        term_reps: env terms with a declared rep (``{name: Rep}`` or ``{name: (Rep, offset)}``).
+        invariant_groups: observation groups passed through unchanged.
+        aliases: env term name -> layout term, added to :data:`ALIASES`.
+
+    Returns:
+        The :class:`TaskLayouts` (observation layouts, action layout, the symmetry in the simulator's order).
+
+    Raises:
+        LayoutError: for an unknown term (not declared), a size that does not match the robot, or joint names
+            that are not the robot's.
     """
     sym = symmetry_of(robot_or_symmetry)
     G = sym.group
@@ -225,6 +249,9 @@ def _field(sym, group: str, name: str, size: int, names: Mapping, invariant_term
         raise LayoutError(f"observation group {group!r}: unknown term {name!r} (size {size}); declare it with "
                           f"invariant_terms=[{name!r}] or term_reps={{{name!r}: rep}}, or add an alias to one of "
                           f"{', '.join(OBS_TERMS)}")
+    if term == "height_scan" and kw["height_scan"] is None:  # the grid in the GridPatternCfg's words, not the layout's
+        raise LayoutError(f"observation group {group!r}, term {name!r}: give the scan's grid, height_scan={{'size': "
+                          "(lx, ly), 'resolution': d, 'ordering': 'xy'} (the GridPatternCfg) or {'shape': (nx, ny)}")
     try:
         lay = obs_layout(sym, [(term, size)], **kw)
     except LayoutError as exc:
@@ -282,7 +309,18 @@ def describe_env(env, asset_name: str = "robot") -> dict:
     ``obs_groups`` (``observation_manager.active_terms`` and ``group_obs_term_dim``), ``action_joints``,
     ``action`` and ``action_scale`` (the one joint action term), ``joint_order`` and ``default_pose`` (the
     ``scene[asset_name]`` entity's ``joint_names`` and ``data.default_joint_pos``). Keys it cannot read are left
-    out; height scans and undeclared terms still need the caller."""
+    out; height scans and undeclared terms still need the caller.
+
+    Args:
+        env: the env (or a wrapper with ``unwrapped``).
+        asset_name: the scene entity of the robot.
+
+    Returns:
+        The description, keyword arguments of :func:`isaaclab_layouts`.
+
+    Raises:
+        LayoutError: for an observation manager without ``active_terms`` / ``group_obs_term_dim``.
+    """
     base = getattr(env, "unwrapped", env)
     om = getattr(base, "observation_manager", None)
     if om is None:
@@ -362,8 +400,12 @@ class LazySymmetryFunction:
         return self
 
     def __repr__(self) -> str:
+        from ..robots import RobotSymmetry
+
         state = "bound" if self._aug is not None else "unbound"
-        return f"LazySymmetryFunction({self.source!r}, {state})"
+        src = self.source  # a RobotSymmetry by its name and group, not its dataclass repr of every rep and residual
+        what = f"RobotSymmetry({src.robot_name}, {src.group.name})" if isinstance(src, RobotSymmetry) else repr(src)
+        return f"LazySymmetryFunction({what}, {state})"
 
     @property
     def bound(self) -> bool:
@@ -415,7 +457,7 @@ def _check_env(aug: SymmetryAugmentation, env) -> None:
     built = aug.act_layout.joint_order
     if joints is not None and built is not None and list(joints) != list(built):
         raise LayoutError(f"the env's action joints are {list(joints)}, the layouts were built for "
-                          f"{list(aug.act_layout.joint_order)}")
+                          f"{list(built)}")
     for group, terms in desc.get("obs_groups", {}).items():
         lay = aug.obs_layouts.get(group)
         size = sum(s for _, s in terms)
@@ -431,6 +473,19 @@ def rsl_symmetry_cfg(source, *, use_data_augmentation: bool = True, use_mirror_l
     ``source`` and ``description`` (the keyword arguments of :func:`isaaclab_layouts`) as for
     :class:`LazySymmetryFunction`; a Robot with ``obs_groups`` and ``action_joints`` is built now, so a bad
     description fails here. ``mirror_loss_coeff`` defaults to 1.0 with the mirror loss, else 0.0.
+
+    Args:
+        source: TaskLayouts, a SymmetryAugmentation, a Robot / RobotSymmetry, a callable taking ``env=`` that
+            returns one of these, or ``"module:function"`` naming one (resolved on the first call).
+        use_data_augmentation: rsl_rl's flag.
+        use_mirror_loss: rsl_rl's flag.
+        mirror_loss_coeff: rsl_rl's coefficient (default as above).
+        elements: group element indices to stack (default all of G).
+        **description: the keyword arguments of :func:`isaaclab_layouts` (read from the env on the first call
+            where left out, :func:`describe_env`).
+
+    Returns:
+        The dict to put under ``algorithm["symmetry_cfg"]``.
     """
     unknown = sorted(set(description) - set(DESCRIPTION_KEYS))
     if unknown:

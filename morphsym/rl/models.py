@@ -19,6 +19,7 @@ from torch import nn
 from ..nn import EMLP, EquivariantLinear
 from ..nn.basis import check_same_group
 from ..nn.fingerprint import FingerprintMixin
+from ..nn.inputs import quiet_while_tracing
 from ..nn.models import _Perceptron
 from ..reps import coordinate_orbits, regular, trivial
 from .layout import Layout, LayoutError, check_order
@@ -28,7 +29,14 @@ __all__ = ["EquivariantActor", "InvariantCritic", "WidthsEMLP", "action_orbits",
 
 
 def parameter_count(module: nn.Module) -> int:
-    """Number of trainable scalars."""
+    """Number of trainable scalars.
+
+    Args:
+        module: any torch module.
+
+    Returns:
+        The sum of ``numel`` over the parameters that require gradients.
+    """
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
 
 
@@ -60,7 +68,7 @@ class WidthsEMLP(FingerprintMixin, _Perceptron):
 
 
 def emlp_for(in_layout: Layout, out_rep, hidden_dims: Sequence[int], activation: str = "elu",
-             init: str = "torch") -> nn.Module:
+             init: str = "torch") -> _Perceptron:
     """EMLP from a layout's rep to ``out_rep`` with hidden widths ``hidden_dims`` (multiples of |G|; all equal gives
     an :class:`~morphsym.nn.EMLP`, else a :class:`WidthsEMLP`).
 
@@ -69,12 +77,14 @@ def emlp_for(in_layout: Layout, out_rep, hidden_dims: Sequence[int], activation:
     scale; ``init="emlp"``: the EMLP's own init (supp. D.2).
     """
     copies = _hidden_copies(hidden_dims, len(in_layout.group))
+    net: _Perceptron
     if len(set(copies)) == 1:
         net = EMLP(in_layout.rep, out_rep, copies[0], len(copies), activation=activation)
     else:
         net = WidthsEMLP(in_layout.rep, out_rep, copies, activation)
     if init == "torch":
         for lin in net.layers:
+            assert isinstance(lin, EquivariantLinear)  # every map of an EMLP is one
             lin.reset_parameters(std=float(1.0 / np.sqrt(3.0 * lin.in_features)))
     elif init != "emlp":
         raise LayoutError(f"init must be 'torch' or 'emlp', got {init!r}")
@@ -103,7 +113,9 @@ class _Centered(nn.Module):
         self.obs_layout = obs_layout
         self.register_buffer("obs_offset", torch.as_tensor(anchor(obs_layout), dtype=torch.get_default_dtype()),
                              persistent=False)
+        self.obs_offset: torch.Tensor
 
+    @quiet_while_tracing  # traced (export): the check runs once, on the example, with no TracerWarning
     def _check(self, x: torch.Tensor) -> None:
         if x.dim() < 1 or x.shape[-1] != self.obs_layout.dim:
             raise LayoutError(f"expected observations with last dimension {self.obs_layout.dim}, got "
@@ -113,8 +125,35 @@ class _Centered(nn.Module):
 class EquivariantActor(_Centered):
     """o (..., obs dim) -> action mean (..., action dim), G-equivariant (see module docstring).
 
-    The joint and foot orders are the layouts' (built with ``joint_order=`` / ``feet_order=``); given here,
-    ``joint_order`` / ``feet_order`` are checked against both layouts.
+    pi(o) = EMLP(o - c_obs) + c_act with c the layouts' orbit-constant anchors, so pi(g.o) = g.pi(o) for the
+    affine actions x -> rho(g) (x - x0) + x0 of both layouts. The joint and foot orders are the layouts' (built
+    with ``joint_order=`` / ``feet_order=``); given here, ``joint_order`` / ``feet_order`` are checked against
+    both layouts.
+
+    Args:
+        obs_layout: the observation layout.
+        act_layout: the action layout, of the same group object.
+        hidden_dims: hidden widths, each a multiple of |G| (all equal: an EMLP; else one width per layer).
+        activation: a pointwise activation name (``"elu"``, ``"relu"``, ``"tanh"``, ...).
+        init: ``"torch"`` (nn.Linear's variance, as rsl_rl's MLP) or ``"emlp"`` (the paper's init).
+        joint_order: the simulator's joint order, checked against the layouts.
+        feet_order: the simulator's foot order, checked against the observation layout.
+
+    Shape:
+        input (..., obs_layout.dim); output (..., act_layout.dim).
+
+    Example:
+        >>> import torch
+        >>> from morphsym.rl import action_layout, is_equivariant, obs_layout, quadruped_symmetry
+        >>> sym = quadruped_symmetry(["g_s"])
+        >>> act = action_layout(sym, "joint_targets", scale=0.25)
+        >>> obs = obs_layout(sym, ["base_ang_vel", "projected_gravity", "joint_pos", "joint_vel", "last_actions"],
+        ...                  action=act)
+        >>> actor = EquivariantActor(obs, act, [64, 64])
+        >>> actor(torch.randn(2, obs.dim)).shape
+        torch.Size([2, 12])
+        >>> max(is_equivariant(actor, obs, act).max_error.values()) < 1e-5
+        True
     """
 
     def __init__(self, obs_layout: Layout, act_layout: Layout, hidden_dims: Sequence[int] = (128, 128),
@@ -129,6 +168,7 @@ class EquivariantActor(_Centered):
         self.net = emlp_for(obs_layout, act_layout.rep, hidden_dims, activation, init)
         self.register_buffer("act_offset", torch.as_tensor(anchor(act_layout), dtype=torch.get_default_dtype()),
                              persistent=False)
+        self.act_offset: torch.Tensor
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
@@ -136,7 +176,19 @@ class EquivariantActor(_Centered):
 
 
 class InvariantCritic(_Centered):
-    """o (..., obs dim) -> value (..., 1), invariant: V(g.o) = V(o)."""
+    """o (..., obs dim) -> value (..., 1), invariant: V(g.o) = V(o).
+
+    Args:
+        obs_layout: the observation layout.
+        hidden_dims: hidden widths, each a multiple of |G|.
+        activation: a pointwise activation name.
+        init: ``"torch"`` or ``"emlp"`` (as :class:`EquivariantActor`).
+        joint_order: the simulator's joint order, checked against the layout.
+        feet_order: the simulator's foot order, checked against the layout.
+
+    Shape:
+        input (..., obs_layout.dim); output (..., 1).
+    """
 
     def __init__(self, obs_layout: Layout, hidden_dims: Sequence[int] = (128, 128), activation: str = "elu",
                  init: str = "torch", *, joint_order=None, feet_order=None):
@@ -149,7 +201,14 @@ class InvariantCritic(_Centered):
 
 
 def action_orbits(act_layout: Layout) -> np.ndarray:
-    """Per action coordinate, the index of its orbit under |rho_a| (a std shared per orbit keeps pi equivariant)."""
+    """Per action coordinate, the index of its orbit under |rho_a| (a std shared per orbit keeps pi equivariant).
+
+    Args:
+        act_layout: the action layout (signed-permutation rep).
+
+    Returns:
+        (action dim,) orbit labels ``0..K-1``.
+    """
     rep = act_layout.rep
     if not rep.is_signed_perm:
         raise LayoutError("tying the policy std per orbit needs a signed-permutation action rep")
