@@ -228,12 +228,14 @@ class IsotypicLinear(FingerprintMixin, ExactConstantsMixin, nn.Module):
         S = np.concatenate(cols, 1) if cols else np.zeros((po * pi, 0))
         _, first, inverse = np.unique(np.round(S, 12), axis=0, return_index=True, return_inverse=True)
         self.register_constant("expand_S", S[first])
+        self.expand_S: torch.Tensor
         self._expand_shape = (len(first), S.shape[1])  # Python ints: no tensor-sized branch under torch.jit.trace
         self._expand_index = torch.as_tensor(inverse.reshape(-1), dtype=torch.long)  # moved on use, not a buffer
         triv = [s for s in self.lout.slabs if self.irreps[s[0]].is_trivial]
         if self.bias is not None and triv:
             _, _, m0, o0, _ = triv[0]
             self.register_constant("expand_bias", self.lout.Q_source[:, o0:o0 + m0].T)  # (m0, p_out)
+            self.expand_bias: torch.Tensor
             self._expand_bias_rows = m0
 
     def _stacked_blocks(self) -> torch.Tensor:
@@ -422,8 +424,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         self.linears = nn.ModuleList([IsotypicLinear(a, b) for a, b in zip(chain[:-1], chain[1:])])
         self.path = path
         self.threads = None if threads is None else check_positive_int("threads", threads)
-        self._fold = None
-        self._fold_key = None
+        self._fold: list[tuple[torch.Tensor, torch.Tensor | None]] | None = None
+        self._fold_key: tuple | None = None
         self._plans: dict = {}  # (rows, gradient needed, dtype, device) -> path: the planner asked once per key
         self.reset_parameters()
 
@@ -478,11 +480,11 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         if path is None:
             if len(self._plans) >= 4096:  # many distinct batch sizes: start over rather than grow without bound
                 self._plans.clear()
-            p = self.linears[0]._param_tensors_first()
+            p = self.layers[0]._param_tensors_first()
             path = self._plans[key] = emlp_path(
                 self.group, self.in_rep.dim, self.hidden_rep.dim, self.out_rep.dim, self.num_layers, int(rows),
                 training=training, dtype=p.dtype, device=p.device, threads=self.threads,
-                expandable=all(lin.expandable for lin in self.linears))
+                expandable=all(lin.expandable for lin in self.layers))
         return path
 
     def _fold_key_now(self) -> tuple:
@@ -495,11 +497,12 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         """The layers' dense (W, b), expanded once (:meth:`IsotypicLinear.expanded_weight`) and cached until a
         parameter changes (version counter, storage), ``train()`` or a device / dtype move."""
         key = self._fold_key_now()
-        if self._fold is None or self._fold_key != key:
+        fold = self._fold
+        if fold is None or self._fold_key != key:
             with torch.no_grad():
-                self._fold = self._dense_weights()
-            self._fold_key = key
-        return self._fold
+                fold = self._dense_weights()
+            self._fold, self._fold_key = fold, key
+        return fold
 
     def clear_cache(self) -> None:
         """Drop the folded weights (needed only after edits through ``.data``, which bypass versioning)."""
@@ -517,8 +520,9 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
 
     def _dense_weights(self) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
         """Every layer's (W, b), hidden coordinates element-major (the network's input and output as the reps')."""
-        last = len(self.linears) - 1
-        return [lin.expanded_weight((k < last, k > 0)) for k, lin in enumerate(self.linears)]
+        layers = self.layers
+        last = len(layers) - 1
+        return [lin.expanded_weight((k < last, k > 0)) for k, lin in enumerate(layers)]
 
     def _forward_dense(self, x: torch.Tensor, grad: bool) -> torch.Tensor:
         """The network as dense F.linear maps: W expanded from the blocks per call (differentiable) or, when no
@@ -535,8 +539,8 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
         else:  # eval mode with gradients: the cached fold, its backward through the expansion
             params = self._param_tensors()
             flat = _CachedExpansion.apply(self._dense_weights, self.folded(), len(params), *params)
-            weights = [(flat[2 * k], flat[2 * k + 1] if self.linears[k].bias is not None else None)
-                       for k in range(len(self.linears))]
+            weights = [(flat[2 * k], flat[2 * k + 1] if lin.bias is not None else None)
+                       for k, lin in enumerate(self.layers)]
         h = x
         last = len(weights) - 1
         for k, (w, b) in enumerate(weights):
@@ -570,21 +574,22 @@ class IsotypicEMLP(FingerprintMixin, nn.Module):
     def _edges_dense(self) -> bool:
         """Whether the block path runs its first and last maps as dense products into and out of the internal
         (|G|, batch, copies) layout (hidden layers between copies of the regular rep, both edges expandable)."""
-        first, last = self.linears[0], self.linears[-1]
-        return (self.num_layers >= 1 and first.expandable and last.expandable and first.lout.copies
+        first, last = self.layers[0], self.layers[-1]
+        return bool(self.num_layers >= 1 and first.expandable and last.expandable and first.lout.copies
                 and last.lin.copies)
 
     def _forward_edges_dense(self, x: torch.Tensor) -> torch.Tensor:
         """Block path with dense edges: h_1[g] = x W_1[g]^T + b_1[g] as one batched product over g (straight into
         the internal layout, no change of basis of the input), block products between hidden layers, and
         y = sum_g h_L[g] W_L[:, g]^T + b_L (one batched product and a sum over g)."""
-        first, last = self.linears[0], self.linears[-1]
+        layers = self.layers
+        first, last = layers[0], layers[-1]
         p, k = first.lout.p, first.lout.k
         w1, b1 = first.expanded_weight((True, False))
         w1 = w1.view(p, k, -1).transpose(1, 2)
         xb = x.unsqueeze(0).expand(p, -1, -1)
         h = torch.bmm(xb, w1) if b1 is None else torch.baddbmm(b1.view(p, 1, k), xb, w1)
-        for lin in self.linears[1:-1]:
+        for lin in layers[1:-1]:
             h = lin.forward_internal(self.act(h))
         wl, bl = last.expanded_weight((False, True))
         y = torch.bmm(self.act(h), wl.view(-1, p, k).permute(1, 2, 0)).sum(0)
@@ -701,7 +706,7 @@ def _blocks_from_group_convolution(lin: IsotypicLinear, W: torch.Tensor) -> None
     first = lin.__dict__.get("_expand_first")
     if first is None:
         idx = lin._expand_index.tolist()
-        first = lin._expand_first = [idx.index(u) for u in range(U)]
+        first = lin.__dict__["_expand_first"] = [idx.index(u) for u in range(U)]
     W4 = W.reshape(ko, po, ki, pi)
     B = torch.stack([W4[:, e // pi, :, e % pi] for e in first]).reshape(U, ko * ki)
     A = torch.linalg.solve(lin.expand_S.to(W.dtype), B)
@@ -739,9 +744,9 @@ def _emlp_eval_blocks(emlp: EMLP, x: torch.Tensor, folded) -> torch.Tensor | Non
                                   emlp.activation_name, path="blocks")
         shadow = shadow.to(dtype=w0.dtype, device=w0.device).eval()
         if not all(lin.expandable and (not lin._regular_in_out or lin._expand_shape[0] == lin._expand_shape[1])
-                   for lin in shadow.linears):
+                   for lin in shadow.layers):
             return None
-        for lin, (w, b) in zip(shadow.linears, folded):
+        for lin, (w, b) in zip(shadow.layers, folded):
             if lin._regular_in_out:  # between regular copies: the group convolution's blocks, no n x n basis
                 _blocks_from_group_convolution(lin, w)
                 if lin.bias is not None and b is not None:

@@ -174,7 +174,8 @@ class EMLP(FingerprintMixin, _Perceptron):
             (id(p), p._version, p.data_ptr()) for p in self._coefficient_tensors())
         if self.__dict__.get("_fold_key") != key:
             with torch.no_grad():
-                self._fold = [lin._expand_weight_and_bias() for lin in self.linears]
+                self._fold = [lin._expand_weight_and_bias() for lin in self.linears
+                              if isinstance(lin, EquivariantLinear)]  # every map of an EMLP is one
             self._fold_key = key
         return self._fold
 

@@ -159,4 +159,4 @@ def linear_path(m: int, n: int, rows: int, lift_d_out: int | None, out_lift_d_in
     costs = {"lift": rows * n * lift_d_out, "gather": LIFT_ROWS_FACTOR * m * n}
     if out_lift_d_in is not None:
         costs["out_lift"] = OUT_LIFT_FACTOR * rows * (n + m * out_lift_d_in)
-    return min(costs, key=costs.get)
+    return min(costs, key=costs.__getitem__)
