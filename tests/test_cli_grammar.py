@@ -132,7 +132,8 @@ def test_group_names_are_case_insensitive_and_lists_comma_separated(words, parse
     for a in parser._actions:
         if isinstance(a, CommaList) and a.dest not in ("group", "groups") and a.option_strings:
             item = {"fractions": "0.5", "hidden": "16", "widths": "16", "batches": "8", "threads": "2",
-                    "cases": "emlp", "policies": "spin", "lr_range": "1e-3", "aug": "batch"}.get(a.dest, "aug")
+                    "cases": "emlp", "policies": "spin", "lr_range": "1e-3", "aug": "batch",
+                    "modes": "eval"}.get(a.dest, "aug")
             flag = a.option_strings[0]
             assert getattr(_parse(parser, base + [flag, f"{item},{item}"]), a.dest) == [
                 getattr(_parse(parser, base + [flag, item]), a.dest)[0]] * 2

@@ -11,6 +11,7 @@ import contextlib
 import importlib.util
 import io
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -186,7 +187,7 @@ def test_a_missing_extra_line_reads_as_a_sentence(monkeypatch):
     with contextlib.redirect_stderr(err):
         assert main(["identify", "solo", "--no-progress"]) == 2
     line = err.getvalue().strip()
-    assert line.startswith("morphsym: error: `morphsym identify`: ") and " needs " in line, line
+    assert line.startswith("morphsym: error: `morphsym identify`: ") and re.search(r" needs? ", line), line
 
 
 def test_the_morphosymm_config_message_gives_a_command_that_runs(tmp_path):
