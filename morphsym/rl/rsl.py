@@ -208,6 +208,25 @@ def _orbit_gaussian_kwargs(distribution_cfg, act_layout: Layout) -> dict | None:
     return dist
 
 
+def model_obs_layout(groups: Sequence[str], obs_layouts: Mapping[str, Layout], obs_dim: int,
+                     out_layout: Layout | None, joint_order=None, feet_order=None, what: str = "this model") -> Layout:
+    """The concatenated layout of a model's observation groups: every group has a layout, built in the simulator's
+    joint / foot order when one is given (as is ``out_layout``), and their dims add up to ``obs_dim``."""
+    if not isinstance(obs_layouts, Mapping):
+        raise LayoutError(f"obs_layouts must map observation groups to Layouts, got {type(obs_layouts).__name__}")
+    missing = [g for g in groups if g not in obs_layouts]
+    if missing:
+        raise LayoutError(f"observation groups {missing} of {what} have no layout")
+    for g in groups:
+        check_order(obs_layouts[g], joint_order, feet_order, f"the layout of observation group {g!r}")
+    if out_layout is not None:
+        check_order(out_layout, joint_order, None, "the action layout")
+    layout = concat_layouts([obs_layouts[g] for g in groups], list(groups))
+    if layout.dim != obs_dim:
+        raise LayoutError(f"layouts of {list(groups)} have dim {layout.dim}, the observations have {obs_dim}")
+    return layout
+
+
 class EquivariantMLPModel(MLPModel):
     """rsl_rl model with a G-equivariant actor network (output_dim = actions) or invariant critic (output 1).
 
@@ -245,17 +264,8 @@ class EquivariantMLPModel(MLPModel):
                               "outputs one value")
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims=[1], activation="elu",
                          obs_normalization=False, distribution_cfg=None)
-        groups = list(self.obs_groups)
-        missing = [g for g in groups if g not in obs_layouts]
-        if missing:
-            raise LayoutError(f"observation groups {missing} of set {obs_set!r} have no layout")
-        for g in groups:  # the simulator's joint / foot order, when given, must be the one the layouts were built in
-            check_order(obs_layouts[g], joint_order, feet_order, f"the layout of observation group {g!r}")
-        if out_layout is not None:
-            check_order(out_layout, joint_order, None, "the action layout")
-        layout = concat_layouts([obs_layouts[g] for g in groups], groups)
-        if layout.dim != self.obs_dim:
-            raise LayoutError(f"layouts of {groups} have dim {layout.dim}, the observations have {self.obs_dim}")
+        layout = model_obs_layout(list(self.obs_groups), obs_layouts, self.obs_dim, out_layout, joint_order,
+                                  feet_order, f"set {obs_set!r}")
         self.obs_layout = layout
         self.obs_normalization = bool(obs_normalization)
         if self.obs_normalization:

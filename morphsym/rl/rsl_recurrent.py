@@ -44,7 +44,7 @@ from ..nn import EMLP, EquivariantGRU, EquivariantLinear, EquivariantLSTM
 from ..nn.models import _Perceptron
 from ..reps import trivial
 from .augmentation import stack_orbit
-from .layout import Layout, LayoutError, check_order, concat_layouts
+from .layout import Layout, LayoutError
 from .models import WidthsEMLP, _hidden_copies, anchor
 from .rsl import (
     EquivariantNormalization,
@@ -53,6 +53,7 @@ from .rsl import (
     _hidden,
     _linear_layout,
     _orbit_gaussian_kwargs,
+    model_obs_layout,
 )
 
 __all__ = ["EquivariantRNNModel", "RecurrentMirrorLoss", "attach_recurrent_mirror_loss",
@@ -148,20 +149,8 @@ class EquivariantRNNModel(RNNModel):
 
     def _layout(self, obs_layouts, act_layout, joint_order, feet_order) -> Layout:
         """The concatenated layout of this model's observation groups, orders checked."""
-        groups = list(self.obs_groups)
-        if not isinstance(obs_layouts, Mapping):
-            raise LayoutError(f"obs_layouts must map observation groups to Layouts, got {type(obs_layouts).__name__}")
-        missing = [g for g in groups if g not in obs_layouts]
-        if missing:
-            raise LayoutError(f"observation groups {missing} of this model have no layout")
-        for g in groups:
-            check_order(obs_layouts[g], joint_order, feet_order, f"the layout of observation group {g!r}")
-        if act_layout is not None:
-            check_order(act_layout, joint_order, None, "the action layout")
-        layout = concat_layouts([obs_layouts[g] for g in groups], groups)
-        if layout.dim != self.obs_dim:
-            raise LayoutError(f"layouts of {groups} have dim {layout.dim}, the observations have {self.obs_dim}")
-        return layout
+        return model_obs_layout(list(self.obs_groups), obs_layouts, self.obs_dim, act_layout, joint_order,
+                                feet_order)
 
     def get_latent(self, obs, masks=None, hidden_state=None) -> torch.Tensor:
         """h_t of the equivariant RNN on z_t = normalize(o_t) - c (rollout: carried state; update: padded batch)."""
@@ -253,7 +242,24 @@ class _ExportBase(nn.Module):
             raise ExportError(f"exported recurrent policy differs from the model by {err:.2e}")
 
 
-class _JitGRU(_ExportBase):
+class _JitBase(_ExportBase):
+    """rsl_rl's exported recurrent interface: one step per call, the state in buffers, ``reset()`` between
+    episodes."""
+
+    @torch.jit.export
+    def reset(self) -> None:  # pragma: no cover (each subclass)
+        pass
+
+    @torch.jit.unused
+    def _sequence(self, x: torch.Tensor) -> torch.Tensor:
+        """Outputs over the steps of ``x`` (T, 1, obs dim) from the zero state, which is restored after."""
+        self.reset()
+        out = torch.stack([self(xt) for xt in x])
+        self.reset()
+        return out
+
+
+class _JitGRU(_JitBase):
     """rsl_rl's exported GRU interface: forward(obs (1, d)) -> actions, the state in ``hidden_state``."""
 
     def __init__(self, model: EquivariantRNNModel):
@@ -272,15 +278,8 @@ class _JitGRU(_ExportBase):
         """h -> 0 (a new episode)."""
         self.hidden_state[:] = 0.0
 
-    @torch.jit.unused
-    def _sequence(self, x: torch.Tensor) -> torch.Tensor:
-        self.reset()
-        out = torch.stack([self(xt) for xt in x])
-        self.reset()
-        return out
 
-
-class _JitLSTM(_ExportBase):
+class _JitLSTM(_JitBase):
     """rsl_rl's exported LSTM interface: the state in ``hidden_state`` and ``cell_state``."""
 
     def __init__(self, model: EquivariantRNNModel):
@@ -301,13 +300,6 @@ class _JitLSTM(_ExportBase):
         """h, c -> 0 (a new episode)."""
         self.hidden_state[:] = 0.0
         self.cell_state[:] = 0.0
-
-    @torch.jit.unused
-    def _sequence(self, x: torch.Tensor) -> torch.Tensor:
-        self.reset()
-        out = torch.stack([self(xt) for xt in x])
-        self.reset()
-        return out
 
 
 class _OnnxRNN(_ExportBase):
