@@ -372,6 +372,18 @@ class _OnnxPolicy(_JitPolicy):
         return ["actions"]
 
 
+def actor_critic_cfgs(common: dict, init_std: float, joint_order=None, feet_order=None) -> tuple[dict, dict]:
+    """``(actor_cfg, critic_cfg)`` from the keys both share: the actor adds a Gaussian distribution of
+    ``init_std``; the simulator's ``joint_order`` / ``feet_order``, when given, go to both."""
+    common = dict(common)
+    if joint_order is not None:
+        common["joint_order"] = list(joint_order)
+    if feet_order is not None:
+        common["feet_order"] = list(feet_order)
+    actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std})
+    return actor, dict(common)
+
+
 def equivariant_model_cfgs(obs_layouts: Mapping[str, Layout], act_layout: Layout, hidden_dims=(128, 128),
                            activation: str = "elu", init_std: float = 1.0, obs_normalization: bool = False, *,
                            joint_order: Sequence[str] | None = None,
@@ -380,9 +392,4 @@ def equivariant_model_cfgs(obs_layouts: Mapping[str, Layout], act_layout: Layout
     ``feet_order`` (the simulator's) are checked against the layouts when rsl_rl builds the models."""
     common = {"class_name": EquivariantMLPModel, "obs_layouts": dict(obs_layouts), "act_layout": act_layout,
               "hidden_dims": list(hidden_dims), "activation": activation, "obs_normalization": obs_normalization}
-    if joint_order is not None:
-        common["joint_order"] = list(joint_order)
-    if feet_order is not None:
-        common["feet_order"] = list(feet_order)
-    actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std})
-    return actor, dict(common)
+    return actor_critic_cfgs(common, init_std, joint_order, feet_order)

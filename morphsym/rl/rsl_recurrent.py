@@ -53,6 +53,7 @@ from .rsl import (
     _hidden,
     _linear_layout,
     _orbit_gaussian_kwargs,
+    actor_critic_cfgs,
     model_obs_layout,
 )
 
@@ -418,9 +419,4 @@ def equivariant_rnn_model_cfgs(obs_layouts: Mapping[str, Layout], act_layout: La
     common = {"class_name": EquivariantRNNModel, "obs_layouts": dict(obs_layouts), "act_layout": act_layout,
               "hidden_dims": list(hidden_dims), "activation": activation, "obs_normalization": obs_normalization,
               "rnn_type": rnn_type, "rnn_hidden_dim": rnn_hidden_dim, "rnn_num_layers": rnn_num_layers}
-    if joint_order is not None:
-        common["joint_order"] = list(joint_order)
-    if feet_order is not None:
-        common["feet_order"] = list(feet_order)
-    actor = dict(common, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std})
-    return actor, dict(common)
+    return actor_critic_cfgs(common, init_std, joint_order, feet_order)
